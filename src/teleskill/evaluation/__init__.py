@@ -1,0 +1,1 @@
+"""Evaluation harness: seeded trials, statistics, the paper's experiments and reports."""
