@@ -26,8 +26,8 @@ def test_delayed_view_returns_past_value():
     v = DelayedView(0.2)
     for i in range(10):
         v.push(i * 0.1, i)
-    assert v.get(0.91) == 7
     assert v.get(0.89) == 6
+    assert v.get(0.91) == 7
     assert v.get(0.95) == 7
     v2 = DelayedView(0.5)
     v2.push(0.0, "a")
