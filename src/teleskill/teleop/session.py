@@ -1,0 +1,385 @@
+"""The teleoperation session loop (paper Algorithm 1): teleop step, mode switches, episodes, recording.
+
+One :class:`TeleopSession` drives one robot from one device at a fixed control rate. Each
+:meth:`TeleopSession.tick`:
+
+1. reads the robot state and the device sample at loop time ``now``;
+2. runs the pure teleop step (frames -> constraints -> IK -> ``qd``);
+3. records a :class:`teleskill.data.schema.Step` with the camera images while the dead-man trigger
+   is held (the state *before* the command, the 9-d action of this tick);
+4. switches the configuration mode through its base joint pose (ModeToJoint: ``move_j`` then
+   ``robot.set_mode``) when the operator asks for the other mode;
+5. commands ``speed_j`` and the gripper, then waits for the next tick (``robot.sync``).
+
+An episode ends when the operator saves (menu short press: a final step with the null action and
+``done = 1`` is appended, as Algorithm 1 line 5), discards (menu held), or the optional time cap
+passes. The next episode starts from the base pose plus uniform joint noise (sim: ``reset(seed)``).
+
+Fail-safe: any exception inside the loop first stops the robot (zero velocity), discards the
+partial episode (never a half-written file) and re-raises as a :class:`TeleskillError` saying
+what to do; Ctrl-C stops the robot and discards the episode too.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from teleskill.devices.base import ControllerSample, Device
+from teleskill.errors import TeleskillError
+from teleskill.robots.base import Robot, RobotState
+from teleskill.spaces import null_action
+from teleskill.teleop.status import Cadence, CadenceReport, StatusLine
+
+
+class ImageSource(Protocol):
+    """Anything that returns the current camera images: name -> uint8 (H, W, 3) RGB."""
+
+    def grab(self) -> dict[str, np.ndarray]: ...
+
+
+class SimImageSource:
+    """Images rendered from a simulated workcell.
+
+    Args:
+        workcell: a :class:`teleskill.sim.SimWorkcell` (``render(camera, height, width)``).
+        cameras: camera name -> (height, width) in pixels.
+    """
+
+    def __init__(self, workcell: Any, cameras: dict[str, tuple[int, int]]):
+        self.workcell = workcell
+        self.cameras = dict(cameras)
+
+    def grab(self) -> dict[str, np.ndarray]:
+        return {name: self.workcell.render(camera=name, height=h, width=w) for name, (h, w) in self.cameras.items()}
+
+
+class CameraImageSource:
+    """Images from :class:`teleskill.cameras.base.Camera` objects (``read() -> Frame`` with ``.image``)."""
+
+    def __init__(self, cameras: dict[str, Any]):
+        self.cameras = dict(cameras)
+
+    def grab(self) -> dict[str, np.ndarray]:
+        return {name: cam.read().image for name, cam in self.cameras.items()}
+
+
+@dataclass
+class SessionConfig:
+    """Settings of the session loop (the teleop step has its own ``TeleopConfig``).
+
+    Attributes:
+        control_hz: control rate [Hz] (30 in the paper).
+        max_episode_s: end an episode after this long [s] of loop time, 0 = never (human teleop).
+        reset_noise_deg: uniform joint noise at reset, +-this [deg] (the paper's epsilon).
+        start_mode: configuration mode of each episode's start pose.
+        move_speed: joint speed of mode-switch and reset moves [rad/s].
+        move_accel: joint acceleration of those moves [rad/s^2].
+        record_images: render/grab camera images at record time.
+        source: repository source label of recorded episodes (``teleop``, ``scripted``, ...).
+        status_line: draw the live status line.
+    """
+
+    control_hz: float = 30.0
+    max_episode_s: float = 0.0
+    reset_noise_deg: float = 5.0
+    start_mode: str = "forward"
+    move_speed: float = 1.05
+    move_accel: float = 1.4
+    record_images: bool = True
+    source: str = "teleop"
+    status_line: bool = True
+
+
+@dataclass
+class TickResult:
+    """What one tick did.
+
+    Attributes:
+        output: the teleop step's output (``qd``, ``action``, ``engaged``, ``clipped``, ...).
+        state: the robot state the tick started from.
+        recorded: a step was appended to the episode.
+        event: ``"save"``, ``"discard"`` or None (from the operator's menu button).
+        mode_switched: the robot moved to another configuration mode's base pose this tick.
+    """
+
+    output: Any
+    state: RobotState
+    recorded: bool = False
+    event: str | None = None
+    mode_switched: bool = False
+
+
+@dataclass
+class EpisodeResult:
+    """How an episode ended.
+
+    Attributes:
+        outcome: ``"saved"``, ``"discarded"`` or ``"empty"`` (saved with no recorded step).
+        reason: ``"operator"`` (menu), ``"timeout"`` (``max_episode_s``) or ``"error"``.
+        episode_id: repository id when saved.
+        steps: recorded steps (the final done step included).
+        success: the task evaluator's verdict (None on hardware).
+        duration_s: loop time of the episode [s].
+        cadence: the episode's cadence report.
+        metadata: what was stored with the episode.
+    """
+
+    outcome: str
+    reason: str
+    episode_id: Any = None
+    steps: int = 0
+    success: bool | None = None
+    duration_s: float = 0.0
+    cadence: CadenceReport | None = None
+    metadata: dict = field(default_factory=dict)
+
+
+def base_pose_with_noise(mode: str, noise_deg: float, rng: np.random.Generator) -> np.ndarray:
+    """The mode's base joint pose [rad] (6,) plus uniform noise in +-``noise_deg`` per joint."""
+    from teleskill.constraints import mode_base_joints
+
+    return np.asarray(mode_base_joints(mode), dtype=float) + np.deg2rad(rng.uniform(-noise_deg, noise_deg, 6))
+
+
+class TeleopSession:
+    """Algorithm 1: teleoperate ``robot`` from ``device`` and record episodes into ``repository``.
+
+    Args:
+        robot: a connected :class:`teleskill.robots.base.Robot` (simulated or real).
+        device: the operator's :class:`teleskill.devices.base.Device`.
+        camera_source: an :class:`ImageSource`, or None to record no images.
+        repository: a :class:`teleskill.data.repository.Repository`, or None to record nothing.
+        task: task name stored with the episodes (``pouring``, ``pick_place``, ``multi_skill``).
+        config: :class:`SessionConfig`.
+        step: the teleop step (default ``TeleopStep(TeleopConfig())``).
+        reset_fn: ``reset_fn(seed)`` puts the workcell in a new episode's start state (the simulator's
+            ``workcell.reset``); default: ``move_j`` to the base pose plus noise (hardware).
+        evaluate_fn: returns ``(success, info_dict)`` of the finished episode (sim ``evaluate``), or None.
+        clock: wall clock [s] for step timestamps and cadence.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        device: Device,
+        camera_source: ImageSource | None,
+        repository: Any,
+        task: str,
+        config: SessionConfig | None = None,
+        *,
+        step: Any = None,
+        reset_fn: Callable[[int | None], None] | None = None,
+        evaluate_fn: Callable[[], tuple[bool, dict]] | None = None,
+        clock: Callable[[], float] = time.time,
+    ):
+        self.robot = robot
+        self.device = device
+        self.camera_source = camera_source
+        self.repository = repository
+        self.task = task
+        self.config = config or SessionConfig()
+        if step is None:
+            from teleskill.teleop.step import TeleopConfig, TeleopStep
+
+            step = TeleopStep(TeleopConfig())
+        self.step = step
+        self.reset_fn = reset_fn
+        self.evaluate_fn = evaluate_fn
+        self.clock = clock
+        self.cadence = Cadence(1.0 / self.config.control_hz)
+        self.status = StatusLine(enabled=self.config.status_line)
+        self.episode_count = 0
+        self.writer: Any = None
+        self._steps = 0
+        self._last_ts = -math.inf
+        self._mode_sequence: list[str] = []
+
+    # -- episode lifecycle -------------------------------------------------------------------------
+    def reset(self, seed: int | None = None) -> None:
+        """Bring the robot to a new episode's start state (robot still, start mode, gripper open)."""
+        self.robot.stop()
+        if self.reset_fn is not None:
+            self.reset_fn(seed)
+        else:
+            q = base_pose_with_noise(self.config.start_mode, self.config.reset_noise_deg, np.random.default_rng(seed))
+            self.robot.set_gripper(1.0)
+            self.robot.move_j(q, self.config.move_speed, self.config.move_accel)
+            self.robot.set_mode(self.config.start_mode)
+        if hasattr(self.step, "reset"):
+            self.step.reset()
+
+    def begin_episode(self, seed: int | None = None, metadata: dict | None = None) -> None:
+        """Open a new episode writer (nothing is written until a step is recorded)."""
+        self._steps = 0
+        self._mode_sequence = [self.robot.mode]
+        self.cadence.reset()
+        if self.repository is not None:
+            self.writer = self.repository.begin_episode(
+                self.task, self.config.source, seed=seed, metadata=metadata or {}, control_hz=self.config.control_hz
+            )
+
+    def _timestamp(self) -> float:
+        ts = self.clock()
+        if ts <= self._last_ts:  # Step timestamps must increase strictly
+            ts = math.nextafter(self._last_ts, math.inf)
+        self._last_ts = ts
+        return ts
+
+    def _images(self) -> dict[str, np.ndarray]:
+        if self.camera_source is None or not self.config.record_images:
+            return {}
+        return self.camera_source.grab()
+
+    def record(self, state: RobotState, action: np.ndarray, *, done: bool = False, clipped=None,
+               actor: str = "operator", **extra: Any) -> None:
+        """Append one step (images grabbed now) to the open episode; no-op without a repository."""
+        if self.writer is None:
+            return
+        from teleskill.data.schema import Step
+
+        self.writer.append(
+            Step(
+                images=self._images(),
+                state=state.vector(),
+                action=np.asarray(action, dtype=float),
+                timestamp=self._timestamp(),
+                done=done,
+                actor=actor,
+                clipped=np.zeros(6, dtype=bool) if clipped is None else np.asarray(clipped, dtype=bool),
+                sim_time=state.timestamp if self.reset_fn is not None else None,
+                **extra,
+            )
+        )
+        self._steps += 1
+
+    def finish_episode(self, save: bool, reason: str, extra_metadata: dict | None = None) -> EpisodeResult:
+        """Close the open episode: save it (final null-action ``done`` step first) or discard it."""
+        self.robot.stop()
+        success, info = (None, {})
+        if self.evaluate_fn is not None:
+            success, info = self.evaluate_fn()
+        report = self.cadence.report()
+        metadata = {
+            "end_reason": reason,
+            "mode_sequence": self._mode_sequence,
+            **({"evaluation": info} if info else {}),
+            **(extra_metadata or {}),
+        }
+        result = EpisodeResult(outcome="discarded", reason=reason, steps=self._steps, success=success,
+                               cadence=report, metadata=metadata)
+        writer, self.writer = self.writer, None
+        if writer is None:
+            result.outcome = "saved" if save else "discarded"
+            return result
+        if save and self._steps > 0:
+            self.record(self.robot.state(), null_action(), done=True)
+            result.steps = self._steps
+            result.episode_id = writer.save(success=success, metadata=metadata)
+            result.outcome = "saved"
+        else:
+            writer.discard()
+            result.outcome = "empty" if save else "discarded"
+        self.episode_count += result.outcome == "saved"
+        return result
+
+    def abort(self) -> None:
+        """Stop the robot and drop the open episode (never raises)."""
+        try:
+            self.robot.stop()
+        finally:
+            writer, self.writer = self.writer, None
+            if writer is not None:
+                try:
+                    writer.discard()
+                except Exception:  # noqa: BLE001 - abort must not mask the original error
+                    pass
+
+    # -- the loop ------------------------------------------------------------------------------------
+    def switch_mode(self, mode: str) -> None:
+        """ModeToJoint: stop, ``move_j`` to ``mode``'s base joint pose, then label the robot with it."""
+        from teleskill.constraints import mode_base_joints
+
+        self.robot.stop()
+        self.robot.move_j(np.asarray(mode_base_joints(mode), dtype=float), self.config.move_speed, self.config.move_accel)
+        self.robot.set_mode(mode)
+        self._mode_sequence.append(mode)
+        if hasattr(self.step, "reset"):
+            self.step.reset()
+
+    def tick(self, sample: ControllerSample | None = None) -> TickResult:
+        """One control tick (see the module docstring). Reads the device unless ``sample`` is given."""
+        self.cadence.tick_start()
+        state = self.robot.state()
+        now = state.timestamp
+        if sample is None:
+            sample = self.device.read(now)
+        out = self.step.step(sample, state, now)
+        result = TickResult(output=out, state=state, event=out.episode_event)
+        if out.engaged and out.action is not None:
+            self.record(state, out.action, clipped=out.clipped)
+            result.recorded = True
+        if out.mode_request is not None and out.mode_request != self.robot.mode:
+            self.switch_mode(out.mode_request)
+            result.mode_switched = True
+        else:
+            self.robot.speed_j(np.asarray(out.qd, dtype=float))
+        if out.gripper_target is not None:
+            self.robot.set_gripper(float(out.gripper_target))
+        self.cadence.tick_done()
+        self._draw_status(out)
+        self.robot.sync()
+        return result
+
+    def _draw_status(self, out: Any) -> None:
+        self.status.update(
+            StatusLine.format(
+                hz=self.cadence.achieved_hz(), late=self.cadence.late_ticks, engaged=bool(out.engaged),
+                mode=self.robot.mode, clipped=getattr(out, "clipped", None), episode=self.episode_count,
+                steps=self._steps, recording=self.writer is not None and bool(out.engaged),
+                hold_reason=getattr(out, "hold_reason", None),
+            )
+        )
+
+    def run_episode(self, seed: int | None = None, metadata: dict | None = None) -> EpisodeResult:
+        """Reset, then tick until the operator saves or discards (or the time cap passes).
+
+        Raises:
+            TeleskillError: after stopping the robot and discarding the episode, when anything in the
+                loop failed; KeyboardInterrupt is re-raised after the same clean-up.
+        """
+        try:
+            self.reset(seed)
+            self.begin_episode(seed, metadata)
+            t0 = self.robot.state().timestamp
+            while True:
+                res = self.tick()
+                if res.event in ("save", "discard"):
+                    out = self.finish_episode(save=res.event == "save", reason="operator")
+                    break
+                cap = self.config.max_episode_s
+                if cap > 0 and self.robot.state().timestamp - t0 >= cap:
+                    out = self.finish_episode(save=True, reason="timeout")
+                    break
+            out.duration_s = self.robot.state().timestamp - t0
+        except KeyboardInterrupt:
+            self.abort()
+            self.status.message("interrupted: robot stopped, the open episode was discarded")
+            raise
+        except TeleskillError:
+            self.abort()
+            raise
+        except Exception as e:
+            self.abort()
+            raise TeleskillError(
+                f"teleop loop failed ({type(e).__name__}: {e}); the robot was stopped and the open episode "
+                "discarded. Fix the cause and start the session again."
+            ) from e
+        if out.cadence is not None:
+            self.status.message(f"episode {out.outcome} ({out.reason}, {out.steps} steps); {out.cadence.summary()}")
+        return out
