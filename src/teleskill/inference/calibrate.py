@@ -1,0 +1,146 @@
+"""Choose ``eps`` of ``xi_hat = 1 - exp(-eps * xi)`` from the uncertainty seen on in-distribution data.
+
+The paper fixes ``eps = 2e-3`` for its model; ``xi`` depends on the network and the data, so a fixed
+value can make the robot always or never cautious. ``teleskill calibrate`` runs the K MC-dropout passes
+on states and images of the repository's episodes and picks ``eps`` so that the ``quantile`` of the
+in-distribution ``xi`` maps to ``level``:
+
+    ``eps = -ln(1 - level) / Q_quantile(xi)``
+
+optionally capped so that the median in-distribution ``xi_hat`` stays at or below ``median_max``
+(the robot runs near full speed on states like the training data). The result is stored beside the
+checkpoint in ``calibration.json`` (the weights and ``config.json`` are not touched).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from teleskill.inference.uncertainty import normalise_uncertainty
+
+#: file written by ``teleskill calibrate`` beside a checkpoint's weights.
+CALIBRATION_FILE = "calibration.json"
+
+
+def calibrate_eps(
+    xis: npt.ArrayLike, quantile: float = 0.95, level: float = 0.5, median_max: float | None = None
+) -> float:
+    """``eps`` such that the ``quantile`` of ``xis`` maps to ``xi_hat = level``.
+
+    Args:
+        xis: skill uncertainties measured on in-distribution data, shape (N,), N >= 1.
+        quantile: which quantile of ``xis`` to pin, in (0, 1].
+        level: the ``xi_hat`` it maps to, in (0, 1).
+        median_max: when given (in (0, 1)), lower ``eps`` if needed so that the median of ``xis``
+            maps to at most this ``xi_hat``.
+
+    Returns:
+        ``eps > 0``.
+
+    Raises:
+        ValueError: bad arguments, non-finite or negative ``xis``, or a zero quantile (the prior shows
+            no dropout spread: check ``prior_dropout > 0`` and that the model was trained).
+    """
+    x = np.asarray(xis, dtype=np.float64).ravel()
+    if x.size == 0 or not np.isfinite(x).all() or (x < 0).any():
+        raise ValueError("xis must be a non-empty array of finite values >= 0")
+    if not 0.0 < quantile <= 1.0:
+        raise ValueError(f"quantile must be in (0, 1], got {quantile}")
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"level must be in (0, 1), got {level}")
+    q = float(np.quantile(x, quantile))
+    if q <= 0.0:
+        raise ValueError(
+            f"the {quantile:.2f} quantile of xi is 0: the prior shows no MC-dropout spread; check that the "
+            "model has prior_dropout > 0 and is trained, or use --set measure=logdet_std"
+        )
+    eps = -math.log1p(-level) / q
+    if median_max is not None:
+        if not 0.0 < median_max < 1.0:
+            raise ValueError(f"median_max must be in (0, 1), got {median_max}")
+        med = float(np.median(x))
+        if med > 0.0:
+            eps = min(eps, -math.log1p(-median_max) / med)
+    return eps
+
+
+@dataclass
+class CalibrationResult:
+    """What ``teleskill calibrate`` chose and why.
+
+    Attributes:
+        eps: the chosen scale.
+        measure: uncertainty measure it applies to.
+        k: MC-dropout passes per sample.
+        quantile: pinned quantile of ``xi``.
+        level: ``xi_hat`` the quantile maps to.
+        median_max: cap on the median ``xi_hat`` (or None).
+        capped_by_median: the median cap lowered ``eps``.
+        n_samples: number of (image, state) samples measured.
+        xi_quantiles: ``xi`` at the 5/25/50/75/95/99 % quantiles.
+        median_xi_hat: median in-distribution ``xi_hat`` under the chosen ``eps``.
+        quantile_xi_hat: ``xi_hat`` of the pinned quantile under the chosen ``eps``.
+        weights_sha256: the checkpoint's weights hash (calibration is refused for other weights).
+    """
+
+    eps: float
+    measure: str
+    k: int
+    quantile: float
+    level: float
+    median_max: float | None
+    capped_by_median: bool
+    n_samples: int
+    xi_quantiles: dict[str, float]
+    median_xi_hat: float
+    quantile_xi_hat: float
+    weights_sha256: str
+
+
+def summarise(
+    xis: npt.ArrayLike,
+    measure: str,
+    k: int,
+    quantile: float,
+    level: float,
+    median_max: float | None,
+    weights_sha256: str = "",
+) -> CalibrationResult:
+    """Pick ``eps`` (:func:`calibrate_eps`) and describe the resulting ``xi_hat`` distribution."""
+    x = np.asarray(xis, dtype=np.float64).ravel()
+    eps_free = calibrate_eps(x, quantile, level)
+    eps = calibrate_eps(x, quantile, level, median_max)
+    qs = {f"q{int(p * 100):02d}": float(np.quantile(x, p)) for p in (0.05, 0.25, 0.5, 0.75, 0.95, 0.99)}
+    return CalibrationResult(
+        eps=eps,
+        measure=measure,
+        k=k,
+        quantile=quantile,
+        level=level,
+        median_max=median_max,
+        capped_by_median=eps < eps_free,
+        n_samples=int(x.size),
+        xi_quantiles=qs,
+        median_xi_hat=normalise_uncertainty(float(np.median(x)), eps),
+        quantile_xi_hat=normalise_uncertainty(float(np.quantile(x, quantile)), eps),
+        weights_sha256=weights_sha256,
+    )
+
+
+def write_calibration(ckpt_dir: str | Path, result: CalibrationResult) -> Path:
+    """Write ``ckpt_dir/calibration.json`` atomically (temporary file, then rename)."""
+    d = Path(ckpt_dir)
+    fd, tmp = tempfile.mkstemp(dir=d, prefix=".calibration.", suffix=".json")
+    with os.fdopen(fd, "w") as f:
+        json.dump(asdict(result), f, indent=2)
+    target = d / CALIBRATION_FILE
+    os.replace(tmp, target)
+    return target

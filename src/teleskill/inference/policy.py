@@ -1,0 +1,320 @@
+"""The conservative skill policy: MC-dropout skill uncertainty -> blended skill -> slowed actions.
+
+Every H control ticks (one skill) :meth:`ConservativeSkillPolicy.act` encodes the camera image once, runs
+the K MC-dropout passes of the skill prior as one batched forward (``HSN.prior_mc``), measures the skill
+uncertainty ``xi`` from the K log standard deviations, blends the new skill towards the previously
+executed one and decodes H actions; each tick then executes one of them, slowed by
+``s = 1 / (1 + xi_hat)`` (:mod:`teleskill.inference.conservative`).
+
+The policy never talks to the robot: the caller executes :attr:`PolicyStep.action` through
+``teleskill.teleop.execute.ActionExecutor``. Fail-safe: a non-finite state or model output yields a
+*hold* step (zero velocity, identity rotation, unchanged gripper, no mode change) with
+:attr:`PolicyStep.fault` set and a help request raised; the next tick plans a new skill.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import numpy.typing as npt
+import torch
+import torch.nn.functional as F
+
+from teleskill.config import apply_overrides
+from teleskill.errors import CheckpointError
+from teleskill.inference.calibrate import CALIBRATION_FILE
+from teleskill.inference.config import InferenceConfig
+from teleskill.inference.conservative import blend_skill, scale_action, speed_factor
+from teleskill.inference.help_request import HelpMonitor
+from teleskill.inference.uncertainty import normalise_uncertainty, uncertainty
+from teleskill.spaces import ACTION_DIM, ACTION_SLICES, STATE_DIM, null_action
+
+if TYPE_CHECKING:
+    from teleskill.skills.hsn import HSN
+
+
+@dataclass
+class PolicyStep:
+    """What the policy decided on one control tick.
+
+    Attributes:
+        action: the action to execute (9,) (see :mod:`teleskill.spaces`; ``dpos`` [m/s] base frame).
+        raw_action: the decoder's denormalised action for this tick (9,) (the hold action on a fault).
+        xi: skill uncertainty of the current skill (``measure`` of the config).
+        xi_hat: normalised uncertainty in [0, 1).
+        speed_factor: ``1 / (1 + xi_hat)`` applied to this action (1.0 with CSI off).
+        new_skill: a new skill was planned on this tick.
+        step_in_skill: index of this action within its skill, 0 .. H-1.
+        z: the executed skill embedding (nz,) (blended with CSI on).
+        help_requested: the help monitor is latched (or a fault happened).
+        fault: empty, or why the policy holds the robot still on this tick.
+        timing_ms: ``encode``, ``prior``, ``decode`` (0 unless ``new_skill``) and ``total`` [ms].
+    """
+
+    action: np.ndarray
+    raw_action: np.ndarray
+    xi: float
+    xi_hat: float
+    speed_factor: float
+    new_skill: bool
+    step_in_skill: int
+    z: np.ndarray
+    help_requested: bool
+    fault: str = ""
+    timing_ms: dict[str, float] = field(default_factory=dict)
+
+
+def prepare_image(image_hwc: npt.ArrayLike, size: tuple[int, int]) -> torch.Tensor:
+    """A camera image as the model's input.
+
+    Args:
+        image_hwc: uint8 RGB image, shape (H, W, 3).
+        size: (h, w) the model sees [pixels]; other sizes are resized (bilinear, antialiased).
+
+    Returns:
+        Float tensor in [0, 1], shape (1, 3, h, w).
+    """
+    img = np.asarray(image_hwc)
+    if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+        raise ValueError(f"image must be uint8 RGB of shape (H, W, 3), got {img.dtype} {img.shape}")
+    t = torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1)[None].float().div_(255.0)
+    if tuple(t.shape[-2:]) != tuple(size):
+        t = F.interpolate(t, size=tuple(size), mode="bilinear", align_corners=False, antialias=True)
+        t = t.clamp_(0.0, 1.0)
+    return t
+
+
+class ConservativeSkillPolicy:
+    """Uncertainty-aware conservative skill inference over a trained HSN (paper Algorithm 2, robot branch).
+
+    Args:
+        model: the trained HSN (``teleskill.skills.hsn.HSN``); put in eval mode here.
+        cfg: inference settings.
+        control_hz: rate of :meth:`act` calls [Hz] (help-monitor time base).
+    """
+
+    def __init__(self, model: HSN, cfg: InferenceConfig | None = None, control_hz: float = 30.0) -> None:
+        self.cfg = cfg or InferenceConfig()
+        if self.cfg.k < 2:
+            raise ValueError(f"k = {self.cfg.k}: MC-dropout needs at least 2 passes (the paper uses 64)")
+        if self.cfg.torch_threads > 0 and torch.get_num_threads() > self.cfg.torch_threads:
+            torch.set_num_threads(self.cfg.torch_threads)
+        self.model = model.eval()
+        self.horizon = int(model.cfg.horizon)
+        self.nz = int(model.cfg.nz)
+        self.control_hz = float(control_hz)
+        self._generator = torch.Generator().manual_seed(self.cfg.seed)
+        self.help = HelpMonitor(self.cfg.help_threshold, self.cfg.help_dwell_s, control_hz)
+        self.reset()
+
+    # -- construction from a checkpoint -----------------------------------------------------------
+    @classmethod
+    def from_checkpoint(
+        cls,
+        path: str | Path,
+        overrides: Sequence[str] = (),
+        cfg: InferenceConfig | None = None,
+        control_hz: float = 30.0,
+    ) -> ConservativeSkillPolicy:
+        """Load a checkpoint (``teleskill.skills.checkpoint.load_checkpoint``) and its calibration.
+
+        ``eps`` comes from ``CKPT/calibration.json`` when it exists, unless ``overrides`` set ``eps``.
+
+        Args:
+            path: checkpoint directory.
+            overrides: dotted ``key=value`` overrides of :class:`InferenceConfig` (e.g. ``["k=32"]``).
+            cfg: base config (defaults when None); overrides are applied on top.
+            control_hz: control rate [Hz].
+
+        Raises:
+            CheckpointError: unreadable checkpoint, or a calibration file that is corrupt or was made for
+                other weights or another uncertainty measure.
+        """
+        from teleskill.skills.checkpoint import load_checkpoint
+
+        model, meta = load_checkpoint(path)
+        base = apply_overrides(cfg or InferenceConfig(), list(overrides))
+        eps_overridden = any(o.split("=", 1)[0].strip() == "eps" for o in overrides)
+        calib = read_calibration(path)
+        if calib is not None and not eps_overridden:
+            sha = meta.get("sha256") if isinstance(meta, dict) else None
+            if calib.get("weights_sha256") and sha and calib["weights_sha256"] != sha:
+                raise CheckpointError(
+                    f"{Path(path) / CALIBRATION_FILE} was made for other weights; re-run "
+                    f"`teleskill calibrate --policy {path} --repo DIR` or pass --set eps=VALUE"
+                )
+            if calib.get("measure", base.measure) != base.measure:
+                raise CheckpointError(
+                    f"{Path(path) / CALIBRATION_FILE} calibrates measure {calib.get('measure')!r}, not "
+                    f"{base.measure!r}; re-run calibrate with --set measure={base.measure} or pass --set eps=VALUE"
+                )
+            base = replace(base, eps=float(calib["eps"]))
+        return cls(model, base, control_hz)
+
+    # -- episode lifecycle ------------------------------------------------------------------------
+    def reset(self, seed: int | None = None) -> None:
+        """Start a new episode: forget the previous skill, the action queue and the help monitor.
+
+        Args:
+            seed: when given, re-seed the dropout/noise generator (reproducible episodes).
+        """
+        if seed is not None:
+            self._generator.manual_seed(seed)
+        self._queue: deque[np.ndarray] = deque()
+        self._z_prev: np.ndarray | None = None
+        self._z = np.zeros(self.nz)
+        self._xi = 0.0
+        self._xi_hat = 0.0
+        self._step_in_skill = 0
+        self._ticks = 0
+        self._last_grip = -1.0  # open until a decoded action says otherwise
+        self.help.reset()
+
+    def acknowledge_help(self) -> None:
+        """The operator answered the help request."""
+        self.help.acknowledge()
+
+    # -- one control tick -------------------------------------------------------------------------
+    def act(self, image: npt.ArrayLike, state: npt.ArrayLike) -> PolicyStep:
+        """Decide the action of this control tick.
+
+        Args:
+            image: camera image, uint8 RGB, shape (H, W, 3) (resized to the model's ``image_size``).
+            state: robot state, shape (16,) (see :mod:`teleskill.spaces`).
+
+        Returns:
+            The :class:`PolicyStep` of this tick.
+
+        Raises:
+            ValueError: wrong image dtype/shape or state shape (a wiring bug, not a run-time condition).
+        """
+        t0 = time.perf_counter()
+        s = np.asarray(state, dtype=np.float64)
+        if s.shape != (STATE_DIM,):
+            raise ValueError(f"state must have shape ({STATE_DIM},), got {s.shape}")
+        timing = {"encode": 0.0, "prior": 0.0, "decode": 0.0}
+        new_skill = not self._queue
+        if new_skill:
+            if not np.isfinite(s).all():
+                return self._hold("state contains NaN/inf: holding still; check the robot state stream", t0)
+            img = prepare_image(image, tuple(self.model.cfg.image_size))
+            fault = self._plan(img, s, timing)
+            if fault:
+                return self._hold(fault, t0, timing)
+        raw = self._queue.popleft()
+        step_in_skill = self._step_in_skill
+        self._step_in_skill = (self._step_in_skill + 1) % self.horizon
+        if self.cfg.csi:
+            sf = speed_factor(self._xi_hat)
+            action = scale_action(raw, sf, self.cfg.mode_deadband)
+        else:
+            sf = 1.0
+            action = raw.copy()
+        self._last_grip = float(action[ACTION_SLICES["grip"]][0])
+        help_req = self._update_help()
+        timing["total"] = (time.perf_counter() - t0) * 1e3
+        return PolicyStep(
+            action=action,
+            raw_action=raw.copy(),
+            xi=self._xi,
+            xi_hat=self._xi_hat,
+            speed_factor=sf,
+            new_skill=new_skill,
+            step_in_skill=step_in_skill,
+            z=self._z.copy(),
+            help_requested=help_req,
+            timing_ms=timing,
+        )
+
+    # -- internals --------------------------------------------------------------------------------
+    def _plan(self, img: torch.Tensor, state: np.ndarray, timing: dict[str, float]) -> str:
+        """Plan one skill and fill the action queue; returns a fault message or ''."""
+        model, cfg = self.model, self.cfg
+        with torch.no_grad():
+            t = time.perf_counter()
+            feat = model.encode_image(img)
+            timing["encode"] = (time.perf_counter() - t) * 1e3
+            t = time.perf_counter()
+            st = torch.as_tensor(state, dtype=torch.float32)[None]
+            st = model.normalizer.normalize_state(st)
+            mu, log_std = model.prior_mc(feat, st, cfg.k, generator=self._generator)
+            mu, log_std = mu[:, 0], log_std[:, 0]  # (K, nz)
+            if not (torch.isfinite(mu).all() and torch.isfinite(log_std).all()):
+                return "the skill prior produced NaN/inf: holding still; check the checkpoint and inputs"
+            if cfg.z_source == "sample_mean":
+                noise = torch.randn(mu.shape, generator=self._generator, dtype=mu.dtype)
+                z_t = (mu + log_std.exp() * noise).mean(0)
+            else:
+                z_t = mu.mean(0)
+            xi = uncertainty(log_std.double().numpy(), cfg.measure)
+            xi_hat = normalise_uncertainty(xi, cfg.eps)
+            timing["prior"] = (time.perf_counter() - t) * 1e3
+            z_np = z_t.double().numpy()
+            z_exec = blend_skill(z_np, self._z_prev, xi_hat) if cfg.csi else z_np
+            t = time.perf_counter()
+            zt = torch.as_tensor(z_exec, dtype=mu.dtype)[None]
+            closed = bool(getattr(model.cfg, "decoder_closed_loop", False))
+            actions = model.decode(zt, feat if closed else None)
+            actions = model.normalizer.denormalize_actions(actions)[0]
+            timing["decode"] = (time.perf_counter() - t) * 1e3
+        a = actions.double().numpy()
+        if a.shape != (self.horizon, ACTION_DIM) or not np.isfinite(a).all():
+            return "the skill decoder produced NaN/inf or a wrong shape: holding still; check the checkpoint"
+        self._queue.extend(a)
+        self._z_prev = z_exec
+        self._z = z_exec
+        self._xi, self._xi_hat = xi, xi_hat
+        self._step_in_skill = 0
+        return ""
+
+    def _update_help(self) -> bool:
+        t = self._ticks / self.control_hz
+        self._ticks += 1
+        return self.help.update(self._xi_hat, t) if self.cfg.help_enabled else False
+
+    def _hold(self, fault: str, t0: float, timing: dict[str, float] | None = None) -> PolicyStep:
+        self._queue.clear()
+        hold = null_action()
+        hold[ACTION_SLICES["grip"]] = self._last_grip
+        self._ticks += 1
+        timing = dict(timing or {"encode": 0.0, "prior": 0.0, "decode": 0.0})
+        timing["total"] = (time.perf_counter() - t0) * 1e3
+        return PolicyStep(
+            action=hold,
+            raw_action=hold.copy(),
+            xi=float("nan"),
+            xi_hat=float("nan"),
+            speed_factor=0.0,
+            new_skill=False,
+            step_in_skill=0,
+            z=self._z.copy(),
+            help_requested=True,
+            fault=fault,
+            timing_ms=timing,
+        )
+
+
+def read_calibration(path: str | Path) -> dict | None:
+    """The calibration stored beside a checkpoint, or None when there is none.
+
+    Raises:
+        CheckpointError: the file exists but is not valid JSON with a positive finite ``eps``.
+    """
+    p = Path(path) / CALIBRATION_FILE
+    if not p.exists():
+        return None
+    try:
+        data = json.loads(p.read_text())
+        eps = float(data["eps"])
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
+        raise CheckpointError(f"{p} is corrupt ({e}); delete it and re-run `teleskill calibrate`") from e
+    if not (np.isfinite(eps) and eps > 0.0):
+        raise CheckpointError(f"{p}: eps = {eps} is not a positive number; re-run `teleskill calibrate`")
+    return data
