@@ -1,0 +1,307 @@
+"""Task phases and waypoints of the simulated operator, computed from privileged simulator state.
+
+A plan is an ordered list of phases; each phase turns the current :class:`Observation` (robot state
+and object poses, base frame) into a :class:`Target`: the TCP pose to reach, the gripper state and
+configuration mode to be in, a tolerance and a dwell time. :class:`TaskPlanner` advances to the next
+phase once the target is reached and its dwell time has passed. Waypoints are recomputed from the
+latest (delayed) object poses every tick, so moving objects are followed.
+
+Tool orientation conventions (base frame, the constraint module's base rpy):
+
+* forward: tool z along base +x (the gripper points away from the robot), tool y up;
+  pouring rolls the tool about its z axis (the constraint's alpha, up to 135 deg);
+* downward: tool z along base -z (the gripper points at the table).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from teleskill.operator.human_factors import Mistake
+
+#: nominal tool orientations (xyzw) of the two configuration modes.
+NOMINAL_QUAT: dict[str, np.ndarray] = {
+    "forward": Rotation.from_euler("ZYX", [90.0, 0.0, 90.0], degrees=True).as_quat(),
+    "downward": Rotation.from_euler("ZYX", [90.0, 0.0, 180.0], degrees=True).as_quat(),
+}
+
+
+@dataclass
+class Observation:
+    """What the operator perceives this tick (base frame, metres, xyzw).
+
+    Attributes:
+        time: loop time [s].
+        tcp_pos: TCP position (3,).
+        tcp_quat: TCP orientation (4,).
+        gripper: opening 0 = closed .. 1 = open.
+        mode: configuration mode of the robot.
+        objects: object name -> (position (3,), quaternion xyzw (4,)).
+    """
+
+    time: float
+    tcp_pos: np.ndarray
+    tcp_quat: np.ndarray
+    gripper: float
+    mode: str
+    objects: dict[str, tuple[np.ndarray, np.ndarray]]
+
+
+@dataclass
+class Target:
+    """One waypoint.
+
+    Attributes:
+        pos: TCP position to reach (3,) [m].
+        quat: TCP orientation to reach (4,) xyzw.
+        grip_closed: gripper state to be in.
+        mode: configuration mode to be in.
+        tol_m: position tolerance [m].
+        tol_rad: orientation tolerance [rad].
+        dwell_s: time to stay once reached [s] (e.g. while the gripper closes).
+        end: the plan is finished: press the menu button (save and reset).
+        max_speed: cap on the hand speed in this phase [m/s], or None for the operator's own.
+    """
+
+    pos: np.ndarray
+    quat: np.ndarray
+    grip_closed: bool
+    mode: str
+    tol_m: float = 0.01
+    tol_rad: float = 0.08
+    dwell_s: float = 0.0
+    end: bool = False
+    max_speed: float | None = None
+
+
+@dataclass
+class PouringGeometry:
+    """Where to hold and tilt the bottle, relative to object origins (base frame) [m, rad].
+
+    Attributes:
+        grasp_height_m: TCP height above the bottle's origin at the grasp.
+        approach_back_m: stand-off behind the bottle (along -x) before the grasp.
+        lift_m: lift height above the grasp height.
+        mouth_above_tcp_m: distance from the TCP to the bottle mouth along the bottle axis.
+        mouth_above_cup_m: height of the tilted mouth above the cup origin.
+        pour_angle_rad: roll about the tool axis while pouring.
+        pour_hold_s: time to hold the tilted bottle while the beads fall.
+        pour_speed_mps: hand speed cap while the bottle is full and moving.
+    """
+
+    grasp_height_m: float = 0.06
+    approach_back_m: float = 0.07
+    lift_m: float = 0.10
+    mouth_above_tcp_m: float = 0.07
+    mouth_above_cup_m: float = 0.10
+    pour_angle_rad: float = math.radians(115.0)
+    pour_hold_s: float = 1.2
+    pour_speed_mps: float = 0.12
+
+
+@dataclass
+class PickPlaceGeometry:
+    """Heights of the pick-and-place motion (TCP z in the base frame) [m].
+
+    Attributes:
+        hover_z: height above the fruit before descending.
+        grasp_dz: TCP height above the fruit's origin at the grasp.
+        carry_z: height while carrying.
+        release_dz: TCP height above the basket origin at release.
+    """
+
+    hover_z: float = 0.12
+    grasp_dz: float = 0.0
+    carry_z: float = 0.13
+    release_dz: float = 0.10
+
+
+@dataclass
+class PlannerConfig:
+    """Geometry of both tasks and the names of the objects in the simulator.
+
+    Attributes:
+        pouring: pouring geometry.
+        pick_place: pick-and-place geometry.
+        bottle, cup, basket: object names; fruits are the objects whose name starts with ``fruit_prefix``.
+        grasp_dwell_s: time for the gripper to close/open once in place [s].
+    """
+
+    pouring: PouringGeometry = field(default_factory=PouringGeometry)
+    pick_place: PickPlaceGeometry = field(default_factory=PickPlaceGeometry)
+    bottle: str = "bottle"
+    cup: str = "cup"
+    basket: str = "basket"
+    fruit_prefix: str = "fruit"
+    grasp_dwell_s: float = 0.5
+
+
+def roll_about_base_x(quat: np.ndarray, angle: float) -> np.ndarray:
+    """``quat`` rotated by ``angle`` [rad] about the base x axis (xyzw)."""
+    return (Rotation.from_rotvec([angle, 0.0, 0.0]) * Rotation.from_quat(quat)).as_quat()
+
+
+def recognise_task(objects: dict) -> str:
+    """``pouring`` when a bottle is in the scene, else ``pick_place`` (multi-skill episodes)."""
+    return "pouring" if any(name.startswith("bottle") for name in objects) else "pick_place"
+
+
+class TaskPlanner:
+    """Phase logic of one task.
+
+    Args:
+        task: ``pouring``, ``pick_place`` or ``multi_skill`` (recognised from the first observation).
+        config: :class:`PlannerConfig`.
+        mistake: this episode's :class:`Mistake` (applied to the grasp waypoint), or None.
+    """
+
+    def __init__(self, task: str, config: PlannerConfig | None = None, mistake: Mistake | None = None):
+        self.requested_task = task
+        self.config = config or PlannerConfig()
+        self.mistake = mistake
+        self.reset()
+
+    def reset(self, mistake: Mistake | None = None) -> None:
+        self.mistake = mistake if mistake is not None else self.mistake
+        self.task: str | None = None if self.requested_task == "multi_skill" else self.requested_task
+        self.index = 0
+        self._reached_at: float | None = None
+        self._phase_start = 0.0
+        self._fruit: str | None = None
+
+    @property
+    def phases(self) -> tuple[str, ...]:
+        if self.task == "pouring":
+            return ("mode", "approach", "pregrasp", "grasp", "lift", "carry", "tilt", "pour", "upright", "end")
+        return ("mode", "hover", "descend", "grasp", "lift", "carry", "lower", "release", "retreat", "end")
+
+    @property
+    def phase(self) -> str:
+        return self.phases[min(self.index, len(self.phases) - 1)]
+
+    def phase_elapsed(self, now: float) -> float:
+        return now - self._phase_start
+
+    # -- pouring ---------------------------------------------------------------------------------
+    def _pouring(self, phase: str, obs: Observation) -> Target:
+        c, g = self.config, self.config.pouring
+        bottle = obs.objects[c.bottle][0]
+        cup = obs.objects[c.cup][0]
+        q0 = NOMINAL_QUAT["forward"]
+        grasp = bottle + np.array([0.0, 0.0, g.grasp_height_m])
+        if self.mistake is not None and self.mistake.kind == "poor_approach":
+            grasp = grasp + self.mistake.offset
+        side = 1.0 if cup[1] >= grasp[1] else -1.0  # pour toward the cup: mouth moves to +y when side > 0
+        # mouth offset after a roll of angle a: (0, side*L sin a, L cos a)
+        a = g.pour_angle_rad
+        over_cup = cup + np.array([0.0, -side * g.mouth_above_tcp_m * math.sin(a), 0.0])
+        over_cup[2] = cup[2] + g.mouth_above_cup_m - g.mouth_above_tcp_m * math.cos(a)
+        carry = over_cup.copy()
+        if self.mistake is not None and self.mistake.kind == "overshoot":
+            carry = carry + self.mistake.offset
+        tilted = roll_about_base_x(q0, -side * a)
+        dw = c.grasp_dwell_s
+        if phase == "mode":
+            return Target(obs.tcp_pos.copy(), q0, False, "forward", tol_m=1.0, tol_rad=math.pi)
+        if phase == "approach":
+            return Target(grasp - np.array([g.approach_back_m, 0, 0]), q0, False, "forward", tol_m=0.015)
+        if phase == "pregrasp":
+            return Target(grasp, q0, False, "forward", tol_m=0.006)
+        if phase == "grasp":
+            return Target(grasp, q0, True, "forward", tol_m=0.02, dwell_s=dw)
+        if phase == "lift":
+            return Target(grasp + np.array([0, 0, g.lift_m]), q0, True, "forward", tol_m=0.02,
+                          max_speed=g.pour_speed_mps)
+        if phase == "carry":
+            return Target(carry, q0, True, "forward", tol_m=0.01, max_speed=g.pour_speed_mps)
+        if phase == "tilt":
+            return Target(over_cup, tilted, True, "forward", tol_m=0.02, tol_rad=0.1)
+        if phase == "pour":
+            return Target(over_cup, tilted, True, "forward", tol_m=0.03, tol_rad=0.2, dwell_s=g.pour_hold_s)
+        if phase == "upright":
+            return Target(over_cup, q0, True, "forward", tol_m=0.03, tol_rad=0.1)
+        return Target(obs.tcp_pos.copy(), q0, True, "forward", tol_m=1.0, tol_rad=math.pi, end=True)
+
+    # -- pick and place ----------------------------------------------------------------------------
+    def _pick_fruit(self, obs: Observation) -> str:
+        c = self.config
+        if self._fruit is None or self._fruit not in obs.objects:
+            basket = obs.objects[c.basket][0]
+            fruits = sorted(n for n in obs.objects if n.startswith(c.fruit_prefix))
+            if not fruits:
+                raise KeyError(f"no object named {c.fruit_prefix}* in the scene: {sorted(obs.objects)}")
+            # the fruit farthest from the basket (not already inside it)
+            self._fruit = max(fruits, key=lambda n: float(np.linalg.norm(obs.objects[n][0][:2] - basket[:2])))
+        return self._fruit
+
+    def _pick_place(self, phase: str, obs: Observation) -> Target:
+        c, g = self.config, self.config.pick_place
+        q0 = NOMINAL_QUAT["downward"]
+        fruit = obs.objects[self._pick_fruit(obs)][0]
+        basket = obs.objects[c.basket][0]
+        grasp = fruit + np.array([0.0, 0.0, g.grasp_dz])
+        if self.mistake is not None and self.mistake.kind == "poor_approach":
+            grasp = grasp + self.mistake.offset
+        hover = np.array([grasp[0], grasp[1], g.hover_z])
+        release = basket + np.array([0.0, 0.0, g.release_dz])
+        if self.mistake is not None and self.mistake.kind == "overshoot":
+            grasp = grasp + self.mistake.offset
+        dw = self.config.grasp_dwell_s
+        if phase == "mode":
+            return Target(obs.tcp_pos.copy(), obs.tcp_quat.copy(), False, "downward", tol_m=1.0, tol_rad=math.pi)
+        if phase == "hover":
+            return Target(hover, q0, False, "downward", tol_m=0.012)
+        if phase == "descend":
+            return Target(grasp, q0, False, "downward", tol_m=0.006)
+        if phase == "grasp":
+            return Target(grasp, q0, True, "downward", tol_m=0.02, dwell_s=dw)
+        if phase == "lift":
+            return Target(np.array([grasp[0], grasp[1], g.carry_z]), q0, True, "downward", tol_m=0.015)
+        if phase == "carry":
+            return Target(np.array([release[0], release[1], g.carry_z]), q0, True, "downward", tol_m=0.012)
+        if phase == "lower":
+            return Target(release, q0, True, "downward", tol_m=0.01)
+        if phase == "release":
+            return Target(release, q0, False, "downward", tol_m=0.03, dwell_s=dw)
+        if phase == "retreat":
+            return Target(np.array([release[0], release[1], g.carry_z]), q0, False, "downward", tol_m=0.02)
+        return Target(obs.tcp_pos.copy(), q0, False, "downward", tol_m=1.0, tol_rad=math.pi, end=True)
+
+    # -- progression -------------------------------------------------------------------------------
+    def target(self, obs: Observation) -> Target:
+        """The current phase's target (no progression)."""
+        if self.task is None:
+            self.task = recognise_task(obs.objects)
+        if self.task == "pouring":
+            return self._pouring(self.phase, obs)
+        return self._pick_place(self.phase, obs)
+
+    def update(self, obs: Observation, grip_closed: bool) -> Target:
+        """Advance past the current phase when it is reached, and return the target to pursue now.
+
+        A phase is reached when the robot is in the target's mode, the operator's gripper state
+        (``grip_closed``, what the operator last commanded) matches, the TCP is within tolerance and
+        the dwell time has passed. At most one phase is passed per call.
+        """
+        tgt = self.target(obs)
+        if tgt.end:
+            return tgt
+        pos_err = float(np.linalg.norm(tgt.pos - obs.tcp_pos))
+        rot_err = (Rotation.from_quat(tgt.quat) * Rotation.from_quat(obs.tcp_quat).inv()).magnitude()
+        reached = (obs.mode == tgt.mode and grip_closed == tgt.grip_closed
+                   and pos_err <= tgt.tol_m and rot_err <= tgt.tol_rad)
+        if not reached:
+            self._reached_at = None
+            return tgt
+        if self._reached_at is None:
+            self._reached_at = obs.time
+        if obs.time - self._reached_at < tgt.dwell_s:
+            return tgt
+        self.index += 1
+        self._reached_at = None
+        self._phase_start = obs.time
+        return self.target(obs)
