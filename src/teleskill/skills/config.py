@@ -1,0 +1,153 @@
+"""Typed configurations of the hierarchical skill network (HSN) and of its training.
+
+:class:`HSNConfig` is the model contract shared with :mod:`teleskill.inference`; it is saved inside
+every checkpoint. :class:`TrainConfig` drives :func:`teleskill.skills.train.train` and the
+``teleskill train`` verb (TOML file + ``--set key=value`` overrides, see :mod:`teleskill.config`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass
+class HSNConfig:
+    """Architecture of the HSN (SPiRL-style skill VAE with an image+state conditioned skill prior).
+
+    Attributes:
+        horizon: H, actions per skill (one skill = H control ticks).
+        nz: skill embedding size.
+        state_dim: robot state size (16, see :mod:`teleskill.spaces`).
+        action_dim: action size (9).
+        image_size: (h, w) [pixels] the image encoder sees; larger inputs are down-sized.
+        encoder: ``"conv"`` (small CPU encoder, default) or ``"resnet18"`` (the paper's).
+        encoder_frozen: keep the image encoder fixed (eval mode, no gradient); features can be cached.
+        pretrained_weights: optional local torchvision-format ResNet18 state dict file (safetensors);
+            never downloaded.
+        feature_dim: conv encoder output size (resnet18 always gives 512).
+        prior_hidden: width of the prior's hidden layers.
+        prior_layers: number of hidden Linear + LeakyReLU + dropout layers of the prior.
+        prior_dropout: MC-dropout rate of the prior.
+        decoder_hidden: width of the decoder's hidden layers.
+        decoder_layers: number of hidden layers of the decoder.
+        decoder_closed_loop: condition the decoder (and the skill encoder) on the image feature.
+        encoder_rnn_hidden: LSTM width of the skill encoder.
+        log_std_min: lower clamp of predicted log standard deviations.
+        log_std_max: upper clamp of predicted log standard deviations.
+        kl_weight: beta, weight of KL(q || N(0, I)).
+        prior_loss: ``"kl"`` (KL(sg q || p)) or ``"nll"`` (NLL of the stop-gradient posterior sample).
+    """
+
+    horizon: int = 10
+    nz: int = 12
+    state_dim: int = 16
+    action_dim: int = 9
+    image_size: tuple[int, int] = (64, 64)
+    encoder: str = "conv"
+    encoder_frozen: bool = False
+    pretrained_weights: str = ""
+    feature_dim: int = 128
+    prior_hidden: int = 256
+    prior_layers: int = 3
+    prior_dropout: float = 0.2
+    decoder_hidden: int = 256
+    decoder_layers: int = 3
+    decoder_closed_loop: bool = False
+    encoder_rnn_hidden: int = 256
+    log_std_min: float = -10.0
+    log_std_max: float = 2.0
+    kl_weight: float = 5e-4
+    prior_loss: str = "kl"
+
+
+@dataclass
+class AugmentConfig:
+    """Training-time image augmentation (the paper's random crop, down-sizing and noise); off at eval.
+
+    Images are always down-sized to ``HSNConfig.image_size`` first; then, in training only:
+
+    Attributes:
+        enabled: apply the random augmentations below.
+        crop: ``"shift"`` (pad-and-crop: random translation by up to ``max_shift`` of the size, border
+            padding), ``"resize"`` (crop-and-resize: random crop of area scale in ``[crop_scale, 1]``),
+            or ``"none"``.
+        max_shift: largest translation as a fraction of the image size (``"shift"``), e.g. 4 px of 64.
+        crop_scale: smallest crop side as a fraction of the image side (``"resize"``).
+        lowres_prob: probability of an extra down-size by ``lowres_factor`` and back up (blur).
+        lowres_factor: down-size factor of that step.
+        noise_std: standard deviation of additive Gaussian pixel noise, image in [0, 1].
+    """
+
+    enabled: bool = True
+    crop: str = "shift"
+    max_shift: float = 0.0625
+    crop_scale: float = 0.85
+    lowres_prob: float = 0.2
+    lowres_factor: int = 2
+    noise_std: float = 0.02
+
+
+@dataclass
+class TrainConfig:
+    """HSN training run.
+
+    Attributes:
+        model: the network (ignored with ``init``: the initial checkpoint's architecture is used).
+        augment: training-time image augmentation.
+        lr: RAdam learning rate.
+        batch_size: samples per optimisation step (global: split over DDP ranks).
+        epochs: passes over the training split (used when ``steps`` is 0).
+        steps: total optimisation steps (takes precedence when > 0).
+        val_fraction: fraction of episodes held out for validation (0 = no validation).
+        val_every: validate every this many steps (and at the end).
+        seed: seed of initialisation, data order, augmentation and the episode split.
+        num_workers: DataLoader worker processes (0 = load in the training process).
+        task: repository task filter (``"pouring"``, ``"pick_place"`` or ``"all"``).
+        sources: repository episode sources to use (empty = all), e.g. ``["teleop", "correction"]``.
+        rounds: shared-autonomy rounds to use (empty = all).
+        correction_weight: per-sample weight of correction episodes (applied by the dataset).
+        device: ``"cpu"``, ``"cuda"`` or ``"auto"`` (cuda when available).
+        log_every: log training terms every this many steps.
+        ckpt_every: write a checkpoint every this many steps (0 = only the final one).
+        cache_features: with a frozen image encoder, compute image features once and train on them.
+        posterior_sample: reconstruct from a sample of q (SPiRL); False uses its mean (deterministic).
+        threads: torch CPU threads (0 = leave torch's default).
+    """
+
+    model: HSNConfig = field(default_factory=HSNConfig)
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+    lr: float = 3e-4
+    batch_size: int = 64
+    epochs: int = 50
+    steps: int = 0
+    val_fraction: float = 0.1
+    val_every: int = 200
+    seed: int = 0
+    num_workers: int = 0
+    task: str = "all"
+    sources: list[str] = field(default_factory=list)
+    rounds: list[int] = field(default_factory=list)
+    correction_weight: float = 2.0
+    device: str = "auto"
+    log_every: int = 20
+    ckpt_every: int = 0
+    cache_features: bool = True
+    posterior_sample: bool = True
+    threads: int = 0
+
+
+def demo_config() -> TrainConfig:
+    """A preset that trains the 64x64 conv-encoder HSN to a useful loss in a few minutes on 2 CPU cores
+    (about 30 episodes x 150 steps; see ``configs/train_demo.toml``)."""
+    return TrainConfig(
+        model=HSNConfig(prior_hidden=128, decoder_hidden=128, encoder_rnn_hidden=128, feature_dim=64),
+        lr=1e-3,
+        batch_size=64,
+        epochs=0,
+        steps=1500,
+        val_every=250,
+        log_every=25,
+    )
+
+
+PRESETS = {"default": TrainConfig, "demo": demo_config}

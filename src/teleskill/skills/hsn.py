@@ -1,0 +1,204 @@
+"""The hierarchical skill network (HSN): image encoder, skill posterior, skill decoder, skill prior.
+
+Training (SPiRL): q(z | a_t..a_t+H-1) encodes the demonstrated action chunk, p_d(a | z) reconstructs
+it, and the prior p_a(z | o_t, s_t) learns to predict the stop-gradient posterior from the image
+feature and the normalised state. At run time only the prior (with MC dropout) and the decoder run.
+
+Shapes: images (B, 3, h, w) RGB, uint8 or float in [0, 1]; states (B, 16); actions (B, H, 9) in the
+units of :mod:`teleskill.spaces`; ``z`` (B, nz). Methods named ``prior``/``posterior``/``decode`` work
+on *normalised* states and actions (see :attr:`HSN.normalizer`); :meth:`HSN.forward` takes raw ones.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+from torch.nn import functional as F
+
+from teleskill.errors import ConfigError
+from teleskill.skills import losses
+from teleskill.skills.config import HSNConfig
+from teleskill.skills.conv_encoder import ConvEncoder
+from teleskill.skills.decoder import SkillDecoder
+from teleskill.skills.normalizer import Normalizer
+from teleskill.skills.prior import SkillPrior
+from teleskill.skills.resnet import IMAGENET_MEAN, IMAGENET_STD, ResNet18, load_pretrained
+from teleskill.skills.skill_encoder import SkillEncoder
+
+ENCODERS = ("conv", "resnet18")
+PRIOR_LOSSES = ("kl", "nll")
+
+
+def _check(cfg: HSNConfig) -> None:
+    if cfg.encoder not in ENCODERS:
+        raise ConfigError(f"model.encoder={cfg.encoder!r}: choose one of {ENCODERS}")
+    if cfg.prior_loss not in PRIOR_LOSSES:
+        raise ConfigError(f"model.prior_loss={cfg.prior_loss!r}: choose one of {PRIOR_LOSSES}")
+    if cfg.horizon < 1 or cfg.nz < 1 or min(cfg.image_size) < 8:
+        raise ConfigError("model: need horizon >= 1, nz >= 1 and image_size of at least 8x8 pixels")
+    if cfg.pretrained_weights and cfg.encoder != "resnet18":
+        raise ConfigError("model.pretrained_weights is a ResNet18 file: set model.encoder='resnet18' or clear it")
+
+
+class HSN(nn.Module):
+    """Hierarchical skill network; see the module docstring for conventions.
+
+    Attributes:
+        cfg: the architecture.
+        normalizer: state/action statistics saved with the weights.
+        image_encoder: ``ConvEncoder`` or ``ResNet18``.
+        feature_dim: F, the image feature size.
+    """
+
+    def __init__(self, cfg: HSNConfig | None = None) -> None:
+        super().__init__()
+        cfg = cfg or HSNConfig()
+        _check(cfg)
+        self.cfg = cfg
+        if cfg.encoder == "resnet18":
+            enc = ResNet18()
+            if cfg.pretrained_weights:
+                load_pretrained(enc, cfg.pretrained_weights)
+        else:
+            enc = ConvEncoder(cfg.feature_dim)
+        self.image_encoder: nn.Module = enc
+        self.feature_dim = int(enc.out_dim)
+        if cfg.encoder_frozen:
+            for p in self.image_encoder.parameters():
+                p.requires_grad_(False)
+        cond = self.feature_dim if cfg.decoder_closed_loop else 0
+        self.normalizer = Normalizer(cfg.state_dim, cfg.action_dim)
+        self.skill_encoder = SkillEncoder(
+            cfg.action_dim, cfg.nz, cfg.encoder_rnn_hidden, cond, cfg.log_std_min, cfg.log_std_max
+        )
+        self.decoder = SkillDecoder(cfg.nz, cfg.horizon, cfg.action_dim, cfg.decoder_hidden, cfg.decoder_layers, cond)
+        self.skill_prior = SkillPrior(
+            self.feature_dim + cfg.state_dim, cfg.nz, cfg.prior_hidden, cfg.prior_layers, cfg.prior_dropout,
+            cfg.log_std_min, cfg.log_std_max,
+        )
+        self.register_buffer("img_mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("img_std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+
+    def train(self, mode: bool = True) -> HSN:
+        """Like ``nn.Module.train``, but a frozen image encoder always stays in eval mode."""
+        super().train(mode)
+        if self.cfg.encoder_frozen:
+            self.image_encoder.eval()
+        return self
+
+    # ---- images -------------------------------------------------------------------------------
+    def preprocess(self, image: Tensor) -> Tensor:
+        """(B, 3, H, W) uint8 RGB or float in [0, 1] -> float (B, 3, h, w) in [0, 1] at ``cfg.image_size``."""
+        if image.ndim != 4 or image.shape[1] != 3:
+            raise ValueError(f"images must be (B, 3, h, w) RGB, got shape {tuple(image.shape)}")
+        x = image.to(self.img_mean.device)
+        x = x.float() / 255.0 if x.dtype == torch.uint8 else x.float()
+        if tuple(x.shape[-2:]) != tuple(self.cfg.image_size):
+            x = F.interpolate(x, size=tuple(self.cfg.image_size), mode="bilinear", antialias=True, align_corners=False)
+        return x
+
+    def encode_image(self, image: Tensor) -> Tensor:
+        """(B, 3, h, w) uint8 RGB or float in [0, 1] -> image feature (B, F) (ImageNet normalisation inside)."""
+        x = (self.preprocess(image) - self.img_mean) / self.img_std
+        if self.cfg.encoder_frozen:
+            with torch.no_grad():
+                return self.image_encoder(x)
+        return self.image_encoder(x)
+
+    # ---- the three heads ----------------------------------------------------------------------
+    def prior(self, feat: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
+        """Skill prior on the normalised state (B, 16) -> mu, log_std (B, nz); dropout follows ``self.training``."""
+        return self.skill_prior(torch.cat([feat, state], dim=-1))
+
+    def sample_dropout_masks(self, k: int, b: int, generator: torch.Generator | None = None) -> list[Tensor]:
+        """Dropout masks for :meth:`prior_mc`: one per prior hidden layer, each (k, b, width), 0 or 1/(1-p)."""
+        return self.skill_prior.sample_masks((k, b), generator=generator)
+
+    def prior_mc(
+        self,
+        feat: Tensor,
+        state: Tensor,
+        k: int,
+        masks: list[Tensor] | None = None,
+        generator: torch.Generator | None = None,
+    ) -> tuple[Tensor, Tensor]:
+        """K MC-dropout passes of the prior in ONE batched forward (dropout on even in eval mode).
+
+        Args:
+            feat: image features (B, F).
+            state: normalised states (B, 16).
+            k: number of passes K.
+            masks: optional dropout masks from :meth:`sample_dropout_masks` (k, B, width) for reproducible
+                passes; otherwise drawn from ``generator`` (or torch's global generator).
+            generator: random source for the masks.
+
+        Returns:
+            mu, log_std, each (K, B, nz).
+        """
+        x = torch.cat([feat, state], dim=-1)
+        x = x.unsqueeze(0).expand(k, *x.shape)
+        if masks is None:
+            masks = self.skill_prior.sample_masks((k, x.shape[1]), generator=generator, device=x.device)
+        for m in masks:
+            if tuple(m.shape[:2]) != (k, x.shape[1]):
+                raise ValueError(f"dropout masks must be (k={k}, B={x.shape[1]}, width), got {tuple(m.shape)}")
+        return self.skill_prior(x, masks)
+
+    def posterior(self, actions: Tensor, feat: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        """Skill posterior q(z | a) of normalised actions (B, H, 9) -> mu, log_std (B, nz).
+        ``feat`` (B, F) is required with ``decoder_closed_loop``."""
+        return self.skill_encoder(actions, feat if self.cfg.decoder_closed_loop else None)
+
+    def decode(self, z: Tensor, feat: Tensor | None = None) -> Tensor:
+        """Skill z (B, nz) -> normalised actions (B, H, 9); grip & mode dims tanh-bounded to [-1, 1].
+        ``feat`` (B, F) is required with ``decoder_closed_loop``."""
+        return self.decoder(z, feat if self.cfg.decoder_closed_loop else None)
+
+    # ---- training objective -------------------------------------------------------------------
+    def forward(
+        self,
+        state: Tensor,
+        actions: Tensor,
+        mask: Tensor,
+        weight: Tensor,
+        image: Tensor | None = None,
+        feat: Tensor | None = None,
+        sample: bool = True,
+    ) -> dict[str, Tensor]:
+        """Loss terms of one batch (scalars): ``loss`` (total), ``recon``, ``kl``, ``prior`` and, in eval
+        mode, ``prior_recon`` (reconstruction error when decoding the prior mean).
+
+        Args:
+            state: raw states (B, 16).
+            actions: raw action chunks (B, H, 9).
+            mask: (B, H), 1 = real step, 0 = end-of-episode padding.
+            weight: per-sample weights (B,).
+            image: images (B, 3, h, w) (already augmented, if at all); or give ``feat``.
+            feat: precomputed image features (B, F) (frozen encoder with cached features).
+            sample: decode a reparameterised sample of q (True) or its mean.
+        """
+        if feat is None:
+            if image is None:
+                raise ValueError("pass the images or their precomputed features")
+            feat = self.encode_image(image)
+        s = self.normalizer.normalize_state(state)
+        a = self.normalizer.normalize_actions(actions)
+        mu_q, ls_q = self.posterior(a, feat)
+        z = mu_q + torch.randn_like(mu_q) * torch.exp(ls_q) if sample else mu_q
+        pred = self.decode(z, feat)
+        mu_p, ls_p = self.prior(feat, s)
+        mu_sg, ls_sg = mu_q.detach(), ls_q.detach()
+        if self.cfg.prior_loss == "kl":
+            prior_term = losses.kl_gaussians(mu_sg, ls_sg, mu_p, ls_p)
+        else:
+            prior_term = losses.gaussian_nll(z.detach(), mu_p, ls_p)
+        terms = {
+            "recon": losses.weighted_mean(losses.masked_recon(pred, a, mask), weight),
+            "kl": losses.weighted_mean(losses.kl_standard_normal(mu_q, ls_q), weight),
+            "prior": losses.weighted_mean(prior_term, weight),
+        }
+        terms["loss"] = terms["recon"] + self.cfg.kl_weight * terms["kl"] + terms["prior"]
+        if not self.training:
+            pred_p = self.decode(mu_p, feat)
+            terms["prior_recon"] = losses.weighted_mean(losses.masked_recon(pred_p, a, mask), weight)
+        return terms
