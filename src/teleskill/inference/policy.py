@@ -25,7 +25,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 import torch
-import torch.nn.functional as F
 
 from teleskill.config import apply_overrides
 from teleskill.errors import CheckpointError
@@ -71,24 +70,9 @@ class PolicyStep:
     timing_ms: dict[str, float] = field(default_factory=dict)
 
 
-def prepare_image(image_hwc: npt.ArrayLike, size: tuple[int, int]) -> torch.Tensor:
-    """A camera image as the model's input.
-
-    Args:
-        image_hwc: uint8 RGB image, shape (H, W, 3).
-        size: (h, w) the model sees [pixels]; other sizes are resized (bilinear, antialiased).
-
-    Returns:
-        Float tensor in [0, 1], shape (1, 3, h, w).
-    """
-    img = np.asarray(image_hwc)
-    if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
-        raise ValueError(f"image must be uint8 RGB of shape (H, W, 3), got {img.dtype} {img.shape}")
-    t = torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1)[None].float().div_(255.0)
-    if tuple(t.shape[-2:]) != tuple(size):
-        t = F.interpolate(t, size=tuple(size), mode="bilinear", align_corners=False, antialias=True)
-        t = t.clamp_(0.0, 1.0)
-    return t
+def image_tensor(image_hwc: np.ndarray) -> torch.Tensor:
+    """A uint8 RGB camera image (H, W, 3) as a (1, 3, H, W) uint8 tensor (the HSN resizes it itself)."""
+    return torch.from_numpy(np.ascontiguousarray(image_hwc)).permute(2, 0, 1)[None]
 
 
 class ConservativeSkillPolicy:
@@ -186,7 +170,7 @@ class ConservativeSkillPolicy:
         """Decide the action of this control tick.
 
         Args:
-            image: camera image, uint8 RGB, shape (H, W, 3) (resized to the model's ``image_size``).
+            image: camera image, uint8 RGB, shape (H, W, 3) (the model resizes it to its ``image_size``).
             state: robot state, shape (16,) (see :mod:`teleskill.spaces`).
 
         Returns:
@@ -199,12 +183,15 @@ class ConservativeSkillPolicy:
         s = np.asarray(state, dtype=np.float64)
         if s.shape != (STATE_DIM,):
             raise ValueError(f"state must have shape ({STATE_DIM},), got {s.shape}")
+        img_np = np.asarray(image)
+        if img_np.ndim != 3 or img_np.shape[2] != 3 or img_np.dtype != np.uint8:
+            raise ValueError(f"image must be uint8 RGB of shape (H, W, 3), got {img_np.dtype} {img_np.shape}")
         timing = {"encode": 0.0, "prior": 0.0, "decode": 0.0}
+        if not np.isfinite(s).all():
+            return self._hold("state contains NaN/inf: holding still; check the robot state stream", t0)
         new_skill = not self._queue
         if new_skill:
-            if not np.isfinite(s).all():
-                return self._hold("state contains NaN/inf: holding still; check the robot state stream", t0)
-            img = prepare_image(image, tuple(self.model.cfg.image_size))
+            img = image_tensor(img_np)
             fault = self._plan(img, s, timing)
             if fault:
                 return self._hold(fault, t0, timing)
