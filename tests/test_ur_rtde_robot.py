@@ -1,0 +1,176 @@
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from fakes import rtde_control, rtde_receive, rtde_world
+from fakes.robotiq_server import FakeRobotiqServer
+from teleskill.errors import ConnectionLostError, SafetyStop
+from teleskill.robots.ur_rtde_robot import UR3Robot
+from teleskill.workcell_config import GripperConfig, RobotConfig
+
+HOST = "127.0.0.1"
+
+
+@pytest.fixture
+def fake_ur(monkeypatch):
+    monkeypatch.setitem(sys.modules, "rtde_control", rtde_control)
+    monkeypatch.setitem(sys.modules, "rtde_receive", rtde_receive)
+    rtde_world.WORLDS.clear()
+    world = rtde_world.add(HOST, q=np.array([0.0, -1.4, -2.0, -2.9, -1.57, 0.0]))
+    yield world
+    rtde_world.WORLDS.clear()
+
+
+@pytest.fixture
+def robot(fake_ur):
+    r = UR3Robot(RobotConfig(host=HOST, rtde_frequency_hz=250.0), GripperConfig(enabled=False))
+    r.connect()
+    yield r
+    r.close()
+
+
+def _wait_for(pred, timeout=1.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(0.005)
+    return False
+
+
+def test_connect_sets_tcp_and_watchdog(robot, fake_ur):
+    assert robot.is_connected
+    assert fake_ur.tcp == [0.0, 0.0, 0.127, 0.0, 0.0, 0.0]
+    assert fake_ur.watchdog_hz == 10.0
+    assert _wait_for(lambda: fake_ur.kicks > 3)
+
+
+def test_connection_refused_is_clear_and_fast(fake_ur):
+    r = UR3Robot(RobotConfig(host="127.0.0.2"), GripperConfig(enabled=False))
+    t0 = time.monotonic()
+    with pytest.raises(ConnectionLostError, match=r"127\.0\.0\.2:30004.*remote control"):
+        r.connect()
+    assert time.monotonic() - t0 < 1.0
+    assert not r.is_connected
+
+
+def test_no_host_says_what_to_set():
+    with pytest.raises(ConnectionLostError, match="set robot.host in your workcell file"):
+        UR3Robot(RobotConfig(host=""), GripperConfig(enabled=False)).connect()
+
+
+def test_missing_ur_rtde_names_the_extra(monkeypatch):
+    monkeypatch.setitem(sys.modules, "rtde_control", None)  # import raises ImportError
+    with pytest.raises(ConnectionLostError, match=r"pip install 'teleskill\[ur\]'"):
+        UR3Robot(RobotConfig(host=HOST), GripperConfig(enabled=False)).connect()
+
+
+def test_state_converts_axis_angle_to_xyzw(robot, fake_ur):
+    fake_ur.tcp_pose = [0.4, 0.1, 0.2, 0.0, 0.0, np.pi / 2]
+    s = robot.state()
+    np.testing.assert_allclose(s.tcp_pos, [0.4, 0.1, 0.2])
+    np.testing.assert_allclose(s.tcp_quat, [0.0, 0.0, np.sqrt(0.5), np.sqrt(0.5)], atol=1e-9)
+    assert s.vector().shape == (16,)
+    np.testing.assert_allclose(s.q, fake_ur.q, atol=0.01)
+
+
+def test_speed_j_forwarded_then_stale_command_becomes_zero(robot, fake_ur):
+    qd = np.array([0.1, 0.0, 0.0, 0.0, 0.0, -0.1])
+    robot.speed_j(qd)
+    assert _wait_for(lambda: fake_ur.last("speedJ") is not None)
+    sent, accel, dt = fake_ur.last("speedJ")
+    np.testing.assert_allclose(sent, qd)
+    assert accel == 1.2 and dt == pytest.approx(1 / 250)
+    # no new command: after the 0.1 s timeout the thread stops the arm on its own
+    assert _wait_for(lambda: robot.stale_stops == 1, timeout=0.5)
+    t_stop = time.monotonic()
+    time.sleep(0.05)
+    assert "speedJ" not in fake_ur.names(since=t_stop)
+    np.testing.assert_array_equal(fake_ur.qd, np.zeros(6))
+
+
+def test_non_finite_and_excess_speed_are_made_safe(robot, fake_ur):
+    robot.speed_j(np.array([np.nan, 0, 0, 0, 0, 0]))
+    assert _wait_for(lambda: fake_ur.last("speedJ") is not None)
+    assert fake_ur.last("speedJ")[0] == [0.0] * 6
+    robot.speed_j(np.full(6, 10.0))
+    assert _wait_for(lambda: fake_ur.last("speedJ")[0] == [1.0] * 6)
+
+
+def test_drop_mid_motion_stops_and_sends_nothing_more(robot, fake_ur):
+    qd = np.full(6, 0.05)
+    for _ in range(5):
+        robot.speed_j(qd)
+        robot.sync()
+    t_drop = time.monotonic()
+    fake_ur.connected = False
+    assert _wait_for(lambda: not robot.is_connected)
+    assert "speedStop" in fake_ur.names(since=t_drop)
+    with pytest.raises(ConnectionLostError, match="reconnect"):
+        robot.speed_j(qd)
+    with pytest.raises(ConnectionLostError):
+        robot.sync()
+    time.sleep(0.05)
+    motion = {"speedJ", "moveJ"}
+    late = [n for n in fake_ur.names(since=t_drop + 0.02) if n in motion]
+    assert late == []
+    # explicit reconnection brings it back
+    fake_ur.connected = True
+    robot.reconnect()
+    robot.speed_j(qd)
+    assert _wait_for(lambda: fake_ur.last("speedJ") is not None and robot.is_connected)
+
+
+def test_keyboard_interrupt_in_caller_stops_arm(fake_ur):
+    r = UR3Robot(RobotConfig(host=HOST, rtde_frequency_hz=250.0), GripperConfig(enabled=False))
+    with pytest.raises(KeyboardInterrupt):
+        with r:
+            r.speed_j(np.full(6, 0.05))
+            r.sync()
+            raise KeyboardInterrupt
+    assert fake_ur.names()[-3:].count("speedStop") >= 1
+    assert "disconnect" in fake_ur.names()
+    np.testing.assert_array_equal(fake_ur.qd, np.zeros(6))
+    assert not any(t.name == "ur-rtde-control" and t.is_alive() for t in threading.enumerate())
+
+
+def test_safety_limit_violation_stops(robot, fake_ur):
+    fake_ur.q_limit = 1.0  # the current configuration is outside
+    with pytest.raises(SafetyStop, match="safety limits"):
+        robot.speed_j(np.full(6, 0.1))
+    assert fake_ur.last("speedStop") is not None
+    assert fake_ur.last("speedJ") is None
+
+
+def test_move_j_reaches_target_and_resumes_speed_control(robot, fake_ur):
+    target = np.array([0.1, -1.5, -2.0, -2.9, -1.57, 0.2])
+    robot.move_j(target)
+    assert fake_ur.last("moveJ")[0] == pytest.approx(target.tolist())
+    np.testing.assert_allclose(robot.state().q, target, atol=1e-6)
+    with pytest.raises(SafetyStop):
+        robot.move_j(np.full(6, 7.0))
+
+
+def test_sync_paces_the_callers_loop(robot):
+    robot.control_period_s = 0.02
+    t0 = time.monotonic()
+    for _ in range(10):
+        robot.sync()
+    elapsed = time.monotonic() - t0
+    assert 0.17 < elapsed < 0.35
+
+
+def test_gripper_through_urcap(fake_ur):
+    srv = FakeRobotiqServer()
+    try:
+        r = UR3Robot(RobotConfig(host=HOST, gripper_port=srv.port), GripperConfig())
+        r.connect()
+        r.set_gripper(0.0)
+        assert srv.vars["POS"] == 227
+        assert r.state().gripper == pytest.approx(0.0)
+        r.close()
+    finally:
+        srv.close()
