@@ -88,11 +88,11 @@ def _angles_rad(m: tuple[float, ...], forward: bool) -> tuple[float, float, floa
     # columns: tool y = (m[1], m[4], m[7]), tool z = (m[2], m[5], m[8])
     if forward:
         vx, vy, vz = m[2], m[5], m[8]
-        ux, uy, uz = m[1], m[4], m[7]
+        uy, uz = m[4], m[7]
         alpha = _signed_angle(uz, uy, uy > 0.0)
     else:
         vx, vy, vz = m[1], m[4], m[7]
-        ux, uy, uz = m[2], m[5], m[8]
+        uy, uz = m[5], m[8]
         alpha = _signed_angle(-uz, uy, uy < 0.0)
     beta = _signed_angle(vx, vz, vz < 0.0)
     gamma = _signed_angle(vx, vy, vy > 0.0)
