@@ -1,0 +1,204 @@
+"""The training dataset of the hierarchical skill network: windows of H actions with one image and state.
+
+Item ``i`` is step ``t`` of an episode::
+
+    image    uint8   (3, h, w)  RGB frame of ``camera`` at t, resized to ``image_size``
+    state    float32 (16,)      state at t
+    actions  float32 (H, 9)     actions t .. t+H-1; past the episode end the null action
+                                (zero dpos, identity quaternion, the episode's last grip, no mode change)
+    mask     float32 (H,)       1 for real steps, 0 for padding
+    weight   float32 ()         ``correction_weight`` for correction frames, 1 otherwise
+    episode  int64 ()           catalog episode id
+    t        int64 ()           step index in the episode
+
+Preprocessed episodes (resized images, float32 arrays) are cached as one ``.npz`` per episode under
+``cache_dir``, keyed by the file's SHA-256 and the image size, so later runs never decode HDF5 again.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from teleskill.data.catalog import EpisodeRow
+from teleskill.data.repository import Repository
+from teleskill.errors import DataError
+from teleskill.spaces import ACTION_DIM, null_action
+
+
+@dataclass
+class FeatureStats:
+    """Per-dimension statistics over real (unpadded) steps; arrays of shape (D,)."""
+
+    mean: np.ndarray
+    std: np.ndarray
+    min: np.ndarray
+    max: np.ndarray
+    count: int
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly form (lists), for saving beside a checkpoint."""
+        return {"mean": self.mean.tolist(), "std": self.std.tolist(), "min": self.min.tolist(),
+                "max": self.max.tolist(), "count": self.count}
+
+
+def _stats(x: np.ndarray) -> FeatureStats:
+    x = x.astype(np.float64)
+    return FeatureStats(x.mean(0), x.std(0), x.min(0), x.max(0), int(len(x)))
+
+
+def resize_frames(frames: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Resize uint8 (T, H, W, 3) frames to (T, h, w, 3) with antialiased bilinear filtering."""
+    from PIL import Image
+
+    h, w = size
+    if frames.shape[1:3] == (h, w):
+        return np.ascontiguousarray(frames)
+    out = np.empty((len(frames), h, w, 3), np.uint8)
+    for i, f in enumerate(frames):
+        out[i] = np.asarray(Image.fromarray(f).resize((w, h), Image.Resampling.BILINEAR))
+    return out
+
+
+def split_episodes(ids: list[int], val_fraction: float, seed: int = 0) -> tuple[list[int], list[int]]:
+    """Split episode ids into (train, validation), at least one of each when there are two or more."""
+    if not 0.0 <= val_fraction < 1.0:
+        raise DataError(f"val_fraction must be in [0, 1), got {val_fraction}")
+    ids = sorted(ids)
+    order = np.random.default_rng(seed).permutation(len(ids))
+    n_val = int(round(val_fraction * len(ids)))
+    if val_fraction > 0 and len(ids) >= 2:
+        n_val = min(max(n_val, 1), len(ids) - 1)
+    val = sorted(ids[i] for i in order[:n_val])
+    train = sorted(ids[i] for i in order[n_val:])
+    return train, val
+
+
+class SkillDataset(Dataset):
+    """Windows of ``horizon`` actions from a repository's episodes (see the module docstring).
+
+    Args:
+        repo: a :class:`Repository` or its root folder.
+        horizon: actions per window H.
+        image_size: (height, width) of the returned images [px].
+        camera: which camera's frames to use.
+        task, sources, rounds, episode_ids: filters on the catalog (None = all).
+        correction_weight: loss weight of frames whose actor is ``"correction"``.
+        cache_dir: folder of preprocessed ``.npz`` episodes (None = preprocess in memory each time).
+    """
+
+    def __init__(
+        self,
+        repo: Repository | str | Path,
+        horizon: int = 10,
+        image_size: tuple[int, int] = (64, 64),
+        camera: str = "rear",
+        task: str | None = None,
+        sources: list[str] | None = None,
+        rounds: list[int] | None = None,
+        episode_ids: list[int] | None = None,
+        correction_weight: float = 1.0,
+        cache_dir: str | Path | None = None,
+    ) -> None:
+        self.repo = repo if isinstance(repo, Repository) else Repository(repo, create=False)
+        if horizon < 1:
+            raise DataError(f"horizon must be at least 1, got {horizon}")
+        self.horizon, self.image_size, self.camera = horizon, tuple(image_size), camera
+        self.correction_weight = float(correction_weight)
+        self.cache_dir = Path(cache_dir) if cache_dir is not None else None
+        rows = self.repo.episodes(task=task)
+        rows = [r for r in rows if (sources is None or r.source in sources) and (rounds is None or r.round in rounds)
+                and (episode_ids is None or r.id in episode_ids)]
+        if not rows:
+            raise DataError(f"no episodes in {self.repo.root} match task={task} sources={sources} rounds={rounds} "
+                            f"episode_ids={episode_ids}; list them with `teleskill data ls`")
+        self.rows: list[EpisodeRow] = rows
+        self.cache_hits = 0
+        self.cache_misses = 0
+        self._episodes = [self._prepare(r) for r in rows]
+        lengths = np.array([len(e["state"]) for e in self._episodes])
+        self._starts = np.concatenate([[0], np.cumsum(lengths)])
+
+    # -- preprocessing -------------------------------------------------------------------------------
+    def _cache_path(self, row: EpisodeRow) -> Path:
+        h, w = self.image_size
+        assert self.cache_dir is not None
+        return self.cache_dir / f"{row.sha256[:24]}_{self.camera}_{h}x{w}.npz"
+
+    def _prepare(self, row: EpisodeRow) -> dict[str, np.ndarray]:
+        if self.cache_dir is not None:
+            path = self._cache_path(row)
+            if path.exists():
+                try:
+                    with np.load(path) as z:
+                        data = {k: z[k] for k in z.files}
+                    self.cache_hits += 1
+                    return data
+                except (OSError, ValueError, KeyError):
+                    path.unlink(missing_ok=True)  # a damaged cache entry is rebuilt from the episode file
+        self.cache_misses += 1
+        ep = self.repo.load(row.id, cameras=[self.camera])
+        data = {
+            "images": resize_frames(ep.images[self.camera], self.image_size),
+            "state": ep.state.astype(np.float32),
+            "action": ep.action.astype(np.float32),
+            "correction": np.array([a == "correction" for a in ep.actor]),
+        }
+        if self.cache_dir is not None:
+            self.cache_dir.mkdir(parents=True, exist_ok=True)
+            tmp = self._cache_path(row).with_suffix(f".tmp{os.getpid()}")
+            with open(tmp, "wb") as f:
+                np.savez(f, **data)
+            os.replace(tmp, self._cache_path(row))
+        return data
+
+    # -- torch Dataset -------------------------------------------------------------------------------
+    def __len__(self) -> int:
+        return int(self._starts[-1])
+
+    def locate(self, index: int) -> tuple[int, int]:
+        """(position in ``self.rows``, step t) of item ``index``."""
+        if not 0 <= index < len(self):
+            raise IndexError(index)
+        k = int(np.searchsorted(self._starts, index, side="right") - 1)
+        return k, int(index - self._starts[k])
+
+    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
+        k, t = self.locate(index)
+        ep = self._episodes[k]
+        acts = ep["action"]
+        real = acts[t:t + self.horizon]
+        window = np.empty((self.horizon, ACTION_DIM), np.float32)
+        window[: len(real)] = real
+        if len(real) < self.horizon:
+            pad = null_action()
+            pad[7] = acts[-1, 7]
+            window[len(real):] = pad
+        mask = np.zeros(self.horizon, np.float32)
+        mask[: len(real)] = 1.0
+        weight = self.correction_weight if ep["correction"][t] else 1.0
+        return {
+            "image": torch.from_numpy(np.ascontiguousarray(ep["images"][t].transpose(2, 0, 1))),
+            "state": torch.from_numpy(ep["state"][t].copy()),
+            "actions": torch.from_numpy(window),
+            "mask": torch.from_numpy(mask),
+            "weight": torch.tensor(weight, dtype=torch.float32),
+            "episode": torch.tensor(self.rows[k].id, dtype=torch.int64),
+            "t": torch.tensor(t, dtype=torch.int64),
+        }
+
+
+def action_stats(dataset: SkillDataset) -> FeatureStats:
+    """Mean/std/min/max of the 9 action dimensions over every real step (each step once)."""
+    return _stats(np.concatenate([e["action"] for e in dataset._episodes]))
+
+
+def state_stats(dataset: SkillDataset) -> FeatureStats:
+    """Mean/std/min/max of the 16 state dimensions over every real step."""
+    return _stats(np.concatenate([e["state"] for e in dataset._episodes]))

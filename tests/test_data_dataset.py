@@ -1,0 +1,93 @@
+"""SkillDataset: shapes, padding and mask at episode ends, weights, filters, cache, split and stats."""
+
+import numpy as np
+import pytest
+import torch
+
+from teleskill.data import Repository
+from teleskill.data.dataset import SkillDataset, action_stats, split_episodes, state_stats
+from teleskill.data.synthetic import synthetic_steps
+from teleskill.errors import DataError
+
+
+def _repo(tmp_path, lengths=(14, 6), sources=("teleop", "correction")):
+    repo = Repository(tmp_path / "repo")
+    ids = []
+    for n, src in zip(lengths, sources, strict=True):
+        actor = "correction" if src == "correction" else "operator"
+        with repo.begin_episode("pouring", src, round=0 if src == "teleop" else 1) as w:
+            for s in synthetic_steps(n, cameras=("rear", "front"), actor=actor, seed=n):
+                w.append(s)
+            ids.append(w.save(True))
+    return repo, ids
+
+
+def test_items_shapes_padding_and_mask(tmp_path):
+    repo, ids = _repo(tmp_path)
+    ds = SkillDataset(repo, horizon=10, image_size=(32, 40), camera="front", correction_weight=3.0)
+    assert len(ds) == 20
+    item = ds[0]
+    assert item["image"].dtype == torch.uint8 and item["image"].shape == (3, 32, 40)
+    assert item["state"].dtype == torch.float32 and item["state"].shape == (16,)
+    assert item["actions"].shape == (10, 9) and item["mask"].shape == (10,)
+    assert item["mask"].sum() == 10 and item["weight"] == 1.0 and item["episode"] == ids[0] and item["t"] == 0
+    ep = repo.load(ids[0])
+    np.testing.assert_allclose(item["actions"].numpy(), ep.action[:10].astype(np.float32))
+    last = ds[13]  # last step of the first episode: 1 real action, 9 padded
+    assert last["t"] == 13 and last["mask"].tolist() == [1.0] + [0.0] * 9
+    pad = last["actions"][1:].numpy()
+    np.testing.assert_allclose(pad[:, :3], 0.0)
+    np.testing.assert_allclose(pad[:, 3:7], np.tile([0, 0, 0, 1], (9, 1)))
+    np.testing.assert_allclose(pad[:, 7], ep.action[-1, 7])
+    np.testing.assert_allclose(pad[:, 8], 0.0)
+    mid = ds[9]
+    assert mid["mask"].sum() == 5
+    corr = ds[14]
+    assert corr["episode"] == ids[1] and corr["t"] == 0 and corr["weight"] == 3.0
+    batch = next(iter(torch.utils.data.DataLoader(ds, batch_size=8, shuffle=True)))
+    assert batch["actions"].shape == (8, 10, 9)
+
+
+def test_image_is_rgb_resized_frame(tmp_path):
+    repo, ids = _repo(tmp_path)
+    ds = SkillDataset(repo, image_size=(48, 64), camera="rear")  # recorded size: no resampling
+    ep = repo.load(ids[0])
+    np.testing.assert_array_equal(ds[3]["image"].numpy().transpose(1, 2, 0), ep.images["rear"][3])
+
+
+def test_filters(tmp_path):
+    repo, ids = _repo(tmp_path)
+    assert len(SkillDataset(repo, sources=["correction"])) == 6
+    assert len(SkillDataset(repo, rounds=[0])) == 14
+    assert len(SkillDataset(repo, episode_ids=[ids[1]])) == 6
+    with pytest.raises(DataError, match="no episodes"):
+        SkillDataset(repo, task="pick_place")
+
+
+def test_cache_hit_on_second_epoch(tmp_path):
+    repo, _ = _repo(tmp_path)
+    cache = tmp_path / "cache"
+    first = SkillDataset(repo, image_size=(16, 16), cache_dir=cache)
+    assert (first.cache_hits, first.cache_misses) == (0, 2)
+    assert len(list(cache.glob("*.npz"))) == 2
+    second = SkillDataset(repo, image_size=(16, 16), cache_dir=cache)
+    assert (second.cache_hits, second.cache_misses) == (2, 0)
+    for i in (0, 13, 19):
+        for k in first[i]:
+            assert torch.equal(first[i][k], second[i][k])
+    other = SkillDataset(repo, image_size=(24, 24), cache_dir=cache)  # another size is another key
+    assert other.cache_misses == 2
+
+
+def test_split_and_stats(tmp_path):
+    train, val = split_episodes(list(range(10)), 0.2, seed=1)
+    assert len(val) == 2 and sorted(train + val) == list(range(10)) and not set(train) & set(val)
+    assert split_episodes(list(range(10)), 0.2, seed=1) == (train, val)
+    assert len(split_episodes([1, 2], 0.1)[1]) == 1
+    repo, ids = _repo(tmp_path)
+    ds = SkillDataset(repo)
+    st = action_stats(ds)
+    acts = np.concatenate([repo.load(i).action for i in ids])
+    np.testing.assert_allclose(st.mean, acts.mean(0), atol=1e-6)
+    np.testing.assert_allclose(st.std, acts.std(0), atol=1e-6)
+    assert st.count == 20 and state_stats(ds).mean.shape == (16,)
