@@ -126,6 +126,26 @@ class ScriptedOperator(Device):
         self._last_phase = ""
         self._last_t: float | None = None
 
+    def resume(self, now: float, holding: bool, grip_closed: bool) -> None:
+        """Take over mid-episode from the current state (a supervisor's correction), without mistakes.
+
+        Args:
+            now: loop time [s].
+            holding: the task object is in the gripper.
+            grip_closed: the gripper is currently commanded closed.
+        """
+        obs = self.observe(now)
+        self.log.mistake = None
+        self.planner.mistake = None
+        self.planner.resume(obs, holding)
+        self._hand_quat = obs.tcp_quat.copy()
+        self._v = np.zeros(3)
+        self._grip_closed = grip_closed
+        self._press = None
+        self._mode_pending = None
+        self._finished = False
+        self._last_t = now
+
     @property
     def finished(self) -> bool:
         """The operator pressed the menu button to end the episode."""

@@ -271,6 +271,32 @@ class TaskPlanner:
             return Target(np.array([release[0], release[1], g.carry_z]), q0, False, "downward", tol_m=0.02)
         return Target(obs.tcp_pos.copy(), q0, False, "downward", tol_m=1.0, tol_rad=math.pi, end=True)
 
+    def held_object(self) -> str:
+        """Name of the object this plan grasps (the bottle, or the chosen fruit)."""
+        return self.config.bottle if self.task == "pouring" else (self._fruit or "")
+
+    def resume(self, obs: Observation, holding: bool) -> None:
+        """Jump to the phase that fits the current state (used by a supervisor taking over).
+
+        Args:
+            obs: the current observation.
+            holding: the task object is in the closed gripper.
+        """
+        if self.task is None:
+            self.task = recognise_task(obs.objects)
+        if self.task == "pick_place":
+            self._fruit = None
+            self._pick_fruit(obs)
+        if not holding:
+            name = "approach" if self.task == "pouring" else "hover"
+        elif self.task == "pouring":
+            name = "carry"
+        else:
+            name = "lift"
+        self.index = self.phases.index(name) if obs.mode == self.target(obs).mode else 0
+        self._reached_at = None
+        self._phase_start = obs.time
+
     # -- progression -------------------------------------------------------------------------------
     def target(self, obs: Observation) -> Target:
         """The current phase's target (no progression)."""

@@ -1,0 +1,252 @@
+"""A simulated human supervisor for shared autonomy: watch, predict trouble, take over, hand back.
+
+While the robot acts on its own, :meth:`Supervisor.update` looks at the privileged simulator state and
+predicts a failure or safety event within ``lookahead_s`` (linear extrapolation of TCP and joint
+motion, bottle tilt away from the cup, a grasp closing on nothing, a dropped or knocked object, no
+progress). After its reaction delay it takes over: :attr:`Supervisor.device` (a
+:class:`ScriptedOperator` resumed from the current state, mistakes off) then holds the trigger and
+drives the task with the demonstrator's phase logic. It hands back (trigger released) once the
+correction has passed ``handback_phases`` phases with no hazard in sight, or when the task is done.
+Every take-over, hand-back and answered help request is an :class:`SupervisorEvent`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from teleskill.operator.demonstrator import ScriptedOperator
+from teleskill.operator.human_factors import HumanFactors
+from teleskill.operator.planner import PlannerConfig, recognise_task
+
+
+@dataclass
+class SupervisorConfig:
+    """Thresholds of the supervisor's predictions.
+
+    Attributes:
+        lookahead_s: how far ahead TCP and joint motion are extrapolated [s].
+        floor_margin_m: predicted TCP height below the mode's lower z limit by more than this is a hazard [m].
+        joint_margin_rad: predicted joint position within this of a joint limit is a hazard [rad].
+        tilt_hazard_rad: a bottle tilted more than this while its mouth is not over the cup is a hazard [rad].
+        cup_radius_m: horizontal distance from the cup centre that counts as "over the cup" [m].
+        mouth_offset_m: bottle origin to mouth distance along the bottle axis [m].
+        hold_radius_m: object origin within this of the TCP (gripper closed) counts as held [m].
+        empty_grip: gripper opening below this while closed means the grasp missed (0..1).
+        knock_speed_mps: an object not held moving faster than this was knocked [m/s].
+        no_progress_s: TCP moving less than ``no_progress_m`` for this long is a hazard [s].
+        no_progress_m: see ``no_progress_s`` [m].
+        handback_phases: phases the correction must pass before handing back.
+        min_control_s: shortest correction [s].
+    """
+
+    lookahead_s: float = 0.5
+    floor_margin_m: float = 0.005
+    joint_margin_rad: float = 0.05
+    tilt_hazard_rad: float = math.radians(30.0)
+    cup_radius_m: float = 0.04
+    mouth_offset_m: float = 0.09
+    hold_radius_m: float = 0.09
+    empty_grip: float = 0.04
+    knock_speed_mps: float = 0.15
+    no_progress_s: float = 4.0
+    no_progress_m: float = 0.01
+    handback_phases: int = 2
+    min_control_s: float = 1.0
+
+
+@dataclass
+class SupervisorDecision:
+    """Whether the supervisor is in control this tick, and why."""
+
+    takeover: bool
+    reason: str | None = None
+
+
+@dataclass
+class SupervisorEvent:
+    """A take-over, hand-back or help request: loop time [s], kind and reason."""
+
+    time: float
+    kind: str
+    reason: str
+
+
+@dataclass
+class _Pending:
+    due: float
+    reason: str
+
+
+class Supervisor:
+    """Watches an autonomous robot in ``workcell`` and corrects it through a :class:`ScriptedOperator`.
+
+    Args:
+        workcell: a :class:`teleskill.sim.SimWorkcell`.
+        factors: the supervisor's :class:`HumanFactors` (its reaction delay; mistakes are turned off).
+        lookahead_s: prediction horizon [s] (overrides ``config.lookahead_s`` when given).
+        task: ``pouring``, ``pick_place`` or ``multi_skill``.
+        config: :class:`SupervisorConfig`.
+        planner_config: the demonstrator's task geometry.
+        seed: seeds the corrector's tremor.
+    """
+
+    def __init__(self, workcell: Any, factors: HumanFactors | None = None, lookahead_s: float | None = None,
+                 task: str = "multi_skill", config: SupervisorConfig | None = None,
+                 planner_config: PlannerConfig | None = None, seed: int = 0):
+        self.workcell = workcell
+        self.factors = dataclasses.replace(factors or HumanFactors(), mistake_rate=0.0)
+        self.config = config or SupervisorConfig()
+        if lookahead_s is not None:
+            self.config = dataclasses.replace(self.config, lookahead_s=lookahead_s)
+        self.task = task
+        self.planner_config = planner_config or PlannerConfig()
+        self.device = ScriptedOperator(workcell, task, self.factors, seed, planner_config=self.planner_config)
+        self.reset(seed)
+
+    def reset(self, seed: int) -> None:
+        """Forget the previous episode (call after ``workcell.reset``)."""
+        self.device.reset(seed)
+        self.events: list[SupervisorEvent] = []
+        self.in_control = False
+        self._pending: _Pending | None = None
+        self._since = 0.0
+        self._phase_at_takeover = 0
+        self._held: set[str] = set()
+        self._prev_objects: dict[str, np.ndarray] = {}
+        self._prev_t: float | None = None
+        self._progress: tuple[float, np.ndarray] | None = None
+        self._last_tcp: np.ndarray | None = None
+        self._safety_seen = len(getattr(self.workcell, "safety_events", []))
+        self.reason: str | None = None
+
+    # -- perception --------------------------------------------------------------------------------
+    def _task_objects(self, objects: dict) -> list[str]:
+        c = self.planner_config
+        task = self.task if self.task != "multi_skill" else recognise_task(objects)
+        if task == "pouring":
+            return [c.bottle]
+        return [n for n in objects if n.startswith(c.fruit_prefix)]
+
+    def holding(self) -> bool:
+        """A task object is in the closed gripper."""
+        st = self.workcell.robot.state()
+        objects = self.workcell.object_poses()
+        return any(
+            np.linalg.norm(np.asarray(objects[n][0]) - st.tcp_pos) < self.config.hold_radius_m
+            and st.gripper < 0.95
+            for n in self._task_objects(objects)
+        )
+
+    def predict(self, now: float) -> str | None:
+        """The hazard expected within the look-ahead, or None (see the module docstring)."""
+        from teleskill.constraints.limits import MODE_LIMITS
+
+        c = self.config
+        wc = self.workcell
+        st = wc.robot.state()
+        objects = {n: (np.asarray(p, float), np.asarray(q, float)) for n, (p, q) in wc.object_poses().items()}
+        dt = None if self._prev_t is None else max(now - self._prev_t, 1e-6)
+        self._prev_t = now
+        events = getattr(wc, "safety_events", [])
+        if len(events) > self._safety_seen:
+            self._safety_seen = len(events)
+            return "safety_event"
+        status = wc.evaluate()
+        if getattr(status, "failure", False):
+            return "task_failure"
+        if getattr(status, "success", False):
+            return None
+        qd = np.asarray(st.qd, float)
+        q_next = np.asarray(st.q, float) + qd * c.lookahead_s
+        from teleskill.kinematics.ur_params import UR_PARAMS
+
+        p = UR_PARAMS["ur3"]
+        if np.any(q_next < np.asarray(p.q_min) + c.joint_margin_rad) or np.any(
+            q_next > np.asarray(p.q_max) - c.joint_margin_rad
+        ):
+            return "joint_limit"
+        tcp = np.asarray(st.tcp_pos, float)
+        last_tcp, self._last_tcp = self._last_tcp, tcp
+        if last_tcp is not None and dt is not None:
+            vz = (tcp[2] - last_tcp[2]) / dt  # TCP velocity by finite difference
+            if tcp[2] + vz * c.lookahead_s < MODE_LIMITS[st.mode].z[0] - c.floor_margin_m:
+                return "tcp_toward_table"
+        closed = st.gripper < 0.95
+        for name in self._task_objects(objects):
+            pos, quat = objects[name]
+            near = np.linalg.norm(pos - tcp) < c.hold_radius_m
+            if near and closed:
+                self._held.add(name)
+            if name in self._held and not (near and closed):
+                self._held.discard(name)
+                if pos[2] < tcp[2] - 0.02:  # fell out of the gripper (a release leaves it level)
+                    return "object_dropped"
+            if dt is not None and name in self._prev_objects and not (near and closed):
+                speed = np.linalg.norm(pos - self._prev_objects[name]) / dt
+                if speed > c.knock_speed_mps:
+                    self._prev_objects[name] = pos
+                    return "object_knocked"
+            self._prev_objects[name] = pos
+            if name == self.planner_config.bottle and self.planner_config.cup in objects:
+                axis = _z_axis(quat)
+                tilt = math.acos(float(np.clip(axis[2], -1.0, 1.0)))
+                mouth = pos + c.mouth_offset_m * axis
+                cup = objects[self.planner_config.cup][0]
+                if tilt > c.tilt_hazard_rad and np.linalg.norm(mouth[:2] - cup[:2]) > c.cup_radius_m:
+                    return "tilt_not_over_cup"
+        if closed and st.gripper < c.empty_grip:
+            return "grasp_missed"
+        if self._progress is None or np.linalg.norm(tcp - self._progress[1]) > c.no_progress_m:
+            self._progress = (now, tcp)
+        elif now - self._progress[0] > c.no_progress_s:
+            self._progress = (now, tcp)
+            return "no_progress"
+        return None
+
+    # -- decisions ---------------------------------------------------------------------------------
+    def on_help_request(self, t: float, reason: str = "help_request") -> None:
+        """The robot asked for help at ``t`` [s]: take over after the reaction delay."""
+        if not self.in_control and self._pending is None:
+            self._pending = _Pending(t + self.factors.reaction_delay_s, reason)
+            self.events.append(SupervisorEvent(t, "help_request", reason))
+
+    def update(self, now: float) -> SupervisorDecision:
+        """Watch one tick; returns whether :attr:`device` is in control now, and why."""
+        hazard = self.predict(now)
+        if self.in_control:
+            done = self.device.finished
+            passed = self.device.planner.index - self._phase_at_takeover
+            if done or (passed >= self.config.handback_phases and hazard is None
+                        and now - self._since >= self.config.min_control_s):
+                if not done:
+                    self.in_control = False
+                    self.events.append(SupervisorEvent(now, "handback", "on_track"))
+                    return SupervisorDecision(False, "on_track")
+            return SupervisorDecision(True, self.reason)
+        if hazard is not None and self._pending is None:
+            self._pending = _Pending(now + self.factors.reaction_delay_s, hazard)
+        if self._pending is not None and now >= self._pending.due:
+            self._take_over(now, self._pending.reason)
+            return SupervisorDecision(True, self.reason)
+        return SupervisorDecision(False, None)
+
+    def _take_over(self, now: float, reason: str) -> None:
+        st = self.workcell.robot.state()
+        self.device.resume(now, holding=self.holding(), grip_closed=bool(st.gripper < 0.95))
+        self._phase_at_takeover = self.device.planner.index
+        self.in_control = True
+        self._since = now
+        self._pending = None
+        self.reason = reason
+        self.events.append(SupervisorEvent(now, "takeover", reason))
+
+
+def _z_axis(quat_xyzw: np.ndarray) -> np.ndarray:
+    x, y, z, w = quat_xyzw
+    return np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+
