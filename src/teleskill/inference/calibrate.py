@@ -144,3 +144,121 @@ def write_calibration(ckpt_dir: str | Path, result: CalibrationResult) -> Path:
     target = d / CALIBRATION_FILE
     os.replace(tmp, target)
     return target
+
+
+def sample_frames(
+    repo_root: str | Path, n: int, seed: int = 0, camera: str = "", task: str | None = None
+) -> tuple[list[np.ndarray], np.ndarray]:
+    """Draw ``n`` (image, state) pairs uniformly from the human-controlled steps of a repository.
+
+    Steps whose actor is ``"robot"`` (autonomous execution) are left out: calibration wants
+    in-distribution states, i.e. the ones the demonstrations and corrections visited.
+
+    Args:
+        repo_root: repository folder (``teleskill.data.repository.Repository``).
+        n: number of samples (fewer when the repository has fewer eligible steps).
+        seed: seed of the draw.
+        camera: camera name; empty = each episode's first camera.
+        task: task filter (None = all tasks).
+
+    Returns:
+        ``images``: list of uint8 (H, W, 3) RGB arrays; ``states``: (n, 16) float64.
+
+    Raises:
+        DataError: no such repository, or no eligible steps in it.
+    """
+    from teleskill.data.repository import Repository
+    from teleskill.errors import DataError
+
+    with Repository(repo_root, create=False) as repo:
+        rows = repo.episodes(task=task)
+        if not rows:
+            raise DataError(f"{repo_root} holds no episodes{f' of task {task!r}' if task else ''}; record some first")
+        rng = np.random.default_rng(seed)
+        lengths = np.array([r.length for r in rows], dtype=np.float64)
+        picks = rng.choice(len(rows), size=n, p=lengths / lengths.sum())
+        images: list[np.ndarray] = []
+        states: list[np.ndarray] = []
+        for idx in np.unique(picks):
+            row = rows[int(idx)]
+            cam = camera or next(iter(row.cameras), "")
+            if not cam or (camera and camera not in row.cameras):
+                raise DataError(f"episode {row.id} has no camera {camera or '(none)'!r}; cameras: {list(row.cameras)}")
+            ep = repo.load(row.id, cameras=[cam])
+            eligible = np.flatnonzero(np.array([a != "robot" for a in ep.actor], dtype=bool))
+            if eligible.size == 0:
+                continue
+            for t in rng.choice(eligible, size=int((picks == idx).sum())):
+                images.append(ep.images[cam][int(t)])
+                states.append(ep.state[int(t)])
+    if not states:
+        raise DataError(f"{repo_root}: no human-controlled steps to calibrate on")
+    return images, np.stack(states)
+
+
+def measure_xis(
+    model, images: list[np.ndarray], states: np.ndarray, k: int = 64, measure: str = "det_std",
+    seed: int = 0, batch: int = 32,
+) -> np.ndarray:
+    """The skill uncertainty of each (image, state) sample, K MC-dropout passes each.
+
+    Args:
+        model: a ``teleskill.skills.hsn.HSN`` in eval mode.
+        images: uint8 (H, W, 3) RGB images.
+        states: raw states (N, 16).
+        k: MC-dropout passes.
+        measure: ``"det_std"`` or ``"logdet_std"``.
+        seed: seed of the dropout masks.
+        batch: samples per batched forward.
+
+    Returns:
+        ``xi`` per sample, shape (N,).
+    """
+    import torch
+
+    from teleskill.inference.uncertainty import uncertainty
+
+    gen = torch.Generator().manual_seed(seed)
+    out: list[float] = []
+    model.eval()
+    with torch.no_grad():
+        for i in range(0, len(images), batch):
+            imgs = torch.cat([model.preprocess(torch.from_numpy(np.ascontiguousarray(im)).permute(2, 0, 1)[None])
+                              for im in images[i : i + batch]])
+            feat = model.encode_image(imgs)
+            st = model.normalizer.normalize_state(torch.as_tensor(states[i : i + batch], dtype=torch.float32))
+            _, log_std = model.prior_mc(feat, st, k, generator=gen)
+            ls = log_std.double().numpy()
+            out.extend(uncertainty(ls[:, b], measure) for b in range(ls.shape[1]))
+    return np.asarray(out)
+
+
+def calibrate_checkpoint(
+    ckpt_dir: str | Path,
+    repo_root: str | Path,
+    quantile: float = 0.95,
+    level: float = 0.5,
+    median_max: float | None = 0.1,
+    n_samples: int = 256,
+    k: int = 64,
+    measure: str = "det_std",
+    seed: int = 0,
+    camera: str = "",
+    task: str | None = None,
+) -> tuple[CalibrationResult, Path]:
+    """Measure ``xi`` on repository frames, choose ``eps`` and write ``ckpt_dir/calibration.json``.
+
+    Returns:
+        The result and the path of the written file.
+
+    Raises:
+        CheckpointError: unreadable checkpoint; DataError: unusable repository; ValueError: the model shows
+            no uncertainty spread (see :func:`calibrate_eps`).
+    """
+    from teleskill.skills.checkpoint import load_checkpoint
+
+    model, meta = load_checkpoint(ckpt_dir)
+    images, states = sample_frames(repo_root, n_samples, seed, camera, task)
+    xis = measure_xis(model, images, states, k, measure, seed)
+    result = summarise(xis, measure, k, quantile, level, median_max, str(meta.get("sha256", "")))
+    return result, write_calibration(ckpt_dir, result)
