@@ -82,6 +82,7 @@ class SessionConfig:
         move_accel: joint acceleration of those moves [rad/s^2].
         record_images: render/grab camera images at record time.
         source: repository source label of recorded episodes (``teleop``, ``scripted``, ...).
+        keep_failed: save episodes the evaluator judged failed (False: discard them).
         status_line: draw the live status line.
     """
 
@@ -93,6 +94,7 @@ class SessionConfig:
     move_accel: float = 1.4
     record_images: bool = True
     source: str = "teleop"
+    keep_failed: bool = True
     status_line: bool = True
 
 
@@ -277,7 +279,10 @@ class TeleopSession:
         if writer is None:
             result.outcome = "saved" if save else "discarded"
             return result
-        if save and self._steps > 0:
+        if save and success is False and not self.config.keep_failed:
+            writer.discard()
+            result.reason = "failed"
+        elif save and self._steps > 0:
             self.record(self.robot.state(), null_action(), done=True)
             result.steps = self._steps
             result.episode_id = writer.save(success=success, metadata=metadata)

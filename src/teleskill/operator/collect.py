@@ -1,0 +1,243 @@
+"""Headless, parallel, resumable collection of scripted demonstrations into a repository.
+
+Each worker process (``multiprocessing`` with *spawn*) builds its own simulated workcell once and runs
+whole episodes: ``workcell.reset(seed)``, a :class:`ScriptedOperator` driving a
+:class:`teleskill.teleop.session.TeleopSession` (so every demonstration passes through the real
+teleop step), camera images rendered at record time. Episode ``i`` uses seed ``base_seed + i``, so a
+collection is deterministic for its seed; seeds already in the repository (same task, source
+``scripted``) are skipped, so an interrupted run continues where it stopped.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import multiprocessing as mp
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from teleskill.operator.human_factors import HumanFactors
+
+
+@dataclass
+class CollectConfig:
+    """What to collect.
+
+    Attributes:
+        task: ``pouring``, ``pick_place`` or ``multi_skill``.
+        episodes: episodes wanted (seeds ``seed .. seed + episodes - 1``).
+        workers: parallel worker processes.
+        seed: base seed.
+        dynamic: moving-object disturbances on.
+        image_size: side of the square rear and front camera images [px].
+        cameras: cameras to record.
+        keep_failed: save failed episodes (success False, reason in metadata); False: skip them.
+        max_episode_s: simulated time cap of one episode [s].
+        factors: the operator's :class:`HumanFactors`.
+    """
+
+    task: str = "pouring"
+    episodes: int = 10
+    workers: int = 2
+    seed: int = 0
+    dynamic: bool = False
+    image_size: int = 96
+    cameras: tuple[str, ...] = ("rear", "front")
+    keep_failed: bool = True
+    max_episode_s: float = 25.0
+    factors: HumanFactors = field(default_factory=HumanFactors)
+
+
+@dataclass
+class EpisodeSummary:
+    """Outcome of one scripted episode (JSON-friendly).
+
+    Attributes:
+        seed: episode seed.
+        success: task success per the simulator's evaluator.
+        episode_id: repository id, or None when not saved.
+        steps: recorded steps.
+        sim_time_s: simulated duration [s].
+        safety_events: number of safety events the simulator raised.
+        reason: how the episode ended (``operator``, ``timeout``, ``failed``).
+        failure: failure flags of the evaluator (names), empty on success.
+        mistake: the operator's mistake kind, or None.
+        wall_s: wall-clock duration [s].
+    """
+
+    seed: int
+    success: bool
+    episode_id: int | None
+    steps: int
+    sim_time_s: float
+    safety_events: int
+    reason: str
+    failure: list[str]
+    mistake: str | None
+    wall_s: float
+
+
+@dataclass
+class CollectReport:
+    """A collection run: the episodes run now and the seeds found already present."""
+
+    episodes: list[EpisodeSummary]
+    skipped_seeds: list[int]
+    wall_s: float
+
+    def success_rate(self) -> float:
+        return sum(e.success for e in self.episodes) / max(len(self.episodes), 1)
+
+    def safety_rate(self) -> float:
+        return sum(e.safety_events > 0 for e in self.episodes) / max(len(self.episodes), 1)
+
+    def episodes_per_minute(self) -> float:
+        return 60.0 * len(self.episodes) / max(self.wall_s, 1e-9)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "episodes": len(self.episodes),
+            "skipped_seeds": len(self.skipped_seeds),
+            "success_rate": self.success_rate(),
+            "safety_event_rate": self.safety_rate(),
+            "episodes_per_minute": self.episodes_per_minute(),
+            "mean_sim_time_s": sum(e.sim_time_s for e in self.episodes) / max(len(self.episodes), 1),
+            "wall_s": self.wall_s,
+        }
+
+
+def evaluation_info(workcell: Any) -> tuple[bool, dict[str, Any]]:
+    """``(success, info)`` of the workcell's task now: evaluator flags and safety events (JSON-friendly)."""
+    status = workcell.evaluate()
+    info: dict[str, Any] = {}
+    if dataclasses.is_dataclass(status):
+        for k, v in dataclasses.asdict(status).items():
+            if isinstance(v, bool | int | float | str) and not (isinstance(v, float) and math.isnan(v)):
+                info[k] = v
+    events = list(getattr(workcell, "safety_events", []))
+    info["safety_events"] = [str(e) for e in events]
+    return bool(status.success), info
+
+
+def failure_flags(info: dict[str, Any]) -> list[str]:
+    """Names of the true boolean flags of an evaluation other than ``success``."""
+    return sorted(k for k, v in info.items() if v is True and k != "success")
+
+
+class EpisodeRunner:
+    """One workcell, one scripted operator, one session: runs seeded episodes back to back.
+
+    Args:
+        config: :class:`CollectConfig`.
+        repository: a :class:`teleskill.data.repository.Repository`, or None to record nothing.
+    """
+
+    def __init__(self, config: CollectConfig, repository: Any = None):
+        from teleskill.operator.demonstrator import ScriptedOperator
+        from teleskill.sim import make_workcell
+        from teleskill.teleop.session import SessionConfig, SimImageSource, TeleopSession
+
+        self.config = config
+        self.workcell = make_workcell(config.task, seed=config.seed, dynamic=config.dynamic)
+        self.operator = ScriptedOperator(self.workcell, config.task, config.factors, seed=config.seed)
+        size = (config.image_size, config.image_size)
+        images = SimImageSource(self.workcell, {c: size for c in config.cameras}) if repository is not None else None
+        self.session = TeleopSession(
+            self.workcell.robot, self.operator, images, repository, config.task,
+            SessionConfig(max_episode_s=config.max_episode_s, source="scripted", keep_failed=config.keep_failed,
+                          status_line=False),
+            reset_fn=self._reset, evaluate_fn=lambda: evaluation_info(self.workcell),
+        )
+
+    def _reset(self, seed: int | None) -> None:
+        self.workcell.reset(seed)
+        self.operator.reset(int(seed or 0))
+
+    def run(self, seed: int) -> EpisodeSummary:
+        """Run and (when a repository is set) record the episode of ``seed``."""
+        t0 = time.perf_counter()
+        res = self.session.run_episode(seed=seed, metadata={"seed": seed, "dynamic": self.config.dynamic,
+                                                            "sub_task": getattr(self.workcell, "task_name", None)})
+        info = res.metadata.get("evaluation", {})
+        mistake = self.operator.log.mistake
+        return EpisodeSummary(
+            seed=seed, success=bool(res.success), episode_id=res.episode_id, steps=res.steps,
+            sim_time_s=res.duration_s, safety_events=len(info.get("safety_events", [])), reason=res.reason,
+            failure=failure_flags(info), mistake=mistake.kind if mistake else None,
+            wall_s=time.perf_counter() - t0,
+        )
+
+
+_RUNNER: EpisodeRunner | None = None
+
+
+def _worker_init(config: CollectConfig, root: str | None) -> None:
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    global _RUNNER
+    from teleskill.data.repository import Repository
+
+    _RUNNER = EpisodeRunner(config, Repository(root) if root is not None else None)
+
+
+def _worker_run(seed: int) -> EpisodeSummary:
+    if _RUNNER is None:
+        raise RuntimeError("collect worker not initialised")
+    return _RUNNER.run(seed)
+
+
+def existing_seeds(repository: Any, task: str) -> set[int]:
+    """Seeds of the scripted episodes of ``task`` already in ``repository``."""
+    return {r.seed for r in repository.episodes(task=task, source="scripted") if r.seed is not None}
+
+
+def collect(root: str | Path | None, config: CollectConfig, progress: bool = True) -> CollectReport:
+    """Collect ``config.episodes`` seeded scripted episodes into the repository at ``root``.
+
+    Args:
+        root: repository folder (created if missing), or None to run without recording (evaluation).
+        config: :class:`CollectConfig`.
+        progress: show a tqdm progress bar on stderr.
+
+    Returns:
+        A :class:`CollectReport` of the episodes run now (seeds already present are skipped).
+    """
+    from tqdm import tqdm
+
+    config.factors.validate()
+    seeds = list(range(config.seed, config.seed + config.episodes))
+    skipped: list[int] = []
+    if root is not None:
+        from teleskill.data.repository import Repository
+
+        with Repository(root) as repo:
+            have = existing_seeds(repo, config.task)
+        skipped = [s for s in seeds if s in have]
+        seeds = [s for s in seeds if s not in have]
+    t0 = time.perf_counter()
+    results: list[EpisodeSummary] = []
+    bar = tqdm(total=len(seeds), desc=f"collect {config.task}", disable=not progress, unit="ep")
+    root_s = str(root) if root is not None else None
+    if config.workers <= 1 or len(seeds) <= 1:
+        _worker_init(config, root_s)
+        for s in seeds:
+            results.append(_worker_run(s))
+            bar.update(1)
+    else:
+        ctx = mp.get_context("spawn")
+        with ProcessPoolExecutor(config.workers, mp_context=ctx, initializer=_worker_init,
+                                 initargs=(config, root_s)) as pool:
+            futures = [pool.submit(_worker_run, s) for s in seeds]
+            for fut in as_completed(futures):
+                results.append(fut.result())
+                ok = sum(r.success for r in results)
+                bar.set_postfix(success=f"{ok}/{len(results)}")
+                bar.update(1)
+    bar.close()
+    results.sort(key=lambda r: r.seed)
+    return CollectReport(results, skipped, time.perf_counter() - t0)

@@ -1,0 +1,100 @@
+"""``teleskill teleop``: run the Algorithm 1 teleoperation session on the simulator or the real UR3."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+
+def _make_device(kind: str, trace: Path | None):
+    if kind == "replay":
+        if trace is None:
+            raise typer.BadParameter("--device replay needs --trace FILE (a recorded controller trace)")
+        from teleskill.devices.replay import ReplayDevice
+
+        return ReplayDevice(trace)
+    if kind == "vive":
+        from teleskill.devices.vive import ViveDevice
+
+        return ViveDevice()
+    if kind == "keyboard":
+        from teleskill.devices.keyboard import KeyboardDevice
+
+        return KeyboardDevice()
+    raise typer.BadParameter(f"--device {kind!r}: use vive, keyboard or replay")
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``teleop`` verb."""
+
+    @app.command()
+    def teleop(
+        device: str = typer.Option("keyboard", help="Operator device: vive, keyboard or replay."),
+        robot: str = typer.Option("sim", help="Robot: sim (MuJoCo workcell) or ur3 (ur_rtde)."),
+        task: str = typer.Option("pouring", help="Task: pouring, pick_place or multi_skill."),
+        trace: Path | None = typer.Option(None, help="Controller trace for --device replay."),
+        repo: Path | None = typer.Option(None, help="Record episodes into this repository (default: none)."),
+        episodes: int = typer.Option(1, help="Episodes to run."),
+        seed: int = typer.Option(0, help="Seed of the first episode's reset (episode i uses seed + i)."),
+        image_size: int = typer.Option(96, help="Side of the recorded sim camera images [px]."),
+        max_episode_s: float = typer.Option(0.0, help="End an episode after this long [s] (0 = never)."),
+        config: Path | None = typer.Option(None, "--config", help="Workcell TOML (robot host, calibration, ...)."),
+        set_: list[str] = typer.Option([], "--set", help="Override a workcell setting, e.g. robot.host=10.0.0.2."),
+    ) -> None:
+        """Teleoperate the robot: trigger = dead-man (motion and recording), grip = toggle gripper,
+        trackpad up/down = forward/downward mode, menu short press = save + reset, menu held 3 s = discard."""
+        from teleskill.errors import TeleskillError
+        from teleskill.teleop.session import CameraImageSource, SessionConfig, SimImageSource, TeleopSession
+        from teleskill.workcell_config import load_workcell
+
+        try:
+            wcfg = load_workcell(config, set_)
+            dev = _make_device(device, trace)
+            scfg = SessionConfig(max_episode_s=max_episode_s)
+            evaluate_fn = reset_fn = None
+            if robot == "sim":
+                from teleskill.operator.collect import evaluation_info
+                from teleskill.sim import make_workcell
+
+                wc = make_workcell(task, seed=seed)
+                bot = wc.robot
+                images = SimImageSource(wc, {"rear": (image_size, image_size), "front": (image_size, image_size)})
+
+                def reset_fn(s):
+                    wc.reset(s)
+
+                def evaluate_fn():
+                    return evaluation_info(wc)
+            elif robot == "ur3":
+                from teleskill.cameras.realsense import RealSenseCamera
+
+                from teleskill.robots.ur_rtde_robot import UR3Robot
+
+                bot = UR3Robot(wcfg.robot, wcfg.gripper)
+                images = CameraImageSource({"rear": RealSenseCamera(wcfg.camera)})
+            else:
+                raise typer.BadParameter(f"--robot {robot!r}: use sim or ur3")
+            repository = None
+            if repo is not None:
+                from teleskill.data.repository import Repository
+
+                repository = Repository(repo)
+            bot.connect()
+            dev.connect()
+            session = TeleopSession(bot, dev, images, repository, task, scfg, reset_fn=reset_fn,
+                                    evaluate_fn=evaluate_fn)
+            try:
+                for i in range(episodes):
+                    res = session.run_episode(seed=seed + i)
+                    typer.echo(f"episode {i}: {res.outcome} ({res.reason}), {res.steps} steps, "
+                               f"success={res.success}, id={res.episode_id}")
+            finally:
+                bot.close()
+                dev.close()
+        except KeyboardInterrupt:
+            typer.echo("teleop: interrupted; the robot was stopped", err=True)
+            raise typer.Exit(130) from None
+        except TeleskillError as e:
+            typer.echo(f"teleop: {e}", err=True)
+            raise typer.Exit(1) from e
