@@ -92,7 +92,8 @@
     state.events.push(ev);
     if (ev.kind in LABELS) plot.mark(ev.t, COLORS[ev.kind === "help_request" ? "help" : ev.kind], LABELS[ev.kind]);
     const li = document.createElement("li");
-    const d = ev.detail && Object.keys(ev.detail).length ? " " + JSON.stringify(ev.detail) : "";
+    const short = (k, v) => (typeof v === "number" && !Number.isInteger(v) ? Number(v.toFixed(3)) : v);
+    const d = ev.detail && Object.keys(ev.detail).length ? " " + JSON.stringify(ev.detail, short) : "";
     li.textContent = `t=${ev.t.toFixed(2)} s  ${ev.kind}${d}`;
     li.className = ev.kind;
     $("events").prepend(li);

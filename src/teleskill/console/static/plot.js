@@ -48,7 +48,11 @@ class ScrollPlot {
 
   draw() {
     const { ctx, canvas } = this;
-    const w = canvas.width, h = canvas.height;
+    const ratio = window.devicePixelRatio || 1;  // draw at the displayed size: crisp text and lines
+    const cw = Math.round(canvas.clientWidth * ratio), ch = Math.round(canvas.clientHeight * ratio);
+    if (cw > 0 && ch > 0 && (canvas.width !== cw || canvas.height !== ch)) { canvas.width = cw; canvas.height = ch; }
+    ctx.setTransform(ratio, 0, 0, ratio, 0, 0);
+    const w = canvas.width / ratio, h = canvas.height / ratio;
     const left = 40, right = 10, top = 10, bottom = 22;
     const pw = w - left - right, ph = h - top - bottom;
     const tEnd = this.t.length ? this.t[this.t.length - 1] : 0;
