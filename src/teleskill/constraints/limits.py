@@ -37,7 +37,14 @@ class ModeLimits:
     gamma: tuple[float, float]
 
     def __post_init__(self) -> None:
-        for name, bound in (("x", None), ("y", None), ("z", None), ("alpha", 180.0), ("beta", 90.0), ("gamma", 90.0)):
+        for name, bound in (
+            ("x", None),
+            ("y", None),
+            ("z", None),
+            ("alpha", 180.0),
+            ("beta", 90.0),
+            ("gamma", 90.0),
+        ):
             lo, hi = (float(v) for v in getattr(self, name))
             if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
                 raise ConfigError(f"limit {name} = ({lo}, {hi}) must be finite with min <= max")
@@ -86,8 +93,12 @@ def mode_limits(mode: str, yaw_limits: str = "paper") -> ModeLimits:
     if mode not in MODES:
         raise ValueError(f"unknown configuration mode {mode!r}; expected one of {MODES}")
     if yaw_limits not in ("paper", "code"):
-        raise ValueError(f"yaw_limits must be 'paper' (Table I) or 'code' (authors' code), got {yaw_limits!r}")
+        raise ValueError(
+            f"yaw_limits must be 'paper' (Table I) or 'code' (authors' code), got {yaw_limits!r}"
+        )
     lim = MODE_LIMITS[mode]
     if mode == "forward" and yaw_limits == "code":
-        return ModeLimits(x=lim.x, y=lim.y, z=lim.z, alpha=lim.alpha, beta=lim.beta, gamma=FORWARD_YAW_CODE_LIMITS_DEG)
+        return ModeLimits(
+            x=lim.x, y=lim.y, z=lim.z, alpha=lim.alpha, beta=lim.beta, gamma=FORWARD_YAW_CODE_LIMITS_DEG
+        )
     return lim

@@ -163,7 +163,11 @@ def constrain_orientation_flat(
     a, b, g = _angles_rad(_quat_to_axes(*q), forward)
     a_deg, b_deg, g_deg = a * _RAD2DEG, b * _RAD2DEG, g * _RAD2DEG
     (a_lo, a_hi), (b_lo, b_hi), (g_lo, g_hi) = limits.alpha, limits.beta, limits.gamma
-    ca, cb, cg = clip_scalar(a_deg, a_lo, a_hi), clip_scalar(b_deg, b_lo, b_hi), clip_scalar(g_deg, g_lo, g_hi)
+    ca, cb, cg = (
+        clip_scalar(a_deg, a_lo, a_hi),
+        clip_scalar(b_deg, b_lo, b_hi),
+        clip_scalar(g_deg, g_lo, g_hi),
+    )
     flags = (ca != a_deg, cb != b_deg, cg != g_deg)
     if not (flags[0] or flags[1] or flags[2]):
         return q, flags

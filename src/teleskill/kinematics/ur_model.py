@@ -161,8 +161,8 @@ class URModel:
         return jac
 
     # -- inverse kinematics --------------------------------------------------------------------------
-    def _ik_flat(self, m: tuple[float, ...]) -> list[tuple[float, ...]]:
-        """All IK solutions for a flat row-major 3x4 TCP pose ``m``."""
+    def _ik_flat(self, m: tuple[float, ...], wrap: bool = True) -> list[tuple[float, ...]]:
+        """All IK solutions for a flat row-major 3x4 TCP pose ``m`` (angles wrapped unless ``wrap=False``)."""
         p = self.params
         a2, a3 = p.a[1], p.a[2]
         d1, d4, d5 = p.d[0], p.d[3], p.d[4]
@@ -210,7 +210,10 @@ class URModel:
                 for q3 in (t3, -t3) if t3 > 0.0 else (t3,):
                     q2 = math.atan2(v, u) - math.atan2(a3 * math.sin(q3), a2 + a3 * math.cos(q3))
                     q4 = q234 - q2 - q3
-                    out.append((_wrap(q1), _wrap(q2), _wrap(q3), _wrap(q4), _wrap(q5), _wrap(q6)))
+                    if wrap:
+                        out.append((_wrap(q1), _wrap(q2), _wrap(q3), _wrap(q4), _wrap(q5), _wrap(q6)))
+                    else:
+                        out.append((q1, q2, q3, q4, q5, q6))
         return out
 
     @staticmethod
@@ -260,19 +263,20 @@ class URModel:
         lo, hi = self.params.q_min, self.params.q_max
         best = None
         best_d = math.inf
-        for sol in self._ik_flat(m):
+        for sol in self._ik_flat(m, wrap=False):
             lifted = []
             dist = 0.0
-            for j in range(6):
-                ref = q_near[j]
-                c = sol[j] + _TWO_PI * round((ref - sol[j]) / _TWO_PI)
-                if c > hi[j]:
+            for s, ref, lo_j, hi_j in zip(sol, q_near, lo, hi, strict=True):
+                c = s + _TWO_PI * round((ref - s) / _TWO_PI)
+                if c > hi_j:
                     c -= _TWO_PI
-                elif c < lo[j]:
+                elif c < lo_j:
                     c += _TWO_PI
                 lifted.append(c)
                 dist += (c - ref) * (c - ref)
-            if dist < best_d:
+                if dist >= best_d:
+                    break
+            else:
                 best_d, best = dist, tuple(lifted)
         return best
 
