@@ -99,6 +99,8 @@ def import_aai4r(
         fps: rate used to synthesise timestamps [Hz].
     """
     path = Path(path)
+    if not path.exists():
+        raise DataError(f"{path} does not exist: no .h5 files to import")
     files = sorted(path.rglob("*.h5")) + sorted(path.rglob("*.hdf5")) if path.is_dir() else [path]
     if not files:
         raise DataError(f"no .h5 files under {path}")
