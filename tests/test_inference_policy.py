@@ -187,3 +187,23 @@ def test_from_checkpoint_uses_calibration(tmp_path):
     (ckpt / CALIBRATION_FILE).write_text("{not json")
     with pytest.raises(CheckpointError, match="corrupt"):
         ConservativeSkillPolicy.from_checkpoint(ckpt)
+
+
+def test_bad_config_is_refused():
+    from teleskill.errors import ConfigError
+
+    for bad in (InferenceConfig(k=1), InferenceConfig(measure="var"), InferenceConfig(z_source="x"),
+                InferenceConfig(eps=-1.0)):
+        with pytest.raises(ConfigError):
+            ConservativeSkillPolicy(make_model(), bad)
+
+
+def test_policy_switches_a_training_model_to_eval():
+    model = make_model()
+    policy = ConservativeSkillPolicy(model, InferenceConfig(k=8, csi=False))
+    first = policy.act(*obs())
+    model.train()
+    policy.reset(seed=0)
+    again = policy.act(*obs())
+    assert not model.training
+    np.testing.assert_allclose(again.raw_action, first.raw_action)

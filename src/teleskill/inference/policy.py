@@ -27,7 +27,7 @@ import numpy.typing as npt
 import torch
 
 from teleskill.config import apply_overrides
-from teleskill.errors import CheckpointError
+from teleskill.errors import CheckpointError, ConfigError
 from teleskill.inference.calibrate import CALIBRATION_FILE
 from teleskill.inference.config import InferenceConfig
 from teleskill.inference.conservative import blend_skill, scale_action, speed_factor
@@ -87,7 +87,13 @@ class ConservativeSkillPolicy:
     def __init__(self, model: HSN, cfg: InferenceConfig | None = None, control_hz: float = 30.0) -> None:
         self.cfg = cfg or InferenceConfig()
         if self.cfg.k < 2:
-            raise ValueError(f"k = {self.cfg.k}: MC-dropout needs at least 2 passes (the paper uses 64)")
+            raise ConfigError(f"k = {self.cfg.k}: MC-dropout needs at least 2 passes (the paper uses 64)")
+        if self.cfg.measure not in ("det_std", "logdet_std"):
+            raise ConfigError(f"measure = {self.cfg.measure!r}: use 'det_std' (the paper) or 'logdet_std'")
+        if self.cfg.z_source not in ("sample_mean", "mu_mean"):
+            raise ConfigError(f"z_source = {self.cfg.z_source!r}: use 'sample_mean' or 'mu_mean'")
+        if not self.cfg.eps >= 0.0:
+            raise ConfigError(f"eps = {self.cfg.eps}: must be >= 0 (paper 2e-3; see `teleskill calibrate`)")
         if self.cfg.torch_threads > 0 and torch.get_num_threads() > self.cfg.torch_threads:
             torch.set_num_threads(self.cfg.torch_threads)
         self.model = model.eval()
@@ -191,8 +197,10 @@ class ConservativeSkillPolicy:
             return self._hold("state contains NaN/inf: holding still; check the robot state stream", t0)
         new_skill = not self._queue
         if new_skill:
-            img = image_tensor(img_np)
-            fault = self._plan(img, s, timing)
+            try:
+                fault = self._plan(image_tensor(img_np), s, timing)
+            except RuntimeError as e:  # a torch failure must not leave the caller without an action
+                fault = f"the skill network failed ({e}): holding still; check the checkpoint and inputs"
             if fault:
                 return self._hold(fault, t0, timing)
         raw = self._queue.popleft()
@@ -224,6 +232,8 @@ class ConservativeSkillPolicy:
     def _plan(self, img: torch.Tensor, state: np.ndarray, timing: dict[str, float]) -> str:
         """Plan one skill and fill the action queue; returns a fault message or ''."""
         model, cfg = self.model, self.cfg
+        if model.training:  # someone fine-tuned the shared model: inference is always in eval mode
+            model.eval()
         with torch.no_grad():
             t = time.perf_counter()
             feat = model.encode_image(img)
