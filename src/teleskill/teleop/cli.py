@@ -40,7 +40,7 @@ def register(app: typer.Typer) -> None:
         image_size: int = typer.Option(96, help="Side of the recorded sim camera images [px]."),
         max_episode_s: float = typer.Option(0.0, help="End an episode after this long [s] (0 = never)."),
         config: Path | None = typer.Option(None, "--config", help="Workcell TOML (robot host, calibration, ...)."),
-        set_: list[str] = typer.Option([], "--set", help="Override a workcell setting, e.g. robot.host=10.0.0.2."),
+        set_: list[str] = typer.Option([], "--set", help="Override a workcell setting, e.g. robot.host=ADDRESS."),
     ) -> None:
         """Teleoperate the robot: trigger = dead-man (motion and recording), grip = toggle gripper,
         trackpad up/down = forward/downward mode, menu short press = save + reset, menu held 3 s = discard."""
