@@ -21,7 +21,7 @@ def register(app: typer.Typer) -> None:
             False, "--allow-remote", help="Allow a non-loopback --host; a token is then required on every request."
         ),
         token: str = typer.Option("", help="Access token (default: generated with --allow-remote, none otherwise)."),
-        task: str = typer.Option("pouring", help="Demo task: pouring or pick_and_place."),
+        task: str = typer.Option("pouring", help="Demo task: pouring, pick_place or multi_skill."),
         seed: int = typer.Option(0, help="Demo workcell seed."),
         duration: float = typer.Option(0.0, help="Stop after this many seconds (0: until Ctrl-C)."),
         stand_in: bool = typer.Option(

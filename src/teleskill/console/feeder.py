@@ -35,13 +35,14 @@ class FeederConfig:
     """The scripted demo run.
 
     Attributes:
-        task: ``pouring`` or ``pick_and_place``.
+        task: a :mod:`teleskill.sim` task name (``pouring``, ``pick_place``, ``multi_skill``).
         seed: workcell seed.
         use_sim: use :mod:`teleskill.sim` when importable (False: always the kinematic stand-in).
         realtime: pace ticks against the wall clock (False: as fast as the CPU allows).
         episode_s: length of one scripted episode [s].
         episodes: episodes to run (0: until :meth:`DemoFeeder.stop`).
-        frame_every: publish a camera frame every this many ticks.
+        frame_period_s: control-loop time between two published camera frames [s] (rendering the
+            MuJoCo scene costs ~0.1 s on the CPU, so the demo shows ~5 frames per simulated second).
         frame_height, frame_width: rendered frame size [px].
         camera: camera name passed to ``render``.
         help_threshold: ``xi_hat`` above which the robot asks for help.
@@ -58,7 +59,7 @@ class FeederConfig:
     realtime: bool = True
     episode_s: float = 12.0
     episodes: int = 0
-    frame_every: int = 3
+    frame_period_s: float = 0.2
     frame_height: int = 240
     frame_width: int = 320
     camera: str = "rear"
@@ -108,6 +109,7 @@ class DemoFeeder:
     ) -> None:
         self.hub = hub
         self.config = config or FeederConfig()
+        self._owns_workcell = workcell is None
         self.workcell = workcell or make_demo_workcell(self.config.task, self.config.seed, self.config.use_sim)
         self.robot = self.workcell.robot
         self.alerts = alerts
@@ -149,6 +151,7 @@ class DemoFeeder:
         helped_at: float | None = None
         takeover_at: float | None = None
         controller = "robot"
+        last_frame_t = -math.inf
         next_wall = time.monotonic()
         self.hub.publish_event("episode_start", t, {"episode": episode, "task": c.task})
         try:
@@ -181,7 +184,8 @@ class DemoFeeder:
                 speed = None if paused or controller == "operator" else 1.0 / (1.0 + xi)
                 state = self.robot.state()
                 self.hub.publish_tick(t, xi, speed, state.mode, state.gripper, shown, episode, c.round, c.task)
-                if (self.ticks - 1) % c.frame_every == 0:
+                if t - last_frame_t >= c.frame_period_s - 1e-9:
+                    last_frame_t = t
                     self.hub.publish_frame(self.workcell.render(c.camera, c.frame_height, c.frame_width), t)
                 if tau >= c.episode_s:
                     success = episode % 3 != 2
@@ -207,6 +211,8 @@ class DemoFeeder:
             log.error("console demo loop stopped: %s (robot commanded to zero velocity)", e)
         finally:
             self.robot.stop()
+            if self._owns_workcell and hasattr(self.workcell, "close"):
+                self.workcell.close()  # frees its renderers in the thread that made their GL context
 
     def start(self, max_ticks: int | None = None) -> DemoFeeder:
         """Run :meth:`run` in a daemon thread; returns self."""

@@ -107,7 +107,7 @@ class StandInWorkcell:
         draw = ImageDraw.Draw(img)
         draw.rectangle([0, base[1], width, height], fill=(92, 74, 60))  # table
         # task objects on the table, in front of the arm
-        obj = (200, 60, 60) if self.task == "pick_and_place" else (70, 150, 220)
+        obj = (200, 60, 60) if self.task == "pick_place" else (70, 150, 220)
         cx = base[0] + 0.42 * scale
         draw.rectangle([cx - 12, base[1] - 30, cx + 12, base[1]], fill=obj)
         # planar chain in the arm plane: x forward, z up (UR shoulder/elbow/wrist1 all rotate about y)
