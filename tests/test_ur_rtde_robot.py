@@ -174,3 +174,20 @@ def test_gripper_through_urcap(fake_ur):
         r.close()
     finally:
         srv.close()
+
+
+def test_gripper_failure_stops_the_arm(fake_ur):
+    srv = FakeRobotiqServer()
+    try:
+        r = UR3Robot(RobotConfig(host=HOST, gripper_port=srv.port, rtde_frequency_hz=250.0), GripperConfig())
+        r.connect()
+        r.speed_j(np.full(6, 0.05))
+        srv.mode = "malformed"
+        with pytest.raises(ConnectionLostError, match="PSO xx"):
+            r.state()
+        assert fake_ur.last("speedStop") is not None
+        with pytest.raises(ConnectionLostError):
+            r.speed_j(np.full(6, 0.05))
+        r.close()
+    finally:
+        srv.close()

@@ -220,7 +220,12 @@ class UR3Robot(Robot):
             raise self._fail(self._lost("state", e)) from e
         if q.shape != (6,) or pose.shape != (6,) or not (np.all(np.isfinite(q)) and np.all(np.isfinite(pose))):
             raise self._fail(self._lost(f"state (malformed sample q={q.tolist()}, pose={pose.tolist()})"))
-        gripper = self._gripper.opening() if self._gripper is not None else self._gripper_target
+        gripper = self._gripper_target
+        if self._gripper is not None:
+            try:
+                gripper = self._gripper.opening()
+            except ConnectionLostError as e:
+                raise self._fail(e) from e
         return RobotState(
             q=q,
             tcp_pos=pose[:3].copy(),
