@@ -195,7 +195,8 @@ def quat_to_axis_angle(q: ArrayLike) -> np.ndarray:
     w = q[..., 3:4]
     theta = 2.0 * np.arctan2(s, w)
     small = s < 1e-12
-    k = np.where(small, 2.0 / np.where(w > 0.0, w, 1.0), theta / np.where(small, 1.0, s))
+    # near identity (|xyz| ~ 0, so w ~ 1): theta / sin(theta / 2) -> 2 / w
+    k = np.where(small, 2.0 / np.where(small, w, 1.0), theta / np.where(small, 1.0, s))
     return vec * k
 
 
