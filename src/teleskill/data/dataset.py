@@ -28,6 +28,7 @@ from torch.utils.data import Dataset
 
 from teleskill.data.catalog import EpisodeRow
 from teleskill.data.repository import Repository
+from teleskill.data.split import split_episodes  # noqa: F401 - part of this module's API
 from teleskill.errors import DataError
 from teleskill.spaces import ACTION_DIM, null_action
 
@@ -64,20 +65,6 @@ def resize_frames(frames: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     for i, f in enumerate(frames):
         out[i] = np.asarray(Image.fromarray(f).resize((w, h), Image.Resampling.BILINEAR))
     return out
-
-
-def split_episodes(ids: list[int], val_fraction: float, seed: int = 0) -> tuple[list[int], list[int]]:
-    """Split episode ids into (train, validation), at least one of each when there are two or more."""
-    if not 0.0 <= val_fraction < 1.0:
-        raise DataError(f"val_fraction must be in [0, 1), got {val_fraction}")
-    ids = sorted(ids)
-    order = np.random.default_rng(seed).permutation(len(ids))
-    n_val = int(round(val_fraction * len(ids)))
-    if val_fraction > 0 and len(ids) >= 2:
-        n_val = min(max(n_val, 1), len(ids) - 1)
-    val = sorted(ids[i] for i in order[:n_val])
-    train = sorted(ids[i] for i in order[n_val:])
-    return train, val
 
 
 class SkillDataset(Dataset):

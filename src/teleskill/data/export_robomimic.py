@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from teleskill.data.checksum import fsync_path
-from teleskill.data.dataset import split_episodes
 from teleskill.data.repository import Repository
+from teleskill.data.split import split_episodes
 from teleskill.errors import DataError
 from teleskill.spaces import STATE_SLICES
 
