@@ -82,12 +82,12 @@ class ScrollPlot {
       ctx.beginPath(); ctx.moveTo(left, y(l.y)); ctx.lineTo(w - right, y(l.y)); ctx.stroke();
       ctx.restore();
     }
-    for (const m of this.marks) {
-      if (m.t < tStart) continue;
+    this.marks.forEach((m, i) => {
+      if (m.t < tStart) return;
       ctx.strokeStyle = m.color; ctx.fillStyle = m.color; ctx.lineWidth = 2;
       ctx.beginPath(); ctx.moveTo(x(m.t), top); ctx.lineTo(x(m.t), top + ph); ctx.stroke();
-      if (m.label) ctx.fillText(m.label, x(m.t) + 3, top + 11);
-    }
+      if (m.label) ctx.fillText(m.label, x(m.t) + 3, top + 11 + 13 * (i % 3));  // stagger close labels
+    });
     ctx.save();
     ctx.beginPath(); ctx.rect(left, top, pw, ph); ctx.clip();
     for (const s of this.series) {
