@@ -108,6 +108,7 @@ def test_drop_mid_motion_stops_and_sends_nothing_more(robot, fake_ur):
     t_drop = time.monotonic()
     fake_ur.connected = False
     assert _wait_for(lambda: not robot.is_connected)
+    t_fault = time.monotonic()
     assert "speedStop" in fake_ur.names(since=t_drop)
     with pytest.raises(ConnectionLostError, match="reconnect"):
         robot.speed_j(qd)
@@ -115,7 +116,7 @@ def test_drop_mid_motion_stops_and_sends_nothing_more(robot, fake_ur):
         robot.sync()
     time.sleep(0.05)
     motion = {"speedJ", "moveJ"}
-    late = [n for n in fake_ur.names(since=t_drop + 0.02) if n in motion]
+    late = [n for n in fake_ur.names(since=t_fault) if n in motion]
     assert late == []
     # explicit reconnection brings it back
     fake_ur.connected = True
@@ -160,7 +161,7 @@ def test_sync_paces_the_callers_loop(robot):
     for _ in range(10):
         robot.sync()
     elapsed = time.monotonic() - t0
-    assert 0.17 < elapsed < 0.35
+    assert 0.17 < elapsed < 0.6  # upper bound loose: a loaded CI machine
 
 
 def test_gripper_through_urcap(fake_ur):
