@@ -1,0 +1,33 @@
+"""``data replay``: a recorded episode's actions, re-run in the simulator, reproduce its TCP motion."""
+
+import numpy as np
+
+from teleskill.data import Repository, Step
+from teleskill.data.replay import replay_episode
+from teleskill.data.video import count_frames
+
+
+def test_replay_reproduces_recorded_motion_and_writes_video(tmp_path):
+    from teleskill.sim import make_workcell
+    from teleskill.teleop.execute import ActionExecutor, ExecutorConfig
+
+    wc = make_workcell("pouring", seed=3)
+    robot, ex = wc.robot, ActionExecutor(ExecutorConfig())
+    repo = Repository(tmp_path / "repo")
+    with repo.begin_episode("pouring", "scripted", seed=3) as w:
+        for t in range(20):
+            st = robot.state()
+            action = np.zeros(9)
+            action[0], action[1] = 0.03, -0.02 * (t > 10)  # dpos [m/s]
+            action[6], action[7] = 1.0, -1.0  # identity rotation action, open
+            w.append(Step(images={}, state=st.vector(), action=action, timestamp=1000.0 + t / 30))
+            cmd = ex.command(action, st)
+            robot.speed_j(cmd.qd)
+            robot.set_gripper(cmd.gripper_target)
+            robot.sync()
+        eid = w.save(True)
+    res = replay_episode(repo, eid, video=tmp_path / "replay.mp4", video_size=(96, 128))
+    moved = np.linalg.norm(res.recorded_tcp[-1] - res.recorded_tcp[0])
+    assert moved > 0.005
+    assert res.max_error_m < 0.1 * moved
+    assert res.video_frames == 20 and count_frames(tmp_path / "replay.mp4") == 20
