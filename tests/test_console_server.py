@@ -1,5 +1,6 @@
 import io
 import json
+import socket
 
 import httpx
 import numpy as np
@@ -109,7 +110,7 @@ def test_non_loopback_bind_needs_allow_remote_and_token():
         assert no_token.status_code == 401 and not hub.paused
         ok = httpx.post(base + "api/pause", headers={**POST_HEADERS, "X-Teleskill-Token": token})
         assert ok.status_code == 200 and hub.paused
-        assert server.url.endswith(f"?token={token}")
+        assert server.url == f"http://{socket.gethostname()}:{server.port}/?token={token}"
     finally:
         server.stop()
     assert not server.running

@@ -222,7 +222,8 @@ class ConsoleServer:
         self._thread = thread
         self._stopping = stopping
         self.host, self.port, self.token = host, port, token
-        shown = f"[{host}]" if ":" in host else host
+        shown = socket.gethostname() if host in ("0.0.0.0", "::", "[::]") else host  # a wildcard is not an address
+        shown = f"[{shown}]" if ":" in shown else shown
         self.url = f"http://{shown}:{port}/" + (f"?token={quote(token)}" if token else "")
 
     @property
