@@ -1,0 +1,1 @@
+"""Simulated tasks: pouring, pick-and-place, multi-skill (see registry)."""
