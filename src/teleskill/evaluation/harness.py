@@ -1,0 +1,255 @@
+"""Seeded evaluation trials in parallel worker processes (``teleskill eval``).
+
+Trial ``i`` of an arm uses seed ``seed + i`` for the workcell, the policy's dropout masks and the
+supervisor, so two arms of a comparison (CSI on / off, static / dynamic, ...) face the same episodes.
+Each worker process (``multiprocessing`` *spawn*) builds its own workcell, policy and supervisor once and
+runs whole trials with one torch thread. Videos of selected trials are re-run with the same seed in
+the calling process with the front camera rendered (:mod:`teleskill.evaluation.video`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import multiprocessing as mp
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from teleskill.errors import ConfigError
+from teleskill.evaluation.results import EvalResult, TrialResult, software_info, write_json
+from teleskill.evaluation.summary import summarise
+
+TASKS = ("pouring", "pick_place", "multi_skill")
+VIDEO_KINDS = ("first_success", "first_failure")
+
+
+@dataclass
+class EvalConfig:
+    """One evaluation arm.
+
+    Attributes:
+        policy: checkpoint directory.
+        task: ``pouring``, ``pick_place`` or ``multi_skill``.
+        trials: number of trials.
+        seed: seed of trial 0 (trial i uses ``seed + i``).
+        dynamic: scripted disturbances move the target object during the episode.
+        csi: conservative skill inference on (ours) or off (ablation, see :mod:`.policies`).
+        supervisor: a simulated human supervisor watches and takes over.
+        help_requests: the policy may request help.
+        reaction_delay_s: the supervisor's reaction delay [s].
+        workers: parallel worker processes.
+        inference: extra ``InferenceConfig`` overrides (e.g. ``["k=16"]``).
+        max_duration_s: episode time cap [s] (simulation time).
+        record_size: (height, width) at which the policy camera is rendered [px] (then resized to the model).
+        high_xi_hat_threshold: fixed xi_hat threshold of "high uncertainty" (> 0), or 0 for the quantile rule.
+        high_quantile: quantile of the arm's robot-tick xi_hat used as that threshold when the fixed one is 0.
+        videos: which trials to film: ``first_success``, ``first_failure``.
+        video_size: (height, width) of the front-camera video [px].
+        progress: show a progress bar.
+    """
+
+    policy: str = ""
+    task: str = "pouring"
+    trials: int = 10
+    seed: int = 0
+    dynamic: bool = False
+    csi: bool = True
+    supervisor: bool = False
+    help_requests: bool = True
+    reaction_delay_s: float = 0.15
+    workers: int = 2
+    inference: list[str] = field(default_factory=list)
+    max_duration_s: float = 25.0
+    record_size: tuple[int, int] = (96, 96)
+    high_xi_hat_threshold: float = 0.0
+    high_quantile: float = 0.8
+    videos: list[str] = field(default_factory=list)
+    video_size: tuple[int, int] = (240, 320)
+    progress: bool = True
+
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` for values that cannot run."""
+        if self.task not in TASKS:
+            raise ConfigError(f"task {self.task!r} is unknown; use one of {', '.join(TASKS)}")
+        if not self.policy:
+            raise ConfigError("no policy checkpoint given; pass --policy CKPT (a `teleskill train` output directory)")
+        if not Path(self.policy).is_dir():
+            raise ConfigError(f"policy checkpoint {self.policy} does not exist; train one with `teleskill train`")
+        if self.trials < 1 or self.workers < 1:
+            raise ConfigError(f"trials ({self.trials}) and workers ({self.workers}) must be >= 1")
+        bad = set(self.videos) - set(VIDEO_KINDS)
+        if bad:
+            raise ConfigError(f"unknown video selection {sorted(bad)}; use {', '.join(VIDEO_KINDS)}")
+        if not 0.0 < self.high_quantile < 1.0:
+            raise ConfigError(f"high_quantile {self.high_quantile} must be in (0, 1)")
+
+
+class TimedWorkcell:
+    """A workcell proxy that notes the simulation time at every :meth:`evaluate` call (once per tick).
+
+    Args:
+        workcell: a :class:`teleskill.sim.SimWorkcell`.
+    """
+
+    def __init__(self, workcell: Any) -> None:
+        self._wc = workcell
+        self.tick_time: list[float] = []
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._wc, name)
+
+    def reset(self, seed: int | None = None) -> Any:
+        self.tick_time = []
+        return self._wc.reset(seed)
+
+    def evaluate(self) -> Any:
+        self.tick_time.append(float(self._wc.time))
+        return self._wc.evaluate()
+
+
+class TrialRunner:
+    """One workcell + policy (+ supervisor): runs seeded trials of one arm back to back.
+
+    Args:
+        config: the arm.
+        hub: optional console-hub-like object handed to the rollout (used for videos).
+    """
+
+    def __init__(self, config: EvalConfig, hub: Any = None) -> None:
+        from teleskill.autonomy.rollout import Rollout, RolloutConfig
+        from teleskill.evaluation.policies import build_policy
+        from teleskill.sim import make_workcell
+
+        self.config = config
+        self.workcell = make_workcell(config.task, seed=config.seed, dynamic=config.dynamic)
+        self.timed = TimedWorkcell(self.workcell)
+        control_hz = 1.0 / self.workcell.robot.control_period_s
+        self.policy = build_policy(config.policy, config.csi, config.help_requests, config.inference, control_hz)
+        self.supervisor = None
+        if config.supervisor:
+            from teleskill.operator.human_factors import HumanFactors
+            from teleskill.operator.supervisor import Supervisor
+
+            self.supervisor = Supervisor(self.workcell, HumanFactors(reaction_delay_s=config.reaction_delay_s),
+                                         task=config.task, seed=config.seed)
+        rc = RolloutConfig(max_duration_s=config.max_duration_s, record_size=tuple(config.record_size))
+        self.rollout = Rollout(self.timed, self.policy, supervisor=self.supervisor, config=rc, hub=hub)
+
+    def run(self, index: int) -> TrialResult:
+        """Run trial ``index`` (seed ``config.seed + index``); the robot is stopped at the end."""
+        seed = self.config.seed + index
+        t0 = time.perf_counter()
+        res = self.rollout.run(seed)
+        robot = self.workcell.robot
+        info = self.workcell.task_info()
+        required = str(info.get("mode", res.mode_sequence[0] if res.mode_sequence else ""))
+        start = res.mode_sequence[0] if res.mode_sequence else ""
+        need = bool(required and start != required)
+        estopped = bool(getattr(robot, "estopped", False))
+        failure = res.failure
+        if failure and estopped:  # a latched emergency stop: name it by its event kind, not its detail text
+            kind = res.safety_events[0]["kind"] if res.safety_events else "emergency_stop"
+            failure = f"estop: {kind}"
+        elif failure and failure.startswith("error:"):
+            failure = failure.split(":", 2)[0] + ": " + failure.split(":", 2)[1].strip()
+        return TrialResult(
+            index=index, seed=seed, task=res.task or self.config.task, start_mode=start, required_mode=required,
+            transition_needed=need, transition_ok=(required in res.mode_sequence) if need else None,
+            success=bool(res.success), failure=None if res.success else failure,
+            diverged=bool(res.safety_events) or estopped, safety_events=res.safety_events,
+            duration_s=float(res.duration_s), steps=res.steps, robot_steps=res.robot_steps,
+            correction_steps=res.correction_steps, takeovers=res.takeovers, handbacks=res.handbacks,
+            help_requests=res.help_requests, mode_sequence=list(res.mode_sequence), events=list(res.events),
+            tick_time=list(self.timed.tick_time), xi=list(res.xi), xi_hat=list(res.xi_hat),
+            speed_factor=list(res.speed_factor), tcp_speed=list(res.tcp_speed), actor=list(res.actor),
+            wall_s=time.perf_counter() - t0,
+        )
+
+    def close(self) -> None:
+        self.workcell.close()
+
+
+_RUNNER: TrialRunner | None = None
+
+
+def _worker_init(config: EvalConfig) -> None:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import torch
+
+    torch.set_num_threads(1)
+    global _RUNNER
+    _RUNNER = TrialRunner(config)
+
+
+def _worker_run(index: int) -> TrialResult:
+    if _RUNNER is None:
+        raise RuntimeError("evaluation worker not initialised")
+    return _RUNNER.run(index)
+
+
+def run_trials(config: EvalConfig, indices: list[int] | None = None) -> list[TrialResult]:
+    """Run the trials of one arm (in ``config.workers`` spawned processes when more than one).
+
+    Returns:
+        The trial records ordered by index.
+    """
+    from tqdm import tqdm
+
+    idx = list(range(config.trials)) if indices is None else list(indices)
+    out: list[TrialResult] = []
+    desc = f"eval {config.task}{' dyn' if config.dynamic else ''} csi={'on' if config.csi else 'off'}"
+    bar = tqdm(total=len(idx), desc=desc, unit="trial", disable=not config.progress)
+    if config.workers <= 1 or len(idx) <= 1:
+        import torch
+
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)  # the same arithmetic as in a worker, so outcomes match across modes
+        runner = TrialRunner(config)
+        try:
+            for i in idx:
+                out.append(runner.run(i))
+                bar.update(1)
+        finally:
+            runner.close()
+            torch.set_num_threads(threads)
+    else:
+        ctx = mp.get_context("spawn")
+        with ProcessPoolExecutor(min(config.workers, len(idx)), mp_context=ctx, initializer=_worker_init,
+                                 initargs=(config,)) as pool:
+            futures = [pool.submit(_worker_run, i) for i in idx]
+            for fut in as_completed(futures):
+                out.append(fut.result())
+                bar.set_postfix(success=f"{sum(t.success for t in out)}/{len(out)}")
+                bar.update(1)
+    bar.close()
+    return sorted(out, key=lambda t: t.index)
+
+
+def evaluate(config: EvalConfig, out_dir: str | Path | None = None) -> EvalResult:
+    """Run one arm, summarise it, film the selected trials and write ``out_dir/results.json``.
+
+    Args:
+        config: the arm.
+        out_dir: output folder (results.json, videos/), or None to write nothing.
+
+    Returns:
+        The :class:`EvalResult`.
+    """
+    config.validate()
+    t0 = time.perf_counter()
+    trials = run_trials(config)
+    wall = time.perf_counter() - t0
+    summary = summarise(trials, config.high_xi_hat_threshold, config.high_quantile)
+    result = EvalResult(config=dataclasses.asdict(config), software=software_info(), trials=trials, summary=summary,
+                        wall_s=wall, trials_per_minute=60.0 * len(trials) / max(wall, 1e-9))
+    if out_dir is not None and config.videos:
+        from teleskill.evaluation.video import film_trials
+
+        result.videos = film_trials(config, trials, Path(out_dir) / "videos")
+    if out_dir is not None:
+        write_json(Path(out_dir) / "results.json", result.to_dict())
+    return result
+
