@@ -14,6 +14,8 @@ from teleskill.sim.config import DisturbanceConfig
 
 #: time of each cosine speed ramp at the start and end of the motion [s].
 RAMP_S = 0.5
+#: where the hand waits, out of every camera's view [m].
+HAND_PARK = (2.5, 2.5, -0.7)
 
 
 class Disturbance:
@@ -56,7 +58,7 @@ class Disturbance:
         self._park_hand()
 
     def _park_hand(self) -> None:
-        self.data.mocap_pos[self._hand] = (0.9, 0.6, 0.4)
+        self.data.mocap_pos[self._hand] = HAND_PARK
 
     def _progress(self, t: float) -> float:
         """Distance travelled along the path at time ``t`` [m]: speed ramps up and down with cosines."""

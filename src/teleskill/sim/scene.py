@@ -28,7 +28,7 @@ BEAD_DAMPING = 0.002
 
 #: camera name -> (position [m], look-at point [m], vertical field of view [deg]), base frame.
 CAMERAS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float], float]] = {
-    "rear": ((-0.32, -0.06, 0.62), (0.40, 0.0, 0.02), 58.0),
+    "rear": ((-0.18, 0.12, 1.0), (0.40, -0.04, 0.0), 48.0),
     "front": ((1.05, 0.40, 0.50), (0.30, -0.02, 0.10), 50.0),
 }
 
@@ -189,7 +189,7 @@ def _fruits_xml() -> str:
 def _hand_xml(welded: tuple[str, ...]) -> tuple[str, str]:
     """The disturbance "hand" (a mocap body, visual only) and inactive welds to the movable objects."""
     body = (
-        '<body name="hand" mocap="true" pos="0.9 0.6 0.4">'
+        '<body name="hand" mocap="true" pos="2.5 2.5 -0.7">'
         '<geom name="hand" type="capsule" size="0.018 0.04" euler="0 1.2 0" rgba="0.93 0.76 0.62 1" '
         'contype="0" conaffinity="0" group="2"/></body>'
     )
