@@ -84,6 +84,8 @@ class SessionConfig:
         source: repository source label of recorded episodes (``teleop``, ``scripted``, ...).
         keep_failed: save episodes the evaluator judged failed (False: discard them).
         status_line: draw the live status line.
+        finish_grace_s: a device that reports ``finished`` (a replayed trace at its end) without a menu
+            event ends the episode (saved, reason ``device_finished``) after this long [s].
     """
 
     control_hz: float = 30.0
@@ -96,6 +98,7 @@ class SessionConfig:
     source: str = "teleop"
     keep_failed: bool = True
     status_line: bool = True
+    finish_grace_s: float = 1.0
 
 
 @dataclass
@@ -123,7 +126,8 @@ class EpisodeResult:
 
     Attributes:
         outcome: ``"saved"``, ``"discarded"`` or ``"empty"`` (saved with no recorded step).
-        reason: ``"operator"`` (menu), ``"timeout"`` (``max_episode_s``) or ``"error"``.
+        reason: ``"operator"`` (menu), ``"timeout"`` (``max_episode_s``), ``"device_finished"`` or
+            ``"failed"`` (discarded by ``keep_failed = False``).
         episode_id: repository id when saved.
         steps: recorded steps (the final done step included).
         success: the task evaluator's verdict (None on hardware).
@@ -275,16 +279,18 @@ class TeleopSession:
         }
         result = EpisodeResult(outcome="discarded", reason=reason, steps=self._steps, success=success,
                                cadence=report, metadata=metadata)
-        writer, self.writer = self.writer, None
-        if writer is None:
+        if self.writer is None:
             result.outcome = "saved" if save else "discarded"
             return result
+        keep = save and self._steps > 0 and (success is not False or self.config.keep_failed)
+        if keep:
+            self.record(self.robot.state(), null_action(), done=True)
+            result.steps = self._steps
+        writer, self.writer = self.writer, None
         if save and success is False and not self.config.keep_failed:
             writer.discard()
             result.reason = "failed"
-        elif save and self._steps > 0:
-            self.record(self.robot.state(), null_action(), done=True)
-            result.steps = self._steps
+        elif keep:
             result.episode_id = writer.save(success=success, metadata=metadata)
             result.outcome = "saved"
         else:
@@ -314,8 +320,6 @@ class TeleopSession:
         self.robot.move_j(np.asarray(mode_base_joints(mode), dtype=float), self.config.move_speed, self.config.move_accel)
         self.robot.set_mode(mode)
         self._mode_sequence.append(mode)
-        if hasattr(self.step, "reset"):
-            self.step.reset()
 
     def tick(self, sample: ControllerSample | None = None) -> TickResult:
         """One control tick (see the module docstring). Reads the device unless ``sample`` is given."""
@@ -362,15 +366,22 @@ class TeleopSession:
             self.reset(seed)
             self.begin_episode(seed, metadata)
             t0 = self.robot.state().timestamp
+            finished_at: float | None = None
             while True:
                 res = self.tick()
                 if res.event in ("save", "discard"):
                     out = self.finish_episode(save=res.event == "save", reason="operator")
                     break
+                now = self.robot.state().timestamp
                 cap = self.config.max_episode_s
-                if cap > 0 and self.robot.state().timestamp - t0 >= cap:
+                if cap > 0 and now - t0 >= cap:
                     out = self.finish_episode(save=True, reason="timeout")
                     break
+                if getattr(self.device, "finished", False):
+                    finished_at = now if finished_at is None else finished_at
+                    if now - finished_at >= self.config.finish_grace_s:
+                        out = self.finish_episode(save=True, reason="device_finished")
+                        break
             out.duration_s = self.robot.state().timestamp - t0
         except KeyboardInterrupt:
             self.abort()
