@@ -131,11 +131,15 @@ class CameraConfig:
     Attributes:
         width, height: default image size [px].
         shadows: render shadows (slow on the CPU renderer; off by default).
+        msaa_samples: multisample anti-aliasing samples (0 = off; 4 halves the CPU render rate).
+        mesh_slices: tessellation of spheres, capsules and cylinders (MuJoCo ``numslices``).
     """
 
     width: int = 128
     height: int = 128
     shadows: bool = False
+    msaa_samples: int = 0
+    mesh_slices: int = 12
 
 
 @dataclass

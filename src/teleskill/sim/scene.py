@@ -242,7 +242,8 @@ def build_scene_xml(cfg: SimConfig, objects: ObjectSet) -> str:
           iterations="{cfg.solver_iterations}" tolerance="{cfg.solver_tolerance:g}"/>
   <visual>
     <global offwidth="1280" offheight="960"/>
-    <quality shadowsize="{2048 if cfg.camera.shadows else 0}"/>
+    <quality shadowsize="{2048 if cfg.camera.shadows else 0}" offsamples="{cfg.camera.msaa_samples}"
+             numslices="{cfg.camera.mesh_slices}" numstacks="{max(4, cfg.camera.mesh_slices // 2)}"/>
     <headlight ambient="0.45 0.45 0.45" diffuse="0.5 0.5 0.5" specular="0.1 0.1 0.1"/>
   </visual>
   <asset>

@@ -12,9 +12,12 @@ Usage::
 
 from __future__ import annotations
 
+import os
+
 import mujoco
 import numpy as np
 
+from teleskill.errors import ConfigError
 from teleskill.sim.config import SimConfig
 from teleskill.sim.disturbance import Disturbance
 from teleskill.sim.robot import SimRobot
@@ -37,7 +40,13 @@ class _Scene:
     def renderer(self, height: int, width: int) -> mujoco.Renderer:
         key = (height, width)
         if key not in self.renderers:
-            self.renderers[key] = mujoco.Renderer(self.model, height=height, width=width)
+            try:
+                self.renderers[key] = mujoco.Renderer(self.model, height=height, width=width)
+            except Exception as e:  # noqa: BLE001 - any GL failure becomes one clear message
+                raise ConfigError(
+                    f"MuJoCo cannot render here (MUJOCO_GL={os.environ.get('MUJOCO_GL')!r}: {e}). Import "
+                    "teleskill.sim before mujoco, or set MUJOCO_GL=egl (or osmesa after apt-get install libosmesa6)."
+                ) from e
         return self.renderers[key]
 
     def close(self) -> None:
@@ -156,8 +165,6 @@ class SimWorkcell:
             RGB image, uint8, shape (height, width, 3).
         """
         if camera not in CAMERAS:
-            from teleskill.errors import ConfigError
-
             raise ConfigError(f"unknown camera {camera!r}; choose one of {', '.join(CAMERAS)}")
         h = int(height or self.config.camera.height)
         w = int(width or self.config.camera.width)
