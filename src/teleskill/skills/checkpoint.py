@@ -144,8 +144,14 @@ def load_checkpoint(path_dir: str | Path, map_location: str | torch.device = "cp
     return model, meta
 
 
-def save_training_state(path_dir: str | Path, optimizer: torch.optim.Optimizer, trainer: dict[str, Any]) -> None:
-    """Write the optimiser state (tensors to safetensors, the rest to JSON) and ``trainer`` (step, epoch...)."""
+def save_training_state(
+    path_dir: str | Path,
+    optimizer: torch.optim.Optimizer,
+    trainer: dict[str, Any],
+    rng_state: torch.Tensor | None = None,
+) -> None:
+    """Write the optimiser state (tensors to safetensors, the rest to JSON), ``trainer`` (step, epoch,
+    batch...) and optionally torch's CPU RNG state (uint8 tensor, for an exact resume)."""
     from safetensors.torch import save_file
 
     d = Path(path_dir)
@@ -158,6 +164,8 @@ def save_training_state(path_dir: str | Path, optimizer: torch.optim.Optimizer, 
                 tensors[f"{idx}.{key}"] = val.detach().cpu().contiguous()
             else:
                 scalars.setdefault(str(idx), {})[key] = val
+    if rng_state is not None:
+        tensors["rng.cpu"] = rng_state.clone()
     save_file(tensors, str(d / OPTIMIZER))
     doc = {
         "trainer": trainer,
@@ -169,8 +177,10 @@ def save_training_state(path_dir: str | Path, optimizer: torch.optim.Optimizer, 
     _atomic_write_text(d / TRAINER, json.dumps(doc, indent=2, default=list))
 
 
-def load_training_state(path_dir: str | Path, optimizer: torch.optim.Optimizer) -> dict[str, Any]:
-    """Restore ``optimizer`` from :func:`save_training_state` files; returns the ``trainer`` dict."""
+def load_training_state(
+    path_dir: str | Path, optimizer: torch.optim.Optimizer
+) -> tuple[dict[str, Any], torch.Tensor | None]:
+    """Restore ``optimizer`` from :func:`save_training_state` files; returns ``(trainer dict, RNG state or None)``."""
     from safetensors.torch import load_file
 
     d = Path(path_dir)
@@ -186,6 +196,7 @@ def load_training_state(path_dir: str | Path, optimizer: torch.optim.Optimizer) 
     if doc.get("optimizer") != type(optimizer).__name__:
         raise CheckpointError(f"{d} holds {doc.get('optimizer')} state, this run uses {type(optimizer).__name__}")
     flat = load_file(str(o))
+    rng = flat.pop("rng.cpu", None)
     state: dict[int, dict[str, Any]] = {}
     for name, val in flat.items():
         idx, key = name.split(".", 1)
@@ -200,4 +211,4 @@ def load_training_state(path_dir: str | Path, optimizer: torch.optim.Optimizer) 
         optimizer.load_state_dict({"state": state, "param_groups": groups})
     except (ValueError, KeyError) as e:
         raise CheckpointError(f"{d}: optimizer state does not fit this model ({e}); resume with the same config") from e
-    return doc["trainer"]
+    return doc["trainer"], rng
