@@ -2,7 +2,7 @@
 
 Each control tick of :meth:`Rollout.run`:
 
-1. if the console asked for a pause, command zero velocity and wait (nothing is recorded);
+1. if the console asked for a pause, command zero velocity (nothing is recorded; the time cap runs on);
 2. ask the supervisor (simulated or a real operator's device) whether it is in control;
 3. **operator in control**: its controller sample goes through the teleop step (frames -> constraints
    -> IK -> ``speed_j``) exactly as in teleoperation, and the frame is recorded with actor
@@ -11,53 +11,66 @@ Each control tick of :meth:`Rollout.run`:
    into the next 9-d action (MC-dropout uncertainty, skill blending and slow-down inside the policy),
    which :class:`teleskill.teleop.execute.ActionExecutor` turns into joint velocities through the same
    constraints and IK; the frame is recorded with actor ``robot`` and its ``xi``, ``xi_hat`` and
-   speed factor. When the policy requests help (xi_hat above a threshold for a dwell time) the robot
-   holds still until the supervisor takes over;
-5. wait for the next tick; end on task success, task failure, an emergency stop or the time cap.
+   speed factor. When the policy requests help (xi_hat above a threshold for a dwell time, or a
+   policy fault) the robot holds still until the supervisor takes over (without a supervisor: for
+   ``help_wait_s``, then it goes on). Each request records its time, the response delay (request ->
+   takeover) and its outcome;
+5. wait for the next tick; end on task success, task failure, an emergency stop, the operator's menu
+   button (hardware) or the time cap.
+
+Episodes with at least one takeover are recorded with source ``correction``, the others
+``autonomous``. On hardware there is no evaluator (``workcell.evaluate()`` returns None): success is
+unknown (None). Every exit path, an exception in the policy included, stops the robot first.
 
 Hand-back resumes the policy from the current state: the skill queue is cleared (a fresh skill is
-inferred from the current observation, the previous skill is kept for blending) and, the command being
-a velocity, nothing jumps.
+inferred from the current observation, the previous skill is kept for blending: the policy's
+``resume()``) and, the command being a velocity, nothing jumps.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from teleskill.autonomy.config import RolloutConfig
+from teleskill.constraints import CLIP_NAMES
 from teleskill.data.dataset import resize_frames
 from teleskill.spaces import null_action
 
+__all__ = ["Rollout", "RolloutConfig", "RolloutResult"]
+
 
 @dataclass
-class RolloutConfig:
-    """Settings of one autonomous episode.
+class HelpRequest:
+    """One robot-initiated help request.
 
     Attributes:
-        max_duration_s: time cap of an episode [s] (simulation or loop time).
-        camera: the camera the policy sees.
-        record_size: (height, width) at which the policy camera is rendered and recorded [px]; the
-            policy's input is this image resized to the model's resolution exactly as in training.
-        record_cameras: extra cameras recorded with each step, name -> (height, width) [px].
-        help_blocks: when the robot requests help and nobody can answer (no supervisor), hold still
-            for ``help_wait_s`` then continue; with a supervisor the robot holds until it takes over.
-        help_wait_s: see ``help_blocks`` [s].
-        move_speed: joint speed of autonomous mode switches [rad/s].
-        move_accel: joint acceleration of those moves [rad/s^2].
+        time: loop time of the request [s].
+        xi_hat: normalised uncertainty when it was raised (NaN for a policy fault).
+        fault: the policy's fault message, empty for an uncertainty request.
+        answered_at: loop time of the takeover that answered it [s], or None.
+        outcome: ``"takeover"`` (a human answered), ``"waited"`` (nobody to answer: the robot held
+            ``help_wait_s`` and went on) or ``"unanswered"`` (the episode ended first).
     """
 
-    max_duration_s: float = 25.0
-    camera: str = "rear"
-    record_size: tuple[int, int] = (96, 96)
-    record_cameras: dict[str, tuple[int, int]] = field(default_factory=dict)
-    help_blocks: bool = True
-    help_wait_s: float = 1.0
-    move_speed: float = 1.05
-    move_accel: float = 1.4
+    time: float
+    xi_hat: float
+    fault: str = ""
+    answered_at: float | None = None
+    outcome: str = "unanswered"
+
+    @property
+    def response_delay_s(self) -> float | None:
+        """Request -> takeover [s], None when not answered by a takeover."""
+        return None if self.answered_at is None else self.answered_at - self.time
+
+    def to_dict(self) -> dict:
+        return {"time": self.time, "xi_hat": None if math.isnan(self.xi_hat) else self.xi_hat, "fault": self.fault,
+                "answered_at": self.answered_at, "response_delay_s": self.response_delay_s, "outcome": self.outcome}
 
 
 @dataclass
@@ -65,20 +78,23 @@ class RolloutResult:
     """What happened in one episode (the evaluation harness's per-trial record).
 
     Attributes:
-        success: task success as judged by the simulator (None on hardware).
-        failure: failure reason (``None`` on success): a task failure flag, a safety event kind,
-            ``"timeout"`` or ``"error: ..."``.
+        success: task success as judged by the simulator (None on hardware: no evaluator).
+        failure: failure reason (``None`` on success or when unknown): a task failure flag, an
+            emergency-stop reason, ``"timeout"``, ``"operator_end"`` or ``"error: ..."``.
         safety_events: list of ``{"kind", "time", "detail"}``.
         duration_s: episode duration [s].
         steps: control ticks run.
-        robot_steps / correction_steps: ticks under each actor.
-        takeovers / handbacks / help_requests: event counts.
+        robot_steps / correction_steps / paused_steps: ticks under each controller.
+        takeovers / handbacks: event counts.
+        help: the robot's help requests (:class:`HelpRequest`).
         mode_sequence: configuration modes visited, in order.
         events: take-over, hand-back, help-request and pause events (``{"time", "kind", "reason"}``).
-        xi, xi_hat, speed_factor: per robot tick (NaN under operator control).
+        xi, xi_hat, speed_factor: per tick (NaN where the robot did not plan/act).
         tcp_speed: TCP speed per tick [m/s] (from successive TCP positions).
-        actor: per-tick actor (``robot`` / ``correction`` / ``paused``).
+        actor: per-tick controller (``robot`` / ``correction`` / ``paused``).
+        control_period_s: the loop's tick [s].
         episode_id: repository id when the episode was recorded.
+        source: repository source (``correction`` with a takeover, else ``autonomous``).
         task: the (sub-)task of the episode.
     """
 
@@ -89,9 +105,10 @@ class RolloutResult:
     steps: int
     robot_steps: int
     correction_steps: int
+    paused_steps: int
     takeovers: int
     handbacks: int
-    help_requests: int
+    help: list[HelpRequest]
     mode_sequence: list[str]
     events: list[dict]
     xi: list[float]
@@ -99,36 +116,59 @@ class RolloutResult:
     speed_factor: list[float]
     tcp_speed: list[float]
     actor: list[str]
+    control_period_s: float
     episode_id: Any = None
+    source: str = "autonomous"
     task: str = ""
+
+    @property
+    def help_requests(self) -> int:
+        """Number of robot help requests."""
+        return len(self.help)
+
+    @property
+    def correction_s(self) -> float:
+        """Time under human control [s] (correction ticks x control period)."""
+        return self.correction_steps * self.control_period_s
+
+    @property
+    def response_delays_s(self) -> list[float]:
+        """Request -> takeover delays of the answered help requests [s]."""
+        return [d for d in (h.response_delay_s for h in self.help) if d is not None]
 
     def summary(self) -> dict:
         """The scalar fields (no traces), JSON-friendly."""
-        keys = ("success", "failure", "duration_s", "steps", "robot_steps", "correction_steps", "takeovers",
-                "handbacks", "help_requests", "mode_sequence", "episode_id", "task")
+        keys = ("success", "failure", "duration_s", "steps", "robot_steps", "correction_steps", "paused_steps",
+                "takeovers", "handbacks", "help_requests", "correction_s", "mode_sequence", "episode_id", "source",
+                "task")
         out = {k: getattr(self, k) for k in keys}
         out["safety_events"] = self.safety_events
+        out["help"] = [h.to_dict() for h in self.help]
         return out
 
 
 class Rollout:
-    """Runs autonomous episodes of ``policy`` on a simulated workcell with an optional supervisor.
+    """Runs autonomous episodes of ``policy`` on a workcell with an optional supervisor.
 
     Args:
-        workcell: a :class:`teleskill.sim.SimWorkcell` (``robot``, ``render``, ``evaluate``, ``safety_events``).
-        policy: a :class:`teleskill.inference.policy.ConservativeSkillPolicy` (``reset``, ``act``).
+        workcell: a :class:`teleskill.sim.SimWorkcell` or :class:`teleskill.autonomy.hardware.HardwareCell`
+            (``robot``, ``reset``, ``render``, ``evaluate``, ``safety_events``, ``task_name``).
+        policy: a :class:`teleskill.inference.policy.ConservativeSkillPolicy` (``reset``, ``act``,
+            ``resume``, ``acknowledge_help``).
         executor: :class:`teleskill.teleop.execute.ActionExecutor` (default config when None).
-        supervisor: a :class:`teleskill.operator.supervisor.Supervisor` (``reset``, ``update``, ``device``,
-            ``on_help_request``, ``events``) or None for no human.
+        supervisor: a :class:`teleskill.operator.supervisor.Supervisor` or
+            :class:`teleskill.autonomy.takeover.OperatorTakeover` (``reset``, ``update``, ``device``,
+            ``on_help_request``, ``events``; optional ``episode_event``), or None for no human.
         repository: a :class:`teleskill.data.repository.Repository` to record into, or None.
         config: :class:`RolloutConfig`.
         hub: a :class:`teleskill.console.hub.ConsoleHub` (live console), or None.
         teleop_step: the step that turns the supervisor's samples into commands (default config).
+        display: a :class:`teleskill.autonomy.display.LiveDisplay` (``update``), or None.
     """
 
     def __init__(self, workcell: Any, policy: Any, executor: Any = None, supervisor: Any = None,
                  repository: Any = None, config: RolloutConfig | None = None, hub: Any = None,
-                 teleop_step: Any = None):
+                 teleop_step: Any = None, display: Any = None):
         from teleskill.teleop.execute import ActionExecutor, ExecutorConfig
         from teleskill.teleop.step import TeleopConfig, TeleopStep
 
@@ -139,6 +179,7 @@ class Rollout:
         self.repository = repository
         self.config = config or RolloutConfig()
         self.hub = hub
+        self.display = display
         self.teleop_step = teleop_step or TeleopStep(TeleopConfig())
         model_cfg = getattr(getattr(policy, "model", None), "cfg", None)
         self.model_size: tuple[int, int] = tuple(getattr(model_cfg, "image_size", self.config.record_size))
@@ -170,202 +211,284 @@ class Rollout:
                         "detail": str(getattr(ev, "detail", ""))})
         return out
 
-    # -- the episode -------------------------------------------------------------------------------------
-    def run(self, seed: int, *, task: str = "", source: str = "autonomous", round: int = 0,
-            metadata: dict | None = None, episode_index: int = 0) -> RolloutResult:
-        """Reset the workcell with ``seed`` and run one episode; the robot is stopped on every exit path."""
-        from teleskill.data.schema import Step
-
-        wc = self.workcell
-        robot = wc.robot
-        wc.reset(seed)
-        self.policy.reset(seed)
-        if hasattr(self.teleop_step, "reset"):
-            self.teleop_step.reset()
-        if self.supervisor is not None:
-            self.supervisor.reset(seed)
-        task = task or getattr(wc, "task_name", "")
-        writer = None
-        if self.repository is not None:
-            writer = self.repository.begin_episode(task, source, round=round, seed=seed, metadata=metadata or {},
-                                                   control_hz=1.0 / robot.control_period_s)
-        xi_l: list[float] = []
-        xih_l: list[float] = []
-        sf_l: list[float] = []
-        spd_l: list[float] = []
-        actor_l: list[str] = []
-        events: list[dict] = []
-        mode_sequence = [robot.mode]
-        n_robot = n_corr = 0
-        in_control = False
-        help_hold_until: float | None = None
-        failure: str | None = None
-        success: bool | None = None
-        t0 = robot.state().timestamp
-        prev_pos: np.ndarray | None = None
-        last_ts = -math.inf
-        episode_id = None
-        if self.hub is not None:
-            self.hub.publish_event("episode_start", t0, {"seed": seed, "task": task, "episode": episode_index})
-
-        def record(state: Any, action: np.ndarray, rec: dict, **kw: Any) -> None:
-            nonlocal last_ts
-            if writer is None:
-                return
-            ts = time.time()
-            if ts <= last_ts:
-                ts = math.nextafter(last_ts, math.inf)
-            last_ts = ts
-            writer.append(Step(images=rec, state=state.vector(), action=np.asarray(action, dtype=float),
-                               timestamp=ts, sim_time=float(state.timestamp), **kw))
-
-        try:
-            while True:
-                state = robot.state()
-                now = state.timestamp
-                if prev_pos is not None:
-                    spd_l.append(float(np.linalg.norm(state.tcp_pos - prev_pos) / robot.control_period_s))
-                prev_pos = np.array(state.tcp_pos, dtype=float)
-                if self.hub is not None and self.hub.paused:
-                    robot.speed_j(np.zeros(6))
-                    actor_l.append("paused")
-                    xi_l.append(math.nan)
-                    xih_l.append(math.nan)
-                    sf_l.append(math.nan)
-                    self._publish(now, None, None, "paused", state, episode_index, round, task)
-                    robot.sync()
-                    continue
-                decision = self.supervisor.update(now) if self.supervisor is not None else None
-                takeover = bool(decision is not None and decision.takeover)
-                if takeover != in_control:
-                    if takeover:
-                        events.append({"time": now, "kind": "takeover", "reason": decision.reason})
-                    else:
-                        events.append({"time": now, "kind": "handback", "reason": decision.reason})
-                        self._resume_policy()
-                    if self.hub is not None:
-                        self.hub.publish_event(events[-1]["kind"], now, {"reason": events[-1]["reason"]})
-                    in_control = takeover
-                    help_hold_until = None
-                if in_control:
-                    sample = self.supervisor.device.read(now)
-                    out = self.teleop_step.step(sample, state, now)
-                    _, rec = self._images() if writer is not None or self.hub is not None else (None, {})
-                    if out.engaged and out.action is not None:
-                        record(state, out.action, rec, actor="correction", intervention=True, clipped=out.clipped)
-                    if out.mode_request is not None and out.mode_request != robot.mode:
-                        self._switch_mode(out.mode_request, mode_sequence)
-                    else:
-                        robot.speed_j(np.asarray(out.qd, dtype=float))
-                    if out.gripper_target is not None:
-                        robot.set_gripper(float(out.gripper_target))
-                    n_corr += 1
-                    actor_l.append("correction")
-                    xi_l.append(math.nan)
-                    xih_l.append(math.nan)
-                    sf_l.append(math.nan)
-                    self._publish(now, None, None, "operator", state, episode_index, round, task, rec)
-                elif help_hold_until is not None:
-                    robot.speed_j(np.zeros(6))
-                    actor_l.append("robot")
-                    xi_l.append(math.nan)
-                    xih_l.append(math.nan)
-                    sf_l.append(math.nan)
-                    if self.supervisor is None and now >= help_hold_until:
-                        help_hold_until = None
-                        self.policy.acknowledge_help()
-                else:
-                    img, rec = self._images()
-                    ps = self.policy.act(img, state.vector())
-                    if ps.help_requested:
-                        events.append({"time": now, "kind": "help_request", "reason": f"xi_hat={ps.xi_hat:.3f}"})
-                        if self.hub is not None:
-                            self.hub.publish_event("help_request", now, {"xi_hat": ps.xi_hat})
-                        robot.speed_j(np.zeros(6))
-                        if self.supervisor is not None:  # hold still until the human takes over
-                            self.supervisor.on_help_request(now)
-                            help_hold_until = math.inf
-                        elif self.config.help_blocks:  # nobody to answer: hold a moment, then go on
-                            help_hold_until = now + self.config.help_wait_s
-                        else:
-                            self.policy.acknowledge_help()
-                    else:
-                        cmd = self.executor.command(ps.action, state)
-                        record(state, ps.action, rec, actor="robot", clipped=cmd.clipped, xi=ps.xi,
-                               xi_hat=ps.xi_hat, speed_factor=ps.speed_factor)
-                        if cmd.mode_request is not None and cmd.mode_request != robot.mode:
-                            self._switch_mode(cmd.mode_request, mode_sequence)
-                            self._resume_policy()
-                        else:
-                            robot.speed_j(np.asarray(cmd.qd, dtype=float))
-                        if cmd.gripper_target is not None:
-                            robot.set_gripper(float(cmd.gripper_target))
-                    n_robot += 1
-                    actor_l.append("robot")
-                    xi_l.append(float(ps.xi))
-                    xih_l.append(float(ps.xi_hat))
-                    sf_l.append(float(ps.speed_factor))
-                    self._publish(now, ps.xi_hat, ps.speed_factor, "robot", state, episode_index, round, task, rec)
-                robot.sync()
-                status = wc.evaluate()
-                if getattr(robot, "estopped", False):
-                    failure = str(getattr(robot, "estop_reason", None) or "emergency_stop")
-                    success = False
-                    break
-                if status.success:
-                    success = True
-                    break
-                if status.failure:
-                    success, failure = False, str(status.failure)
-                    break
-                if robot.state().timestamp - t0 >= self.config.max_duration_s:
-                    success, failure = False, "timeout"
-                    break
-        except KeyboardInterrupt:
-            robot.stop()
-            if writer is not None:
-                writer.discard()
-            raise
-        except Exception as e:  # fail safe: stop first, then report the episode as an error
-            robot.stop()
-            if writer is not None:
-                writer.discard()
-                writer = None
-            success, failure = False, f"error: {type(e).__name__}: {e}"
-        robot.stop()
-        duration = robot.state().timestamp - t0
-        safety = self._safety()
-        if writer is not None:
-            st = robot.state()
-            _, rec = self._images()
-            record(st, null_action(), rec, done=True, actor=actor_l[-1] if actor_l and actor_l[-1] != "paused" else "robot")
-            meta = {"failure": failure, "safety_events": safety, "events": events, "mode_sequence": mode_sequence,
-                    "takeovers": sum(e["kind"] == "takeover" for e in events)}
-            episode_id = writer.save(success=success, metadata=meta)
-        if self.hub is not None:
-            self.hub.publish_event("episode_end", robot.state().timestamp, {"success": success, "failure": failure})
-        return RolloutResult(
-            success=success, failure=failure, safety_events=safety, duration_s=float(duration),
-            steps=len(actor_l), robot_steps=n_robot, correction_steps=n_corr,
-            takeovers=sum(e["kind"] == "takeover" for e in events),
-            handbacks=sum(e["kind"] == "handback" for e in events),
-            help_requests=sum(e["kind"] == "help_request" for e in events),
-            mode_sequence=mode_sequence, events=events, xi=xi_l, xi_hat=xih_l, speed_factor=sf_l,
-            tcp_speed=spd_l, actor=actor_l, episode_id=episode_id, task=task,
-        )
-
     def _resume_policy(self) -> None:
         """Hand-back: drop the queued skill so the next one is inferred from the current observation."""
-        if hasattr(self.policy, "resume"):
-            self.policy.resume()
-        else:
-            self.policy.reset()
-        self.policy.acknowledge_help()
+        self.policy.resume()
 
     def _publish(self, t: float, xi_hat: float | None, sf: float | None, controller: str, state: Any,
                  episode: int, round: int, task: str, rec: dict | None = None) -> None:
+        if self.display is not None:
+            self.display.update(t, xi_hat, sf, controller)
         if self.hub is None:
             return
         self.hub.publish_tick(t, xi_hat, sf, state.mode, float(state.gripper), controller, episode, round, task)
         if rec:
             self.hub.publish_frame(rec[self.config.camera], t)
+
+    # -- the episode -------------------------------------------------------------------------------------
+    def run(self, seed: int, *, task: str = "", round: int = 0, metadata: dict | None = None,
+            episode_index: int = 0) -> RolloutResult:
+        """Reset the workcell with ``seed`` and run one episode; the robot is stopped on every exit path.
+
+        Args:
+            seed: episode seed (workcell, policy noise, supervisor).
+            task: task name recorded (default: the workcell's current ``task_name``).
+            round: shared-autonomy round recorded with the episode.
+            metadata: extra episode metadata.
+            episode_index: index shown on the console.
+        """
+        wc = self.workcell
+        robot = wc.robot
+        period = float(robot.control_period_s)
+        try:
+            wc.reset(seed)
+        except BaseException:
+            robot.stop()
+            raise
+        self.policy.reset(seed)
+        self.teleop_step.reset()
+        if self.supervisor is not None:
+            self.supervisor.reset(seed)
+        task = task or getattr(wc, "task_name", "")
+        ep = _Episode(self, seed, task, round, metadata or {}, episode_index)
+        try:
+            ep.loop()
+        except KeyboardInterrupt:
+            robot.stop()
+            ep.discard()
+            raise
+        except Exception as e:  # fail safe: stop first, then report the episode as an error
+            robot.stop()
+            ep.discard()
+            ep.success, ep.failure = False, f"error: {type(e).__name__}: {e}"
+        robot.stop()
+        return ep.finish(period)
+
+
+class _Episode:
+    """The state of one running episode (the loop body of :meth:`Rollout.run`)."""
+
+    def __init__(self, ro: Rollout, seed: int, task: str, round: int, metadata: dict, index: int) -> None:
+        self.ro, self.task, self.round, self.index = ro, task, round, index
+        self.robot = ro.workcell.robot
+        self.writer = None
+        if ro.repository is not None:
+            self.writer = ro.repository.begin_episode(task, "autonomous", round=round, seed=seed, metadata=metadata,
+                                                      control_hz=1.0 / self.robot.control_period_s)
+        self.xi: list[float] = []
+        self.xi_hat: list[float] = []
+        self.sf: list[float] = []
+        self.speed: list[float] = []
+        self.actor: list[str] = []
+        self.events: list[dict] = []
+        self.help: list[HelpRequest] = []
+        self.mode_sequence = [self.robot.mode]
+        self.n_robot = self.n_corr = self.n_paused = 0
+        self.in_control = False
+        self.help_hold_until: float | None = None
+        self.failure: str | None = None
+        self.success: bool | None = None
+        self.t0 = float(self.robot.state().timestamp)
+        self.prev_pos: np.ndarray | None = None
+        self.last_ts = -math.inf
+        if ro.hub is not None:
+            ro.hub.publish_event("episode_start", self.t0, {"seed": seed, "task": task, "episode": index})
+
+    # -- recording ---------------------------------------------------------------------------------------
+    def record(self, state: Any, action: np.ndarray, rec: dict, **kw: Any) -> None:
+        from teleskill.data.schema import Step
+
+        if self.writer is None:
+            return
+        ts = time.time()
+        if ts <= self.last_ts:
+            ts = math.nextafter(self.last_ts, math.inf)
+        self.last_ts = ts
+        self.writer.append(Step(images=rec, state=state.vector(), action=np.asarray(action, dtype=float),
+                                timestamp=ts, sim_time=float(state.timestamp), **kw))
+
+    def discard(self) -> None:
+        if self.writer is not None:
+            self.writer.discard()
+            self.writer = None
+
+    def trace(self, actor: str, xi: float = math.nan, xi_hat: float = math.nan, sf: float = math.nan) -> None:
+        self.actor.append(actor)
+        self.xi.append(float(xi))
+        self.xi_hat.append(float(xi_hat))
+        self.sf.append(float(sf))
+
+    def event(self, now: float, kind: str, reason: str | None) -> None:
+        self.events.append({"time": now, "kind": kind, "reason": reason})
+        if self.ro.hub is not None:
+            self.ro.hub.publish_event(kind, now, {"reason": reason})
+
+    # -- the loop ----------------------------------------------------------------------------------------
+    def loop(self) -> None:
+        ro, robot = self.ro, self.robot
+        while True:
+            state = robot.state()
+            now = float(state.timestamp)
+            if self.prev_pos is not None:
+                self.speed.append(float(np.linalg.norm(state.tcp_pos - self.prev_pos) / robot.control_period_s))
+            self.prev_pos = np.array(state.tcp_pos, dtype=float)
+            end_event = None
+            if ro.hub is not None and ro.hub.paused:
+                robot.speed_j(np.zeros(6))
+                self.n_paused += 1
+                self.trace("paused")
+                ro._publish(now, None, None, "paused", state, self.index, self.round, self.task)
+            else:
+                end_event = self.control_tick(state, now)
+            robot.sync()
+            if self.finished(end_event):
+                return
+
+    def control_tick(self, state: Any, now: float) -> str | None:
+        """One unpaused tick; returns the operator's menu event (``save``/``discard``) or None."""
+        ro = self.ro
+        sup = ro.supervisor
+        decision = sup.update(now) if sup is not None else None
+        takeover = bool(decision is not None and decision.takeover)
+        if takeover != self.in_control:
+            reason = decision.reason if decision is not None else None
+            self.event(now, "takeover" if takeover else "handback", reason)
+            if takeover:
+                for h in self.help:
+                    if h.outcome == "unanswered":
+                        h.answered_at, h.outcome = now, "takeover"
+            else:
+                ro._resume_policy()
+            self.in_control = takeover
+            self.help_hold_until = None
+        end_event = getattr(sup, "episode_event", None)
+        if self.in_control:
+            end_event = self.operator_tick(state, now) or end_event
+        elif self.help_hold_until is not None:
+            self.robot.speed_j(np.zeros(6))
+            self.trace("robot")
+            self.n_robot += 1
+            ro._publish(now, None, 0.0, "robot", state, self.index, self.round, self.task)
+            if now >= self.help_hold_until:
+                self.help_hold_until = None
+                self.help[-1].outcome = "waited"
+                ro.policy.acknowledge_help()
+        else:
+            self.robot_tick(state, now)
+        return end_event
+
+    def operator_tick(self, state: Any, now: float) -> str | None:
+        ro, robot = self.ro, self.robot
+        sample = ro.supervisor.device.read(now)
+        out = ro.teleop_step.step(sample, state, now)
+        rec: dict = {}
+        if self.writer is not None or ro.hub is not None:
+            _, rec = ro._images()
+        if out.mode_request is not None and out.mode_request != robot.mode:
+            if out.action is not None:
+                self.record(state, out.action, rec, actor="correction", intervention=True,
+                            clipped=np.asarray(out.clipped, dtype=bool))
+            self._switch(out.mode_request)
+        else:
+            robot.speed_j(np.asarray(out.qd, dtype=float))
+            if out.engaged and out.action is not None:
+                self.record(state, out.action, rec, actor="correction", intervention=True,
+                            clipped=np.asarray(out.clipped, dtype=bool))
+        if out.engaged:
+            robot.set_gripper(float(out.gripper_target))
+        self.n_corr += 1
+        self.trace("correction")
+        ro._publish(now, None, None, "operator", state, self.index, self.round, self.task, rec)
+        return out.episode_event
+
+    def robot_tick(self, state: Any, now: float) -> None:
+        ro, robot = self.ro, self.robot
+        img, rec = ro._images()
+        ps = ro.policy.act(img, state.vector())
+        self.n_robot += 1
+        self.trace("robot", ps.xi, ps.xi_hat, ps.speed_factor)
+        if ps.help_requested:
+            robot.speed_j(np.zeros(6))
+            self.help.append(HelpRequest(now, float(ps.xi_hat), ps.fault))
+            self.event(now, "help_request", ps.fault or f"xi_hat={ps.xi_hat:.3f}")
+            if ro.supervisor is not None:  # hold still until the human takes over
+                ro.supervisor.on_help_request(now)
+                self.help_hold_until = math.inf
+            else:  # nobody to answer: hold a moment, then go on
+                self.help_hold_until = now + ro.config.help_wait_s
+        else:
+            cmd = ro.executor.command(ps.action, state)
+            clipped = np.array([cmd.clipped[n] for n in CLIP_NAMES], dtype=bool)
+            self.record(state, ps.action, rec, actor="robot", clipped=clipped, xi=ps.xi, xi_hat=ps.xi_hat,
+                        speed_factor=ps.speed_factor)
+            if cmd.mode_request is not None and cmd.mode_request != robot.mode:
+                self._switch(cmd.mode_request)
+                ro._resume_policy()
+            else:
+                robot.speed_j(np.asarray(cmd.qd, dtype=float))
+            robot.set_gripper(float(cmd.gripper_target))
+        ro._publish(now, ps.xi_hat, ps.speed_factor, "robot", state, self.index, self.round, self.task, rec)
+
+    def _switch(self, mode: str) -> None:
+        self.ro._switch_mode(mode, self.mode_sequence)
+
+    def finished(self, end_event: str | None) -> bool:
+        """Check the end conditions after a tick; sets success/failure."""
+        robot = self.robot
+        if getattr(robot, "estopped", False):
+            reason = getattr(robot, "estop_reason", None)
+            self.success, self.failure = False, str(getattr(reason, "kind", reason) or "emergency_stop")
+            return True
+        status = self.ro.workcell.evaluate()
+        if status is not None and status.success:
+            self.success = True
+            return True
+        if status is not None and status.failure:
+            self.success, self.failure = False, str(status.failure)
+            return True
+        if end_event is not None:
+            self.failure = "operator_end" if status is not None else None
+            self.success = False if status is not None else None
+            if end_event == "discard":
+                self.discard()
+            return True
+        if float(robot.state().timestamp) - self.t0 >= self.ro.config.max_duration_s:
+            self.success, self.failure = (False, "timeout") if status is not None else (None, None)
+            return True
+        return False
+
+    # -- the end -----------------------------------------------------------------------------------------
+    def finish(self, period: float) -> RolloutResult:
+        ro, robot = self.ro, self.robot
+        st = robot.state()
+        duration = float(st.timestamp) - self.t0
+        safety = ro._safety()
+        takeovers = sum(e["kind"] == "takeover" for e in self.events)
+        source = "correction" if takeovers else "autonomous"
+        episode_id = None
+        if self.writer is not None:
+            from teleskill.errors import DataError
+
+            try:
+                _, rec = ro._images()
+                last = next((a for a in reversed(self.actor) if a != "paused"), "robot")
+                self.record(st, null_action(), rec, done=True, actor=last, intervention=last == "correction")
+                self.writer.source = source
+                meta = {"failure": self.failure, "safety_events": safety, "events": self.events,
+                        "help_requests": [h.to_dict() for h in self.help], "mode_sequence": self.mode_sequence,
+                        "takeovers": takeovers, "correction_s": self.n_corr * period}
+                episode_id = self.writer.save(success=self.success, metadata=meta)
+            except DataError as e:  # a step that cannot be stored faithfully: drop the episode, say so
+                self.discard()
+                self.failure = self.failure or f"not recorded: {e}"
+        if ro.hub is not None:
+            ro.hub.publish_event("episode_end", float(st.timestamp), {"success": self.success, "failure": self.failure})
+        return RolloutResult(
+            success=self.success, failure=self.failure, safety_events=safety, duration_s=duration,
+            steps=len(self.actor), robot_steps=self.n_robot, correction_steps=self.n_corr,
+            paused_steps=self.n_paused, takeovers=takeovers,
+            handbacks=sum(e["kind"] == "handback" for e in self.events), help=self.help,
+            mode_sequence=self.mode_sequence, events=self.events, xi=self.xi, xi_hat=self.xi_hat,
+            speed_factor=self.sf, tcp_speed=self.speed, actor=self.actor, control_period_s=period,
+            episode_id=episode_id, source=source, task=self.task,
+        )

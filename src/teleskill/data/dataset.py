@@ -7,7 +7,8 @@ Item ``i`` is step ``t`` of an episode::
     actions  float32 (H, 9)     actions t .. t+H-1; past the episode end the null action
                                 (zero dpos, identity quaternion, the episode's last grip, no mode change)
     mask     float32 (H,)       1 for real steps, 0 for padding
-    weight   float32 ()         ``correction_weight`` for correction frames, 1 otherwise
+    weight   float32 ()         ``correction_weight`` for correction frames, 0 for frames whose actor is in
+                                ``exclude_actors`` (e.g. ``robot``: HG-DAgger trains on human labels only), 1 otherwise
     episode  int64 ()           catalog episode id
     t        int64 ()           step index in the episode
 
@@ -28,6 +29,7 @@ from torch.utils.data import Dataset
 
 from teleskill.data.catalog import EpisodeRow
 from teleskill.data.repository import Repository
+from teleskill.data.schema import ACTORS
 from teleskill.data.split import split_episodes  # noqa: F401 - part of this module's API
 from teleskill.errors import DataError
 from teleskill.spaces import ACTION_DIM, null_action
@@ -77,6 +79,7 @@ class SkillDataset(Dataset):
         camera: which camera's frames to use.
         task, sources, rounds, episode_ids: filters on the catalog (None = all).
         correction_weight: loss weight of frames whose actor is ``"correction"``.
+        exclude_actors: actors whose frames get weight 0 (their windows are no training targets).
         cache_dir: folder of preprocessed ``.npz`` episodes (None = preprocess in memory each time).
     """
 
@@ -92,12 +95,17 @@ class SkillDataset(Dataset):
         episode_ids: list[int] | None = None,
         correction_weight: float = 1.0,
         cache_dir: str | Path | None = None,
+        exclude_actors: tuple[str, ...] = (),
     ) -> None:
         self.repo = repo if isinstance(repo, Repository) else Repository(repo, create=False)
         if horizon < 1:
             raise DataError(f"horizon must be at least 1, got {horizon}")
         self.horizon, self.image_size, self.camera = horizon, tuple(image_size), camera
         self.correction_weight = float(correction_weight)
+        unknown = set(exclude_actors) - set(ACTORS)
+        if unknown:
+            raise DataError(f"exclude_actors {sorted(unknown)} are not actors; valid: {list(ACTORS)}")
+        self.exclude_actors = tuple(exclude_actors)
         self.cache_dir = Path(cache_dir) if cache_dir is not None else None
         rows = self.repo.episodes(task=task)
         rows = [r for r in rows if (sources is None or r.source in sources) and (rounds is None or r.round in rounds)
@@ -125,8 +133,9 @@ class SkillDataset(Dataset):
                 try:
                     with np.load(path) as z:
                         data = {k: z[k] for k in z.files}
-                    self.cache_hits += 1
-                    return data
+                    if "actor" in data:  # entries written before per-step actors were cached are rebuilt
+                        self.cache_hits += 1
+                        return data
                 except (OSError, ValueError, KeyError):
                     path.unlink(missing_ok=True)  # a damaged cache entry is rebuilt from the episode file
         self.cache_misses += 1
@@ -136,6 +145,7 @@ class SkillDataset(Dataset):
             "state": ep.state.astype(np.float32),
             "action": ep.action.astype(np.float32),
             "correction": np.array([a == "correction" for a in ep.actor]),
+            "actor": np.array([ACTORS.index(a) for a in ep.actor], np.int8),
         }
         if self.cache_dir is not None:
             self.cache_dir.mkdir(parents=True, exist_ok=True)
@@ -170,6 +180,8 @@ class SkillDataset(Dataset):
         mask = np.zeros(self.horizon, np.float32)
         mask[: len(real)] = 1.0
         weight = self.correction_weight if ep["correction"][t] else 1.0
+        if ACTORS[int(ep["actor"][t])] in self.exclude_actors:
+            weight = 0.0
         return {
             "image": torch.from_numpy(np.ascontiguousarray(ep["images"][t].transpose(2, 0, 1))),
             "state": torch.from_numpy(ep["state"][t].copy()),

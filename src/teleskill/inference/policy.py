@@ -171,6 +171,14 @@ class ConservativeSkillPolicy:
         """The operator answered the help request."""
         self.help.acknowledge()
 
+    def resume(self) -> None:
+        """Hand-back after a human correction or a mode switch: drop the queued actions so the next
+        :meth:`act` plans a fresh skill from the current observation, keep the previous skill
+        ``z_{t-1}`` for blending, and clear the help latch."""
+        self._queue.clear()
+        self._step_in_skill = 0
+        self.help.acknowledge()
+
     # -- one control tick -------------------------------------------------------------------------
     def act(self, image: npt.ArrayLike, state: npt.ArrayLike) -> PolicyStep:
         """Decide the action of this control tick.

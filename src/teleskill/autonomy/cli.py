@@ -1,0 +1,161 @@
+"""``teleskill run`` (autonomous execution with human takeover) and ``teleskill sap`` (Algorithm 2)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+#: workcell TOML sections; ``--set SECTION.key=value`` with one of these goes to the workcell config.
+WORKCELL_SECTIONS = ("robot", "gripper", "camera", "vr", "limits")
+
+
+def split_overrides(items: list[str]) -> tuple[list[str], list[str], list[str]]:
+    """``--set`` items -> (run/sap config overrides, workcell overrides, policy ``eps`` overrides).
+
+    ``robot.host=...`` (a workcell section with a dot) goes to the workcell; ``inference.eps=...`` is
+    also passed to the checkpoint loader so that it wins over the checkpoint's calibration.
+    """
+    run, wc, pol = [], [], []
+    for item in items:
+        key = item.split("=", 1)[0].strip()
+        head = key.split(".", 1)[0]
+        if "." in key and head in WORKCELL_SECTIONS:
+            wc.append(item)
+            continue
+        run.append(item)
+        if key.endswith("inference.eps"):
+            pol.append("eps=" + item.split("=", 1)[1])
+    return run, wc, pol
+
+
+def _console(enabled: bool):
+    if not enabled:
+        return None, None
+    from teleskill.console.hub import ConsoleHub
+    from teleskill.console.server import serve_console
+
+    hub = ConsoleHub()
+    server = serve_console(hub)
+    typer.echo(f"console: {server.url}")
+    return hub, server
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``run`` and ``sap`` verbs."""
+
+    @app.command("run")
+    def run_cmd(
+        policy: Path = typer.Option(..., "--policy", help="Checkpoint directory of the trained HSN."),
+        robot: str = typer.Option("sim", help="Robot: sim (MuJoCo workcell) or ur3 (the real arm)."),
+        task: str = typer.Option("pouring", help="Task: pouring, pick_place or multi_skill."),
+        csi: str = typer.Option("on", help="Conservative skill inference: on or off."),
+        episodes: int = typer.Option(1, help="Episodes to run (episode i uses seed + i)."),
+        seed: int = typer.Option(0, help="Seed of the first episode."),
+        operator: str = typer.Option("expert", help="Supervisor: expert (simulated, sim only), vive, keyboard, none."),
+        dynamic: bool = typer.Option(False, "--dynamic", help="Moving-object disturbances (sim)."),
+        repo: Path | None = typer.Option(None, help="Record the episodes into this repository."),
+        console: bool = typer.Option(False, "--console", help="Serve the live web console."),
+        display: bool = typer.Option(True, "--display/--no-display", help="Terminal sparkline of xi_hat, speed."),
+        config: Path | None = typer.Option(None, "--config", help="Workcell TOML (robot host, camera, VR)."),
+        set_: list[str] = typer.Option([], "--set", help="Override, e.g. rollout.max_duration_s=10, "
+                                       "inference.help_threshold=0.6, robot.host=NAME."),
+    ) -> None:
+        """Run the policy; the operator takes over by holding the trigger and hands back by releasing it.
+        The robot asks for help (stops) when its skill uncertainty stays high."""
+        from teleskill.autonomy.config import RunConfig
+        from teleskill.autonomy.display import LiveDisplay
+        from teleskill.autonomy.run import build_session, load_policy, run_episodes
+        from teleskill.config import apply_overrides
+        from teleskill.errors import TeleskillError
+        from teleskill.workcell_config import load_workcell
+
+        run_o, wc_o, pol_o = split_overrides(list(set_))
+        session = server = live = None
+        try:
+            if csi not in ("on", "off"):
+                raise typer.BadParameter(f"--csi {csi!r}: use on or off")
+            base = RunConfig(task=task, robot=robot, operator=operator, episodes=episodes, seed=seed, dynamic=dynamic,
+                             display=display)
+            base.inference.csi = csi == "on"
+            cfg = apply_overrides(base, run_o)
+            wcfg = load_workcell(config, wc_o)
+            pol = load_policy(policy, cfg, pol_o)
+            repository = None
+            if repo is not None:
+                from teleskill.data.repository import Repository
+
+                repository = Repository(repo)
+            hub, server = _console(console)
+            live = LiveDisplay() if cfg.display else None
+            session = build_session(cfg, pol, repository, hub, live, wcfg)
+
+            def report(i, res):
+                if live is not None:
+                    live.close()
+                typer.echo(f"episode {i}: success={res.success} failure={res.failure} "
+                           f"takeovers={res.takeovers} help={res.help_requests} "
+                           f"correction_s={res.correction_s:.1f} id={res.episode_id}")
+
+            run_episodes(session, on_episode=report)
+        except KeyboardInterrupt:
+            typer.echo("run: interrupted; the robot was stopped", err=True)
+            raise typer.Exit(130) from None
+        except TeleskillError as e:
+            typer.echo(f"run: {e}", err=True)
+            raise typer.Exit(1) from e
+        finally:
+            if session is not None:
+                session.close()
+            if server is not None:
+                server.stop()
+
+    @app.command("sap")
+    def sap_cmd(
+        policy: Path = typer.Option(..., "--policy", help="Initial checkpoint (trained on the demonstrations)."),
+        repo: Path = typer.Option(..., "--repo", help="Repository with the demonstrations; corrections go here."),
+        rounds: int = typer.Option(3, help="L: shared-autonomy rounds."),
+        rollouts: int = typer.Option(10, help="M: rollouts per round."),
+        operator: str = typer.Option("expert", help="Supervisor: expert (simulated) or vive/keyboard."),
+        task: str = typer.Option("pouring", help="Task: pouring, pick_place or multi_skill."),
+        csi: str = typer.Option("on", help="Conservative skill inference: on or off."),
+        correction_weight: float = typer.Option(2.0, help="Loss weight of correction frames."),
+        finetune_steps: int = typer.Option(200, help="Fine-tuning steps per round."),
+        out: Path = typer.Option(Path("runs/sap"), "--out", help="Round checkpoints and sap_metrics.jsonl."),
+        seed: int = typer.Option(0, help="Seed of the first rollout."),
+        console: bool = typer.Option(False, "--console", help="Serve the live web console."),
+        set_: list[str] = typer.Option([], "--set", help="Override, e.g. run.rollout.max_duration_s=10, "
+                                       "train.lr=1e-4, run.inference.k=32."),
+    ) -> None:
+        """Algorithm 2: supervised rollouts -> corrections in the repository -> fine-tune, per round."""
+        from rich.console import Console
+
+        from teleskill.autonomy.config import RunConfig, SapConfig
+        from teleskill.autonomy.sap import metrics_table, run_sap
+        from teleskill.config import apply_overrides
+        from teleskill.data.repository import Repository
+        from teleskill.errors import TeleskillError
+
+        run_o, _, pol_o = split_overrides(list(set_))
+        server = None
+        try:
+            if csi not in ("on", "off"):
+                raise typer.BadParameter(f"--csi {csi!r}: use on or off")
+            base = SapConfig(run=RunConfig(task=task, operator=operator, seed=seed, display=False), rounds=rounds,
+                             rollouts=rollouts, correction_weight=correction_weight, finetune_steps=finetune_steps)
+            base.run.inference.csi = csi == "on"
+            cfg = apply_overrides(base, run_o)
+            hub, server = _console(console)
+            rich = Console()
+            metrics = run_sap(cfg, policy, Repository(repo), out, pol_o, hub=hub, progress=True,
+                              on_round=lambda m: rich.print(m.to_json()))
+            rich.print(metrics_table(metrics))
+        except KeyboardInterrupt:
+            typer.echo("sap: interrupted; the robot was stopped", err=True)
+            raise typer.Exit(130) from None
+        except TeleskillError as e:
+            typer.echo(f"sap: {e}", err=True)
+            raise typer.Exit(1) from e
+        finally:
+            if server is not None:
+                server.stop()

@@ -1,0 +1,197 @@
+"""``teleskill sap``: shared autonomy with policy updates (paper Algorithm 2, human-gated DAgger).
+
+Round ``r = 0 .. L-1``:
+
+1. run M rollouts of the current policy with the supervisor (:class:`teleskill.autonomy.rollout.Rollout`)
+   and record them: frames under operator control are ``correction`` frames (``intervention``), the
+   robot's frames ``robot``; an episode with a takeover has source ``correction``, else ``autonomous``;
+2. fine-tune the policy (:func:`teleskill.skills.train.train` with ``init`` = the current checkpoint) on
+   the aggregate: the initial demonstrations (``demo_sources``) plus every correction episode so far.
+   As in HG-DAgger only human-labelled frames are training targets: robot frames get weight 0
+   (:class:`teleskill.data.dataset.SkillDataset` ``exclude_actors``); corrections are weighted by
+   ``correction_weight``;
+3. log the round's :class:`RoundMetrics` (a JSON line in ``OUT/sap_metrics.jsonl``).
+
+The inference ``eps`` of the initial checkpoint (its calibration) is kept for every round.
+Return on Human Effort: ``ROHE = successes / (correction seconds + 1)``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from teleskill.autonomy.config import SapConfig
+from teleskill.errors import ConfigError
+
+
+@dataclass
+class RoundMetrics:
+    """Figures of one shared-autonomy round (the policy *before* this round's fine-tuning acted).
+
+    Attributes:
+        round: round index.
+        policy: checkpoint that ran the rollouts.
+        checkpoint: the fine-tuned checkpoint this round produced.
+        rollouts: episodes run.
+        successes: successful episodes.
+        success_rate: successes / rollouts.
+        interventions_per_episode: takeovers per episode.
+        human_action_ratio: correction ticks / all ticks.
+        correction_s: time under human control, all episodes [s].
+        help_requests: robot help requests, all episodes.
+        mean_response_delay_s: mean request -> takeover delay of answered requests [s] (NaN: none).
+        safety_events: safety events, all episodes.
+        rohe: successes / (correction_s + 1).
+        correction_episodes: episodes recorded with source ``correction``.
+        train_items: training windows of the fine-tuning (human-labelled and demonstration frames).
+        rollout_wall_s: wall time of the rollouts [s].
+        finetune_wall_s: wall time of the fine-tuning [s].
+    """
+
+    round: int
+    policy: str
+    checkpoint: str
+    rollouts: int
+    successes: int
+    success_rate: float
+    interventions_per_episode: float
+    human_action_ratio: float
+    correction_s: float
+    help_requests: int
+    mean_response_delay_s: float
+    safety_events: int
+    rohe: float
+    correction_episodes: int
+    train_items: int
+    rollout_wall_s: float
+    finetune_wall_s: float
+
+    def to_json(self) -> str:
+        d = asdict(self)
+        return json.dumps({k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in d.items()})
+
+
+def round_metrics(results: list, round: int, policy: str) -> RoundMetrics:
+    """The rollout part of a round's metrics (checkpoint and fine-tuning fields left empty)."""
+    n = len(results)
+    successes = sum(bool(r.success) for r in results)
+    ticks = sum(r.steps for r in results)
+    corr_ticks = sum(r.correction_steps for r in results)
+    corr_s = sum(r.correction_s for r in results)
+    delays = [d for r in results for d in r.response_delays_s]
+    return RoundMetrics(
+        round=round, policy=policy, checkpoint="", rollouts=n, successes=successes,
+        success_rate=successes / max(n, 1), interventions_per_episode=sum(r.takeovers for r in results) / max(n, 1),
+        human_action_ratio=corr_ticks / max(ticks, 1), correction_s=corr_s,
+        help_requests=sum(r.help_requests for r in results),
+        mean_response_delay_s=sum(delays) / len(delays) if delays else math.nan,
+        safety_events=sum(len(r.safety_events) for r in results), rohe=successes / (corr_s + 1.0),
+        correction_episodes=sum(r.source == "correction" for r in results), train_items=0,
+        rollout_wall_s=0.0, finetune_wall_s=0.0,
+    )
+
+
+def check_sap_config(cfg: SapConfig) -> None:
+    """Raise ConfigError for settings Algorithm 2 cannot run with."""
+    if cfg.rounds < 1 or cfg.rollouts < 1:
+        raise ConfigError(f"rounds ({cfg.rounds}) and rollouts ({cfg.rollouts}) must be at least 1")
+    if cfg.finetune_steps < 1:
+        raise ConfigError(f"finetune_steps must be at least 1, got {cfg.finetune_steps}")
+    if cfg.correction_weight < 0:
+        raise ConfigError(f"correction_weight must be >= 0, got {cfg.correction_weight}")
+    if cfg.run.operator not in ("expert", "vive", "keyboard"):
+        raise ConfigError(f"sap needs a supervisor: --operator expert (simulated) or vive/keyboard, not "
+                          f"{cfg.run.operator!r}")
+
+
+def finetune(cfg: SapConfig, repository: Any, init: str | Path, out_dir: Path, image_size: tuple[int, int],
+             horizon: int, model_cfg: Any, progress: bool = False) -> tuple[Path, int]:
+    """Fine-tune ``init`` on the demonstrations + corrections of ``repository``; returns (checkpoint, items)."""
+    from teleskill.data.dataset import SkillDataset
+    from teleskill.skills.train import train
+
+    task = None if cfg.run.task == "multi_skill" else cfg.run.task
+    dataset = SkillDataset(
+        repository, horizon=horizon, image_size=image_size, camera=cfg.run.rollout.camera, task=task,
+        sources=[*cfg.demo_sources, "correction"], correction_weight=cfg.correction_weight,
+        cache_dir=out_dir.parent / "cache", exclude_actors=("robot",),
+    )
+    tcfg = replace(cfg.train, steps=cfg.finetune_steps, epochs=0, correction_weight=cfg.correction_weight,
+                   model=model_cfg)
+    result = train(tcfg, dataset, out_dir, init=init, progress=progress)
+    return Path(result.checkpoint), len(dataset)
+
+
+def run_sap(cfg: SapConfig, policy: str | Path, repository: Any, out_dir: str | Path,
+            policy_overrides: list[str] | None = None, hub: Any = None, display: Any = None,
+            progress: bool = False, on_round: Any = None) -> list[RoundMetrics]:
+    """Run Algorithm 2 (see the module docstring) and return one :class:`RoundMetrics` per round.
+
+    Args:
+        cfg: rounds, rollouts, fine-tuning and the rollouts' :class:`RunConfig`.
+        policy: the initial checkpoint (trained on the demonstrations in ``repository``).
+        repository: a :class:`teleskill.data.repository.Repository` holding the demonstrations; the
+            rollouts are recorded into it.
+        out_dir: where each round's checkpoint (``round_NN/final``) and ``sap_metrics.jsonl`` go.
+        policy_overrides: :class:`InferenceConfig` overrides for the initial policy (e.g. ``["eps=0.002"]``).
+        hub: a console hub fed by the rollouts, or None.
+        display: a live display, or None.
+        progress: show the fine-tuning progress bar.
+        on_round: called with each :class:`RoundMetrics` as soon as it is complete.
+    """
+    from teleskill.autonomy.run import build_session, load_policy, run_episodes
+
+    check_sap_config(cfg)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    log_path = out / "sap_metrics.jsonl"
+    run_cfg = replace(cfg.run, episodes=cfg.rollouts)
+    current = Path(policy)
+    pol = load_policy(current, run_cfg, policy_overrides or [])
+    run_cfg = replace(run_cfg, inference=replace(run_cfg.inference, eps=pol.cfg.eps))  # keep eps every round
+    metrics: list[RoundMetrics] = []
+    for r in range(cfg.rounds):
+        if r > 0:
+            pol = load_policy(current, run_cfg)
+        session = build_session(replace(run_cfg, seed=cfg.run.seed + r * cfg.rollouts), pol, repository, hub, display)
+        t0 = time.perf_counter()
+        try:
+            results = run_episodes(session, round=r)
+        finally:
+            session.close()
+        m = round_metrics(results, r, str(current))
+        m.rollout_wall_s = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        model = pol.model
+        ckpt, items = finetune(cfg, repository, current, out / f"round_{r:02d}", tuple(model.cfg.image_size),
+                               int(model.cfg.horizon), model.cfg, progress)
+        m.finetune_wall_s = time.perf_counter() - t1
+        m.checkpoint, m.train_items = str(ckpt), items
+        with open(log_path, "a") as f:
+            f.write(m.to_json() + "\n")
+        metrics.append(m)
+        if on_round is not None:
+            on_round(m)
+        current = ckpt
+    return metrics
+
+
+def metrics_table(metrics: list[RoundMetrics]) -> Any:
+    """A rich table of the rounds (success, interventions, human-action ratio, help, safety, ROHE)."""
+    from rich.table import Table
+
+    t = Table(title="shared autonomy rounds")
+    for col in ("round", "success", "interv./ep", "human ratio", "help req.", "resp. delay s", "safety", "ROHE",
+                "checkpoint"):
+        t.add_column(col)
+    for m in metrics:
+        delay = "-" if math.isnan(m.mean_response_delay_s) else f"{m.mean_response_delay_s:.2f}"
+        t.add_row(str(m.round), f"{m.successes}/{m.rollouts}", f"{m.interventions_per_episode:.2f}",
+                  f"{m.human_action_ratio:.2f}", str(m.help_requests), delay, str(m.safety_events),
+                  f"{m.rohe:.3f}", m.checkpoint)
+    return t
