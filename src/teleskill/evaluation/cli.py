@@ -1,0 +1,96 @@
+"""``teleskill eval`` (seeded trials of one policy) and ``teleskill experiment paper`` (the paper's experiments)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+
+def _on_off(value: str, name: str) -> bool:
+    if value not in ("on", "off"):
+        raise typer.BadParameter(f"{name} must be 'on' or 'off', got {value!r}")
+    return value == "on"
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``eval`` verb and the ``experiment`` sub-app (``paper``)."""
+
+    @app.command("eval")
+    def eval_(
+        policy: Path = typer.Option(..., "--policy", help="Checkpoint directory (calibration.json beside it sets eps)."),
+        task: str = typer.Option("pouring", help="Task: pouring, pick_place or multi_skill."),
+        trials: int = typer.Option(10, help="Trials; trial i uses seed SEED+i (the same seeds for every arm)."),
+        dynamic: bool = typer.Option(False, "--dynamic", help="Move the target object during episodes."),
+        csi: str = typer.Option("on", help="Conservative skill inference: on (ours) or off (ablation)."),
+        supervisor: str = typer.Option("off", help="Simulated human supervisor takes over: on or off."),
+        help_requests: str = typer.Option("on", "--help-requests", help="Policy may request help: on or off."),
+        out: Path = typer.Option(..., "--out", help="Output folder: results.json, report.md/html, videos/."),
+        workers: int = typer.Option(2, help="Parallel worker processes."),
+        seed: int = typer.Option(0, help="Seed of trial 0."),
+        videos: str = typer.Option("", help="Trials to film: first_success,first_failure (comma separated)."),
+        set_: list[str] = typer.Option([], "--set", help="Override an EvalConfig field, e.g. max_duration_s=10 "
+                                       "or 'inference=[\"k=16\"]'."),
+    ) -> None:
+        """Evaluate a policy on seeded simulated trials; writes results.json and a report.
+
+        The last line printed is one JSON object (success rate, Wilson interval, slow-down, trials/min).
+        """
+        from dataclasses import asdict
+
+        from teleskill.config import apply_overrides
+        from teleskill.errors import TeleskillError
+        from teleskill.evaluation.harness import EvalConfig, evaluate
+        from teleskill.evaluation.report import write_report
+
+        try:
+            cfg = EvalConfig(policy=str(policy), task=task, trials=trials, dynamic=dynamic, csi=_on_off(csi, "--csi"),
+                             supervisor=_on_off(supervisor, "--supervisor"),
+                             help_requests=_on_off(help_requests, "--help-requests"), workers=workers, seed=seed,
+                             videos=[v.strip() for v in videos.split(",") if v.strip()])
+            cfg = apply_overrides(cfg, set_)
+            res = evaluate(cfg, out)
+            md, html = write_report(res.to_dict(), out)
+        except TeleskillError as e:
+            typer.echo(f"eval: {e}", err=True)
+            raise typer.Exit(1) from e
+        s = res.summary
+        typer.echo(f"report: {md} and {html}")
+        typer.echo(json.dumps({"task": task, "dynamic": dynamic, "csi": cfg.csi, "trials": s.trials,
+                               "success_rate": s.success_rate, "success_ci95": s.success_ci95,
+                               "divergences": s.divergences, "slowdown": s.slowdown,
+                               "failure_taxonomy": s.failure_taxonomy, "trials_per_minute": res.trials_per_minute,
+                               "videos": {k: v["path"] for k, v in res.videos.items()},
+                               "high_uncertainty": asdict(s)["high_uncertainty"]["rule"]},
+                              default=str))
+
+    experiment = typer.Typer(help="Reproduce the paper's experiments in simulation.", no_args_is_help=True)
+    app.add_typer(experiment, name="experiment")
+
+    @experiment.command("paper")
+    def paper(
+        config: Path = typer.Option(Path("configs/experiment_paper.toml"), "--config", help="Experiment TOML."),
+        out: Path = typer.Option(..., "--out", help="Output folder (resumable: finished parts are skipped)."),
+        set_: list[str] = typer.Option([], "--set", help="Override a setting, e.g. table2.trials=10."),
+        only: str = typer.Option("", help="Parts to run, comma separated: table2,csi,delay,uncertainty,sap,rotation."),
+        force: bool = typer.Option(False, "--force", help="Re-run parts already in results.json."),
+    ) -> None:
+        """Collect, train, calibrate, then run Table II, the CSI study, the delay sweep, uncertainty AUROC,
+        shared-autonomy rounds and the rotation validation; writes results.json, report.md and report.html."""
+        import logging
+
+        from teleskill.config import load_config
+        from teleskill.errors import TeleskillError
+        from teleskill.evaluation.experiments import PaperExperiment, PaperExperimentConfig
+
+        logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
+        try:
+            cfg = load_config(PaperExperimentConfig, config, set_)
+            parts = [p.strip() for p in only.split(",") if p.strip()]
+            res = PaperExperiment(cfg, out, parts, force).run()
+        except TeleskillError as e:
+            typer.echo(f"experiment paper: {e}", err=True)
+            raise typer.Exit(1) from e
+        typer.echo(f"report: {out / 'report.md'} and {out / 'report.html'}")
+        typer.echo(json.dumps({name: round(p.get("wall_s", 0.0), 1) for name, p in res["parts"].items()}))

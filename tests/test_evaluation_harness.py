@@ -1,0 +1,94 @@
+"""eval end to end on a tiny untrained policy: results.json fields, report figures, seeds, CSI arms."""
+
+import json
+from dataclasses import fields, replace
+
+import numpy as np
+import pytest
+import torch
+
+from teleskill.evaluation.harness import EvalConfig, evaluate, run_trials
+from teleskill.evaluation.report import write_report
+from teleskill.evaluation.results import ArmSummary, EvalResult, TrialResult
+from teleskill.skills.checkpoint import save_checkpoint
+from teleskill.skills.config import HSNConfig
+from teleskill.skills.hsn import HSN
+
+TINY = HSNConfig(horizon=4, nz=6, image_size=(32, 32), feature_dim=8, prior_hidden=32, prior_layers=2,
+                 decoder_hidden=32, decoder_layers=2, encoder_rnn_hidden=16)
+
+
+@pytest.fixture(scope="module")
+def ckpt(tmp_path_factory):
+    torch.manual_seed(0)
+    model = HSN(TINY)
+    std = np.ones(9)
+    std[:3] = 0.05
+    model.normalizer.set_stats(np.zeros(16), np.ones(16), np.zeros(9), std)
+    return str(save_checkpoint(tmp_path_factory.mktemp("ckpt") / "tiny", model.eval()))
+
+
+def config(ckpt, **kw):
+    base = EvalConfig(policy=ckpt, task="pick_place", trials=4, workers=2, max_duration_s=0.6, inference=["k=8"],
+                      record_size=(32, 32), supervisor=True, video_size=(64, 96), progress=False)
+    return replace(base, **kw)
+
+
+@pytest.fixture(scope="module")
+def evaluated(ckpt, tmp_path_factory):
+    out = tmp_path_factory.mktemp("eval")
+    res = evaluate(config(ckpt, videos=["first_failure", "first_success"]), out)
+    return res, out
+
+
+def test_results_json_has_every_field(evaluated):
+    res, out = evaluated
+    data = json.loads((out / "results.json").read_text())
+    assert set(data) >= {"config", "software", "trials", "summary", "wall_s", "trials_per_minute", "videos"}
+    assert len(data["trials"]) == 4
+    for t in data["trials"]:
+        assert set(t) == {f.name for f in fields(TrialResult)}
+        assert len(t["xi_hat"]) == t["steps"] == len(t["tick_time"]) == len(t["actor"])
+        assert len(t["tcp_speed"]) == t["steps"] - 1
+    assert set(data["summary"]) == {f.name for f in fields(ArmSummary)}
+    assert data["software"]["teleskill"] and data["config"]["task"] == "pick_place"
+    assert [t["seed"] for t in data["trials"]] == [0, 1, 2, 3]
+    again = EvalResult.from_dict(data)
+    assert [t.outcome() for t in again.trials] == [t.outcome() for t in res.trials]
+
+
+def test_video_of_first_failure_reproduces_the_trial(evaluated):
+    res, out = evaluated
+    v = res.videos["first_failure"]
+    assert v["reproduced"] is True
+    assert v["frames"] == res.trials[v["index"]].steps
+    assert (out / "videos").joinpath(v["path"].split("/")[-1]).stat().st_size > 1000
+    assert "first_success" not in res.videos or res.videos["first_success"]["reproduced"]
+
+
+def test_report_figures_exist(evaluated):
+    res, out = evaluated
+    md, html = write_report(res.to_dict(), out)
+    text = md.read_text()
+    for name in ("eval_success.png", "eval_speed_factor.png", "xi_pick_place.png"):
+        assert (out / "figures" / name).stat().st_size > 2000
+        assert name in text
+    page = html.read_text()
+    assert page.count("data:image/png;base64,") == 3 and "src='figures/" not in page
+
+
+def test_same_seeds_same_outcomes_in_process(ckpt, evaluated):
+    res, _ = evaluated
+    # one worker, in this process: the same seeds give the same outcomes as the two spawned workers
+    again = run_trials(config(ckpt, workers=1), indices=[0, 1])
+    assert [t.outcome() for t in again] == [t.outcome() for t in res.trials[:2]]
+    assert again[0].xi_hat[:5] == pytest.approx(res.trials[0].xi_hat[:5])
+
+
+def test_csi_arms_share_seeds_and_csi_off_has_no_caution(ckpt):
+    on = run_trials(config(ckpt, workers=1, trials=2, supervisor=False, max_duration_s=0.4))
+    off = run_trials(config(ckpt, workers=1, trials=2, supervisor=False, max_duration_s=0.4, csi=False))
+    assert [t.seed for t in on] == [t.seed for t in off] == [0, 1]
+    sf_on = np.array(on[0].speed_factor)
+    assert np.all(np.array(off[0].speed_factor) == 1.0) and np.all(np.array(off[0].xi) == 0.0)
+    assert np.all(sf_on <= 1.0) and np.any(sf_on < 1.0) and np.all(np.array(on[0].xi) > 0.0)
