@@ -1,0 +1,63 @@
+"""The experiment runner on the tiny config, end to end through the CLI, and its resumability."""
+
+import json
+
+import numpy as np
+import torch
+from typer.testing import CliRunner
+
+from teleskill.cli import app
+from teleskill.skills.checkpoint import save_checkpoint
+from teleskill.skills.config import HSNConfig
+from teleskill.skills.hsn import HSN
+
+TINY = HSNConfig(horizon=4, nz=6, image_size=(32, 32), feature_dim=8, prior_hidden=32, prior_layers=2,
+                 decoder_hidden=32, decoder_layers=2, encoder_rnn_hidden=16)
+
+
+def tiny_checkpoint(path):
+    torch.manual_seed(1)
+    model = HSN(TINY)
+    std = np.ones(9)
+    std[:3] = 0.05
+    model.normalizer.set_stats(np.zeros(16), np.ones(16), np.zeros(9), std)
+    return str(save_checkpoint(path, model.eval()))
+
+
+def test_tiny_experiment_end_to_end_and_resume(tmp_path):
+    ckpt = tiny_checkpoint(tmp_path / "ckpt")
+    out = tmp_path / "exp"
+    args = ["experiment", "paper", "--config", "configs/experiment_tiny.toml", "--out", str(out),
+            "--set", f'policies.pick_place="{ckpt}"', "--only", "table2,csi,delay,uncertainty,sap,rotation"]
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 0, res.output
+    data = json.loads((out / "results.json").read_text())
+    parts = data["parts"]
+    assert set(parts) == {"table2", "csi", "delay", "uncertainty", "sap", "rotation"}
+    assert data["config"]["table2"]["trials"] == 2 and data["software"]["teleskill"]
+    assert [(c["task"], c["condition"], c["trials"]) for c in parts["table2"]["cells"]] == [
+        ("pick_place", "static", 2), ("pick_place", "dynamic", 2)]
+    assert {(p["delay_s"], p["csi"]) for p in parts["delay"]["points"]} == {(0.0, True), (0.0, False),
+                                                                          (0.6, True), (0.6, False)}
+    on = json.loads((out / "arms" / "csi_on" / "results.json").read_text())
+    off = json.loads((out / "arms" / "csi_off" / "results.json").read_text())
+    assert [t["seed"] for t in on["trials"]] == [t["seed"] for t in off["trials"]] == [0, 1]
+    assert any(r["label"].startswith("dynamic") for r in parts["uncertainty"]["rows"])
+    assert parts["rotation"]["modes"]["forward"]["max_violation_deg"] < 1e-6
+    assert "unavailable" in parts["sap"]
+    md = (out / "report.md").read_text()
+    for fig in ("table2_success.png", "csi_speed_factor.png", "delay_sweep.png", "rotation_constraints.png"):
+        assert (out / "figures" / fig).exists() and fig in md
+    assert "paper (n=10)" in md and "9/30" in md
+    # resumable: a second run skips every finished part and arm (nothing is re-run, results unchanged)
+    stamp = (out / "arms" / "csi_on" / "results.json").stat().st_mtime_ns
+    res2 = CliRunner().invoke(app, args)
+    assert res2.exit_code == 0, res2.output
+    assert (out / "arms" / "csi_on" / "results.json").stat().st_mtime_ns == stamp
+    assert json.loads((out / "results.json").read_text())["parts"]["csi"] == parts["csi"]
+
+
+def test_unknown_part_is_refused(tmp_path):
+    res = CliRunner().invoke(app, ["experiment", "paper", "--config", "configs/experiment_tiny.toml",
+                                   "--out", str(tmp_path), "--only", "table3"])
+    assert res.exit_code == 1 and "unknown part" in res.output
