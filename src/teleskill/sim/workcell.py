@@ -12,7 +12,9 @@ Usage::
 
 from __future__ import annotations
 
+import atexit
 import os
+import weakref
 
 import mujoco
 import numpy as np
@@ -26,6 +28,16 @@ from teleskill.sim.scene import CAMERAS, build_scene_xml
 from teleskill.sim.tasks.base import Task, TaskStatus, base_joints
 from teleskill.sim.tasks.multi_skill import choose_episode
 from teleskill.sim.tasks.registry import TASKS, check_task_name, make_task
+
+
+#: open workcells, closed at interpreter exit so GL contexts are freed before the GL library unloads.
+_LIVE: weakref.WeakSet[SimWorkcell] = weakref.WeakSet()
+
+
+@atexit.register
+def _close_all() -> None:
+    for wc in list(_LIVE):
+        wc.close()
 
 
 class _Scene:
@@ -75,6 +87,7 @@ class SimWorkcell:
         self.robot = SimRobot(first.model, first.data, self.config)
         self._scene = first
         self._rng = np.random.default_rng(seed)
+        _LIVE.add(self)
         self.reset(seed)
 
     # -- episode --------------------------------------------------------------------------------------
