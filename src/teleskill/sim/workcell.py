@@ -29,7 +29,6 @@ from teleskill.sim.tasks.base import Task, TaskStatus, base_joints
 from teleskill.sim.tasks.multi_skill import choose_episode
 from teleskill.sim.tasks.registry import TASKS, check_task_name, make_task
 
-
 #: open workcells, closed at interpreter exit so GL contexts are freed before the GL library unloads.
 _LIVE: weakref.WeakSet[SimWorkcell] = weakref.WeakSet()
 
