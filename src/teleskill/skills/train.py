@@ -195,6 +195,7 @@ def _loader(ds: Dataset, ctx: D.DistContext, cfg: TrainConfig, shuffle: bool) ->
         num_workers=0 if cached else cfg.num_workers,
         pin_memory=ctx.device.type == "cuda",
         persistent_workers=cfg.num_workers > 0 and not cached,
+        generator=torch.Generator().manual_seed(cfg.seed),  # keeps the global RNG untouched (exact resume)
     )
     return loader, sampler
 

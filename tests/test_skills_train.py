@@ -1,0 +1,107 @@
+"""Training: the loss decreases on a tiny generated dataset; logs; resume continues exactly; fine-tuning."""
+
+import csv
+
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from teleskill.errors import ConfigError
+from teleskill.skills.checkpoint import load_checkpoint
+from teleskill.skills.config import AugmentConfig, HSNConfig, TrainConfig, demo_config
+from teleskill.skills.events import read_scalars
+from teleskill.skills.synthetic import SyntheticSkillDataset
+from teleskill.skills.train import split_episodes, train
+
+TINY = HSNConfig(
+    horizon=5, nz=4, image_size=(16, 16), feature_dim=16, prior_hidden=32, decoder_hidden=32, encoder_rnn_hidden=32
+)
+
+
+@pytest.fixture(scope="module")
+def data():
+    return SyntheticSkillDataset(episodes=6, steps=24, horizon=5, image_size=(16, 16), seed=0)
+
+
+def _cfg(**kw) -> TrainConfig:
+    base = dict(model=TINY, lr=2e-3, batch_size=16, steps=60, val_every=30, log_every=10, device="cpu", threads=1)
+    return TrainConfig(**{**base, **kw})
+
+
+def _rows(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def test_loss_decreases_and_logs(tmp_path, data):
+    res = train(_cfg(lr=1e-2, steps=100, val_every=50), data, tmp_path, progress=False)
+    assert res.steps == 100 and (tmp_path / "final" / "model.safetensors").exists()
+    rows = [r for r in _rows(tmp_path / "metrics.csv") if r["split"] == "train"]
+    first, last = float(rows[0]["recon"]), float(rows[-1]["recon"])
+    assert last < 0.6 * first, (first, last)
+    assert {"val/loss", "val/prior_recon", "train/prior", "samples_per_s"} <= set(res.metrics)
+    tags = {t for _, t, _ in read_scalars(next((tmp_path / "tb").iterdir()))}
+    assert {"train/recon", "train/kl", "train/prior", "val/loss"} <= tags
+    model, meta = load_checkpoint(res.checkpoint)
+    assert meta["extra"]["step"] == 100 and meta["extra"]["episodes"]["val"] == 1
+    # statistics come from the data: normalised training states are centred
+    s = torch.stack([data[i]["state"] for i in range(len(data))])
+    assert model.normalizer.normalize_state(s)[:, 6].abs().mean() < 2.0
+
+
+def test_resume_continues_the_step_count_exactly(tmp_path, data):
+    cfg = _cfg(steps=8, ckpt_every=3, val_fraction=0.0, log_every=1)
+    full = train(cfg, data, tmp_path / "full", progress=False)
+    part = train(cfg, data, tmp_path / "resumed", resume=tmp_path / "full" / "checkpoints" / "step_0000003", progress=False)
+    assert part.steps == full.steps == 8
+    steps = [int(r["step"]) for r in _rows(tmp_path / "resumed" / "metrics.csv")]
+    assert steps == [4, 5, 6, 7, 8]
+    a, _ = load_checkpoint(full.checkpoint)
+    b, _ = load_checkpoint(part.checkpoint)
+    for (k, x), y in zip(a.state_dict().items(), b.state_dict().values(), strict=True):
+        assert torch.allclose(x, y, atol=1e-6), k
+
+
+def test_init_fine_tunes_and_keeps_the_normalizer(tmp_path, data):
+    base = train(_cfg(steps=5, val_fraction=0.0), data, tmp_path / "a", progress=False)
+    other = SyntheticSkillDataset(episodes=3, steps=24, horizon=5, image_size=(16, 16), seed=5)
+    tuned = train(_cfg(steps=4, val_fraction=0.0), other, tmp_path / "b", init=base.checkpoint, progress=False)
+    a, _ = load_checkpoint(base.checkpoint)
+    b, meta = load_checkpoint(tuned.checkpoint)
+    assert tuned.steps == 4 and meta["extra"]["normalizer_source"] == "init"
+    assert torch.equal(a.normalizer.state_mean, b.normalizer.state_mean)
+    assert not torch.equal(a.decoder.net[0].weight, b.decoder.net[0].weight)
+    with pytest.raises(ConfigError):
+        train(_cfg(), data, tmp_path / "c", init=base.checkpoint, resume=base.checkpoint)
+
+
+def test_frozen_encoder_trains_on_cached_features(tmp_path, data):
+    model = HSNConfig(**{**TINY.__dict__, "encoder_frozen": True})
+    res = train(_cfg(model=model, steps=20, augment=AugmentConfig(enabled=True)), data, tmp_path, progress=False)
+    m, _ = load_checkpoint(res.checkpoint)
+    torch.manual_seed(0)  # the run's seed: the same initial encoder
+    untouched = type(m)(model).image_encoder.state_dict()
+    assert res.steps == 20 and m.cfg.encoder_frozen
+    for k, v in m.image_encoder.state_dict().items():
+        assert torch.equal(v, untouched[k]), k
+
+
+def test_split_holds_out_whole_episodes():
+    import numpy as np
+
+    eps = np.repeat(np.arange(10), 5)
+    tr, va = split_episodes(eps, 0.2, seed=0)
+    assert len(va) == 10 and not set(eps[tr]) & set(eps[va])
+    assert len(split_episodes(eps, 0.0, 0)[1]) == 0
+
+
+def test_cli_train_verb_registered_and_reports_errors(tmp_path):
+    from teleskill.cli import app
+
+    r = CliRunner().invoke(app, ["train", "--help"])
+    assert r.exit_code == 0 and "--resume" in r.output and "--init" in r.output
+    r = CliRunner().invoke(app, ["train", "--repo", str(tmp_path / "none"), "--out", str(tmp_path / "o")])
+    assert r.exit_code == 2 and "does not exist" in r.output
+    r = CliRunner().invoke(app, ["train", "--repo", str(tmp_path), "--out", str(tmp_path / "o"), "--set", "nope=1"])
+    assert r.exit_code == 2 and "unknown key" in r.output
+    assert demo_config().steps > 0
