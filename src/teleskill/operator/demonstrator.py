@@ -31,13 +31,16 @@ class HandConfig:
     Attributes:
         position_gain: P gain from TCP position error to hand velocity [1/s].
         max_angular_speed: cap on the hand's turning speed [rad/s].
+        max_lead_rad: the hand's orientation stays within this of the TCP's [rad] (the operator
+            waits for the arm; the teleop step holds on IK jumps larger than ~1 rad).
         press_ticks: control ticks a button is held for a short press.
         release_ticks: control ticks between two presses.
         control_period_s: the loop period the operator is read at [s].
     """
 
     position_gain: float = 3.0
-    max_angular_speed: float = 1.6
+    max_angular_speed: float = 1.2
+    max_lead_rad: float = 0.35
     press_ticks: int = 3
     release_ticks: int = 3
     control_period_s: float = 1.0 / 30.0
@@ -179,7 +182,7 @@ class ScriptedOperator(Device):
         buttons = self._buttons(now, obs, tgt)
         moving = self._press is None or self._press.button == "grip"
         v = self._hand_velocity(obs, tgt, dt) if moving and obs.mode == tgt.mode else self._brake(dt)
-        self._turn_hand(tgt, dt)
+        self._turn_hand(obs, tgt, dt)
         return self._sample(now, v, trigger=1.0, **buttons)
 
     # -- hand motion -------------------------------------------------------------------------------
@@ -206,11 +209,15 @@ class ScriptedOperator(Device):
             v_des *= vmax / n
         return self._accel_limit(v_des, dt) + self._tremor_v.sample()
 
-    def _turn_hand(self, tgt: Target, dt: float) -> None:
+    def _turn_hand(self, obs: Observation, tgt: Target, dt: float) -> None:
         q = self._hand_quat
         ang = float(quat_angle(q, tgt.quat))
         step = self.hand.max_angular_speed * dt
-        self._hand_quat = normalize_quat(tgt.quat if ang <= step else quat_slerp(q, tgt.quat, step / ang))
+        q = normalize_quat(tgt.quat if ang <= step else quat_slerp(q, tgt.quat, step / ang))
+        lead = float(quat_angle(obs.tcp_quat, q))  # a person waits for the arm to follow the wrist
+        if lead > self.hand.max_lead_rad:
+            q = normalize_quat(quat_slerp(obs.tcp_quat, q, self.hand.max_lead_rad / lead))
+        self._hand_quat = q
 
     # -- buttons -----------------------------------------------------------------------------------
     def _buttons(self, now: float, obs: Observation, tgt: Target) -> dict:

@@ -93,10 +93,10 @@ class PouringGeometry:
         pour_speed_mps: hand speed cap while the bottle is full and moving.
     """
 
-    grasp_height_m: float = 0.06
+    grasp_height_m: float = 0.07
     approach_back_m: float = 0.07
     lift_m: float = 0.10
-    mouth_above_tcp_m: float = 0.07
+    mouth_above_tcp_m: float = 0.085
     mouth_above_cup_m: float = 0.10
     pour_angle_rad: float = math.radians(115.0)
     pour_hold_s: float = 1.2
@@ -172,6 +172,7 @@ class TaskPlanner:
         self._reached_at: float | None = None
         self._phase_start = 0.0
         self._fruit: str | None = None
+        self._anchor: np.ndarray | None = None  # TCP position when the grasp closed
 
     @property
     def phases(self) -> tuple[str, ...]:
@@ -213,8 +214,9 @@ class TaskPlanner:
             return Target(grasp, q0, False, "forward", tol_m=0.006)
         if phase == "grasp":
             return Target(grasp, q0, True, "forward", tol_m=0.02, dwell_s=dw)
-        if phase == "lift":
-            return Target(grasp + np.array([0, 0, g.lift_m]), q0, True, "forward", tol_m=0.02,
+        if phase == "lift":  # straight up from where the grasp closed (the bottle now moves with the hand)
+            anchor = self._anchor if self._anchor is not None else grasp
+            return Target(anchor + np.array([0, 0, g.lift_m]), q0, True, "forward", tol_m=0.02,
                           max_speed=g.pour_speed_mps)
         if phase == "carry":
             return Target(carry, q0, True, "forward", tol_m=0.01, max_speed=g.pour_speed_mps)
@@ -260,7 +262,8 @@ class TaskPlanner:
         if phase == "grasp":
             return Target(grasp, q0, True, "downward", tol_m=0.02, dwell_s=dw)
         if phase == "lift":
-            return Target(np.array([grasp[0], grasp[1], g.carry_z]), q0, True, "downward", tol_m=0.015)
+            anchor = self._anchor if self._anchor is not None else grasp
+            return Target(np.array([anchor[0], anchor[1], g.carry_z]), q0, True, "downward", tol_m=0.015)
         if phase == "carry":
             return Target(np.array([release[0], release[1], g.carry_z]), q0, True, "downward", tol_m=0.012)
         if phase == "lower":
@@ -294,6 +297,7 @@ class TaskPlanner:
         else:
             name = "lift"
         self.index = self.phases.index(name) if obs.mode == self.target(obs).mode else 0
+        self._anchor = obs.tcp_pos.copy()
         self._reached_at = None
         self._phase_start = obs.time
 
@@ -327,6 +331,8 @@ class TaskPlanner:
             self._reached_at = obs.time
         if obs.time - self._reached_at < tgt.dwell_s:
             return tgt
+        if self.phase == "grasp":
+            self._anchor = obs.tcp_pos.copy()
         self.index += 1
         self._reached_at = None
         self._phase_start = obs.time

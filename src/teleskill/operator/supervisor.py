@@ -49,7 +49,7 @@ class SupervisorConfig:
     joint_margin_rad: float = 0.05
     tilt_hazard_rad: float = math.radians(30.0)
     cup_radius_m: float = 0.04
-    mouth_offset_m: float = 0.09
+    mouth_offset_m: float = 0.155
     hold_radius_m: float = 0.09
     empty_grip: float = 0.04
     knock_speed_mps: float = 0.15
