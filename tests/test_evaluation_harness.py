@@ -92,3 +92,21 @@ def test_csi_arms_share_seeds_and_csi_off_has_no_caution(ckpt):
     sf_on = np.array(on[0].speed_factor)
     assert np.all(np.array(off[0].speed_factor) == 1.0) and np.all(np.array(off[0].xi) == 0.0)
     assert np.all(sf_on <= 1.0) and np.any(sf_on < 1.0) and np.all(np.array(on[0].xi) > 0.0)
+
+
+def test_eval_cli_writes_results_and_report(ckpt, tmp_path):
+    from typer.testing import CliRunner
+
+    from teleskill.cli import app
+
+    res = CliRunner().invoke(app, ["eval", "--policy", ckpt, "--task", "pick_place", "--trials", "2", "--workers", "1",
+                                   "--csi", "off", "--out", str(tmp_path), "--set", "max_duration_s=0.3",
+                                   "--set", 'inference=["k=4"]', "--set", "record_size=[32, 32]"])
+    assert res.exit_code == 0, res.output
+    last = json.loads(res.output.strip().splitlines()[-1])
+    assert last["trials"] == 2 and last["csi"] is False and last["success_ci95"][1] > 0
+    data = json.loads((tmp_path / "results.json").read_text())
+    assert data["config"]["csi"] is False and data["config"]["inference"] == ["k=4"]
+    assert (tmp_path / "report.html").exists() and (tmp_path / "figures" / "eval_success.png").exists()
+    bad = CliRunner().invoke(app, ["eval", "--policy", str(tmp_path / "nope"), "--out", str(tmp_path)])
+    assert bad.exit_code == 1 and "does not exist" in bad.output
