@@ -31,12 +31,19 @@ from teleskill.sim.tasks.registry import TASKS, check_task_name, make_task
 
 #: open workcells, closed at interpreter exit so GL contexts are freed before the GL library unloads.
 _LIVE: weakref.WeakSet[SimWorkcell] = weakref.WeakSet()
+_EXIT_HOOK: list[bool] = []
 
 
-@atexit.register
 def _close_all() -> None:
     for wc in list(_LIVE):
         wc.close()
+
+
+def _register_exit_hook() -> None:
+    """Register :func:`_close_all` after MuJoCo's GL module, so it runs before GL shuts down (LIFO)."""
+    if not _EXIT_HOOK:
+        atexit.register(_close_all)
+        _EXIT_HOOK.append(True)
 
 
 class _Scene:
@@ -53,6 +60,7 @@ class _Scene:
         if key not in self.renderers:
             try:
                 self.renderers[key] = mujoco.Renderer(self.model, height=height, width=width)
+                _register_exit_hook()
             except Exception as e:  # noqa: BLE001 - any GL failure becomes one clear message
                 raise ConfigError(
                     f"MuJoCo cannot render here (MUJOCO_GL={os.environ.get('MUJOCO_GL')!r}: {e}). Import "
