@@ -40,7 +40,7 @@ class HandConfig:
 
     position_gain: float = 3.0
     max_angular_speed: float = 1.2
-    max_lead_rad: float = 0.35
+    max_lead_rad: float = 0.8
     press_ticks: int = 3
     release_ticks: int = 3
     control_period_s: float = 1.0 / 30.0

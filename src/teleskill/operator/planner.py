@@ -98,8 +98,8 @@ class PouringGeometry:
     lift_m: float = 0.10
     mouth_above_tcp_m: float = 0.085
     mouth_above_cup_m: float = 0.10
-    pour_angle_rad: float = math.radians(115.0)
-    pour_hold_s: float = 1.2
+    pour_angle_rad: float = math.radians(125.0)
+    pour_hold_s: float = 1.5
     pour_speed_mps: float = 0.12
 
 
@@ -129,6 +129,7 @@ class PlannerConfig:
         pick_place: pick-and-place geometry.
         bottle, cup, basket: object names; fruits are the objects whose name starts with ``fruit_prefix``.
         grasp_dwell_s: time for the gripper to close/open once in place [s].
+        box_margin_m: waypoints stay this far inside the mode's workspace box [m].
     """
 
     pouring: PouringGeometry = field(default_factory=PouringGeometry)
@@ -138,6 +139,7 @@ class PlannerConfig:
     basket: str = "basket"
     fruit_prefix: str = "fruit"
     grasp_dwell_s: float = 0.5
+    box_margin_m: float = 0.004
 
 
 def roll_about_base_x(quat: np.ndarray, angle: float) -> np.ndarray:
@@ -225,7 +227,7 @@ class TaskPlanner:
         if phase == "pour":
             return Target(over_cup, tilted, True, "forward", tol_m=0.03, tol_rad=0.2, dwell_s=g.pour_hold_s)
         if phase == "upright":
-            return Target(over_cup, q0, True, "forward", tol_m=0.03, tol_rad=0.1)
+            return Target(over_cup, q0, True, "forward", tol_m=0.03, tol_rad=0.25)
         return Target(obs.tcp_pos.copy(), q0, True, "forward", tol_m=1.0, tol_rad=math.pi, end=True)
 
     # -- pick and place ----------------------------------------------------------------------------
@@ -303,12 +305,20 @@ class TaskPlanner:
 
     # -- progression -------------------------------------------------------------------------------
     def target(self, obs: Observation) -> Target:
-        """The current phase's target (no progression)."""
+        """The current phase's target (no progression), inside the mode's workspace box.
+
+        Waypoints are clipped to the Table I box inset by ``box_margin_m``: the operator aims where
+        the constrained arm can actually go (e.g. a grasp just above the downward mode's floor).
+        """
+        from teleskill.constraints.limits import MODE_LIMITS
+
         if self.task is None:
             self.task = recognise_task(obs.objects)
-        if self.task == "pouring":
-            return self._pouring(self.phase, obs)
-        return self._pick_place(self.phase, obs)
+        tgt = self._pouring(self.phase, obs) if self.task == "pouring" else self._pick_place(self.phase, obs)
+        m = self.config.box_margin_m
+        lo, hi = np.array(MODE_LIMITS[tgt.mode].box()).T
+        tgt.pos = np.clip(tgt.pos, lo + m, hi - m)
+        return tgt
 
     def update(self, obs: Observation, grip_closed: bool) -> Target:
         """Advance past the current phase when it is reached, and return the target to pursue now.
