@@ -105,3 +105,31 @@ def test_cli_train_verb_registered_and_reports_errors(tmp_path):
     r = CliRunner().invoke(app, ["train", "--repo", str(tmp_path), "--out", str(tmp_path / "o"), "--set", "nope=1"])
     assert r.exit_code == 2 and "unknown key" in r.output
     assert demo_config().steps > 0
+
+
+def test_cli_trains_from_a_repository(tmp_path):
+    import json
+
+    from teleskill.cli import app
+    from teleskill.data.repository import Repository
+    from teleskill.data.synthetic import synthetic_steps
+
+    repo = Repository(tmp_path / "repo")
+    for seed in range(3):
+        w = repo.begin_episode("pouring", "teleop", seed=seed)
+        for st in synthetic_steps(20, height=24, width=24, seed=seed, t0=1000.0 + 100 * seed):
+            w.append(st)
+        w.save(success=True)
+    repo.close()
+    sets = ["model.image_size=[16, 16]", "model.horizon=5", "model.feature_dim=8", "model.prior_hidden=16",
+            "model.decoder_hidden=16", "model.encoder_rnn_hidden=16", "steps=3", "batch_size=8", "threads=1",
+            "device=\"cpu\""]
+    args = ["train", "--repo", str(tmp_path / "repo"), "--out", str(tmp_path / "out"), "--task", "pouring", "--quiet"]
+    r = CliRunner().invoke(app, [*args, *[x for s in sets for x in ("--set", s)]])
+    assert r.exit_code == 0, r.output
+    report = json.loads(r.output.strip().splitlines()[-1])
+    assert report["steps"] == 3
+    model, meta = load_checkpoint(report["checkpoint"])
+    assert meta["extra"]["episodes"] == {"train": 2, "val": 1}
+    assert model.cfg.image_size == (16, 16)
+    assert (tmp_path / "repo" / "cache").is_dir()

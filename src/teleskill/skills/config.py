@@ -105,7 +105,10 @@ class TrainConfig:
         task: repository task filter (``"pouring"``, ``"pick_place"`` or ``"all"``).
         sources: repository episode sources to use (empty = all), e.g. ``["teleop", "correction"]``.
         rounds: shared-autonomy rounds to use (empty = all).
-        correction_weight: per-sample weight of correction episodes (applied by the dataset).
+        correction_weight: per-sample weight of correction frames (applied by the dataset).
+        exclude_actors: actors whose frames get weight 0 (HG-DAgger: learn from human labels only).
+        camera: which recorded camera the model sees.
+        dataset_cache: folder of the dataset's preprocessed episodes ("" = ``<repo>/cache``).
         device: ``"cpu"``, ``"cuda"`` or ``"auto"`` (cuda when available).
         log_every: log training terms every this many steps.
         ckpt_every: write a checkpoint every this many steps (0 = only the final one).
@@ -128,6 +131,9 @@ class TrainConfig:
     sources: list[str] = field(default_factory=list)
     rounds: list[int] = field(default_factory=list)
     correction_weight: float = 2.0
+    exclude_actors: list[str] = field(default_factory=lambda: ["robot"])
+    camera: str = "rear"
+    dataset_cache: str = ""
     device: str = "auto"
     log_every: int = 20
     ckpt_every: int = 0

@@ -102,34 +102,44 @@ class _CachedFeatures(Dataset):
 
 
 def split_episodes(episodes: np.ndarray, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """Item indices of the training and validation splits, holding out whole episodes.
+    """Item indices of the training and validation splits, holding out whole episodes
+    (:func:`teleskill.data.split.split_episodes` on the episode ids of the items).
 
     Args:
         episodes: episode id of every item (N,).
         val_fraction: fraction of episodes held out (at least one when > 0 and there are >= 2 episodes).
         seed: seed of the random episode choice.
     """
-    ids = np.unique(episodes)
-    n_val = 0
-    if val_fraction > 0 and len(ids) >= 2:
-        n_val = min(len(ids) - 1, max(1, round(val_fraction * len(ids))))
-    val_ids = np.random.default_rng(seed).permutation(ids)[:n_val]
-    is_val = np.isin(episodes, val_ids)
+    from teleskill.data.split import split_episodes as split_ids
+
+    _, val_ids = split_ids([int(e) for e in np.unique(episodes)], val_fraction, seed)
+    is_val = np.isin(episodes, np.asarray(val_ids, dtype=np.int64))
     return np.flatnonzero(~is_val), np.flatnonzero(is_val)
 
 
-def _open_dataset(dataset_or_repo: Dataset | str | Path, cfg: TrainConfig, horizon: int) -> Dataset:
-    if isinstance(dataset_or_repo, Dataset):
-        return dataset_or_repo
-    root = Path(dataset_or_repo)
-    if not root.exists():
-        raise DataError(f"repository {root} does not exist; record demonstrations first (teleskill collect/teleop)")
-    try:
-        from teleskill.data.dataset import SkillDataset
-    except ImportError as e:
-        raise DataError("teleskill.data.dataset.SkillDataset is not available in this install") from e
-    return SkillDataset.from_train_config(root, cfg, horizon) if hasattr(SkillDataset, "from_train_config") else (
-        SkillDataset(root, horizon=horizon, task=cfg.task)
+def _open_dataset(data: Dataset | str | Path, cfg: TrainConfig, model: HSN) -> Dataset:
+    """``data`` itself, or the :class:`teleskill.data.dataset.SkillDataset` of a repository directory."""
+    if isinstance(data, Dataset):
+        return data
+    root = Path(data)
+    if not (root / "catalog.sqlite").exists():
+        raise DataError(
+            f"repository {root} does not exist or has no catalog.sqlite; record demonstrations first "
+            "(e.g. `teleskill collect`), or run `teleskill data reindex` on a folder of episode files"
+        )
+    from teleskill.data.dataset import SkillDataset
+
+    return SkillDataset(
+        root,
+        horizon=model.cfg.horizon,
+        image_size=tuple(model.cfg.image_size),
+        camera=cfg.camera,
+        task=None if cfg.task == "all" else cfg.task,
+        sources=list(cfg.sources) or None,
+        rounds=list(cfg.rounds) or None,
+        correction_weight=cfg.correction_weight,
+        cache_dir=Path(cfg.dataset_cache) if cfg.dataset_cache else root / "cache",
+        exclude_actors=tuple(cfg.exclude_actors),
     )
 
 
@@ -315,7 +325,7 @@ def _train(
     torch.manual_seed(cfg.seed)
     model, stats_set = _build_model(cfg, init, resume)
     model.to(ctx.device)
-    dataset = _open_dataset(data, cfg, model.cfg.horizon)
+    dataset = _open_dataset(data, cfg, model)
     cache = model.cfg.encoder_frozen and cfg.cache_features
     model.eval()
     arrays, episodes = _scan(dataset, model if cache else None, cfg, ctx.device)
