@@ -35,6 +35,7 @@ class HandConfig:
             waits for the arm; the teleop step holds on IK jumps larger than ~1 rad).
         press_ticks: control ticks a button is held for a short press.
         release_ticks: control ticks between two presses.
+        retry_s: press the trackpad again when the mode has not changed this long after a press [s].
         control_period_s: the loop period the operator is read at [s].
     """
 
@@ -43,6 +44,7 @@ class HandConfig:
     max_lead_rad: float = 0.8
     press_ticks: int = 3
     release_ticks: int = 3
+    retry_s: float = 1.0
     control_period_s: float = 1.0 / 30.0
 
 
@@ -124,8 +126,9 @@ class ScriptedOperator(Device):
         self._hand_quat: np.ndarray | None = None
         self._grip_closed = False
         self._press: _Press | None = None
-        self._mode_pending: str | None = None
+        self._mode_pending: tuple[str, float] | None = None  # (mode pressed for, press time [s])
         self._finished = False
+        self._ticks = 0
         self._last_phase = ""
         self._last_t: float | None = None
 
@@ -170,6 +173,7 @@ class ScriptedOperator(Device):
         """The controller sample at loop time ``now`` [s] (tracking frame)."""
         dt = self.hand.control_period_s if self._last_t is None else max(now - self._last_t, 1e-6)
         self._last_t = now
+        self._ticks += 1
         obs = self.observe(now)
         if self._hand_quat is None:
             self._hand_quat = obs.tcp_quat.copy()
@@ -230,11 +234,15 @@ class ScriptedOperator(Device):
             if p.release_left <= 0:
                 self._press = None
             return {}
-        if self._mode_pending is not None and obs.mode == self._mode_pending:
-            self._mode_pending = None
+        if self._mode_pending is not None and (
+            obs.mode == self._mode_pending[0] or now - self._mode_pending[1] > self.hand.retry_s
+        ):
+            self._mode_pending = None  # switched, or the press was not taken: look again
+        if self._ticks <= self.hand.press_ticks:
+            return {}  # a person first settles the grip on the trigger before pressing buttons
         if obs.mode != tgt.mode and self._mode_pending is None:
             self._start_press(now, tgt.mode)
-            self._mode_pending = tgt.mode
+            self._mode_pending = (tgt.mode, now)
         elif self._grip_closed != tgt.grip_closed and np.linalg.norm(tgt.pos - obs.tcp_pos) <= tgt.tol_m:
             self._start_press(now, "grip")
             self._grip_closed = tgt.grip_closed
