@@ -83,7 +83,8 @@ class SapConfig:
         correction_weight: loss weight of human correction frames when fine-tuning.
         finetune_steps: optimisation steps of each round's fine-tuning.
         demo_sources: repository sources of the initial demonstrations aggregated with the corrections.
-        train: fine-tuning settings (``steps`` and ``correction_weight`` are taken from the fields above;
+        train: fine-tuning settings (``steps`` and ``correction_weight`` are taken from the fields above,
+            ``exclude_actors`` (default ``robot``) get weight 0;
             the architecture is the checkpoint's).
     """
 

@@ -119,7 +119,7 @@ def finetune(cfg: SapConfig, repository: Any, init: str | Path, out_dir: Path, i
     dataset = SkillDataset(
         repository, horizon=horizon, image_size=image_size, camera=cfg.run.rollout.camera, task=task,
         sources=[*cfg.demo_sources, "correction"], correction_weight=cfg.correction_weight,
-        cache_dir=out_dir.parent / "cache", exclude_actors=("robot",),
+        cache_dir=out_dir.parent / "cache", exclude_actors=tuple(cfg.train.exclude_actors),
     )
     tcfg = replace(cfg.train, steps=cfg.finetune_steps, epochs=0, correction_weight=cfg.correction_weight,
                    model=model_cfg)
