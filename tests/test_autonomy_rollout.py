@@ -221,3 +221,27 @@ def test_hardware_path_ramps_engages_and_hands_back(wc):
     assert [e["reason"] for e in res.events] == ["trigger", "trigger_released"]
     assert math.isclose(res.events[0]["time"] - res.events[1]["time"], -0.3, abs_tol=0.05)
     assert np.max(np.abs(np.asarray(wc.robot.state().q) - q0)) < 0.8
+
+
+def test_nan_state_holds_still_and_keeps_the_recording_clean(wc, tmp_path, monkeypatch):
+    repo = Repository(tmp_path / "repo")
+    robot = wc.robot
+    state = robot.state
+    spy = Spy(monkeypatch, robot)
+
+    def bad_state():
+        st = state()
+        if 0.3 <= st.timestamp < 0.35:
+            st.q = np.full(6, np.nan)
+        return st
+
+    monkeypatch.setattr(robot, "state", bad_state)
+    cfg = RolloutConfig(max_duration_s=1.0, record_size=(32, 32), help_wait_s=0.2)
+    res = Rollout(wc, tiny_policy(help_enabled=False), repository=repo, config=cfg).run(6)
+    assert res.help_requests == 1 and "NaN" in res.help[0].fault and res.help[0].outcome == "waited"
+    h = res.help[0]
+    held = [qd for kind, t, qd in spy.calls if kind == "speed_j" and h.time <= t < h.time + 0.2]
+    assert len(held) >= 6 and all(np.all(qd == 0) for qd in held)
+    ep = repo.load(res.episode_id)
+    assert np.isfinite(ep.state).all() and np.isfinite(ep.action).all()
+    assert res.failure == "timeout" and len(ep.action) < res.steps

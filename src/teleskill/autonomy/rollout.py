@@ -240,17 +240,17 @@ class Rollout:
         wc = self.workcell
         robot = wc.robot
         period = float(robot.control_period_s)
-        try:
+        try:  # a failing reset, engage check or repository must not leave the arm moving either
             wc.reset(seed)
+            self.policy.reset(seed)
+            self.teleop_step.reset()
+            if self.supervisor is not None:
+                self.supervisor.reset(seed)
+            task = task or getattr(wc, "task_name", "")
+            ep = _Episode(self, seed, task, round, metadata or {}, episode_index)
         except BaseException:
             robot.stop()
             raise
-        self.policy.reset(seed)
-        self.teleop_step.reset()
-        if self.supervisor is not None:
-            self.supervisor.reset(seed)
-        task = task or getattr(wc, "task_name", "")
-        ep = _Episode(self, seed, task, round, metadata or {}, episode_index)
         try:
             ep.loop()
         except KeyboardInterrupt:
@@ -467,8 +467,6 @@ class _Episode:
         source = "correction" if takeovers else "autonomous"
         episode_id = None
         if self.writer is not None:
-            from teleskill.errors import DataError
-
             try:
                 _, rec = ro._images()
                 last = next((a for a in reversed(self.actor) if a != "paused"), "robot")
@@ -478,9 +476,9 @@ class _Episode:
                         "help_requests": [h.to_dict() for h in self.help], "mode_sequence": self.mode_sequence,
                         "takeovers": takeovers, "correction_s": self.n_corr * period}
                 episode_id = self.writer.save(success=self.success, metadata=meta)
-            except DataError as e:  # a step that cannot be stored faithfully: drop the episode, say so
-                self.discard()
-                self.failure = self.failure or f"not recorded: {e}"
+            except Exception as e:  # noqa: BLE001 - e.g. a step that cannot be stored faithfully, a camera
+                self.discard()  # that died at the end: drop the episode rather than keep a doubtful file
+                self.failure = self.failure or f"not recorded: {type(e).__name__}: {e}"
         if ro.hub is not None:
             ro.hub.publish_event("episode_end", float(st.timestamp), {"success": self.success, "failure": self.failure})
         return RolloutResult(
