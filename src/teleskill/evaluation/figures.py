@@ -48,7 +48,8 @@ def success_bars(rows: list[dict], path: Path, title: str = "Task success (Wilso
         ax.scatter([p[0] for p in paper], [p[1] for p in paper], marker="D", color="#dd8452", zorder=3,
                    label="paper (hardware, n=10)")
     for i, r in enumerate(rows):
-        ax.text(i, 0.02, f"{r['successes']}/{r['trials']}", ha="center", va="bottom", fontsize=8, color="white")
+        ax.text(i + 0.08, np.nan_to_num(rate[i]) + 0.01, f"{r['successes']}/{r['trials']}", ha="left", va="bottom",
+                fontsize=8, color="#222222")
     ax.set_xticks(x, [r["label"] for r in rows], rotation=25, ha="right", fontsize=8)
     ax.set_ylim(0, 1.05)
     ax.set_ylabel("success rate")
