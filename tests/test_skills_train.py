@@ -133,3 +133,12 @@ def test_cli_trains_from_a_repository(tmp_path):
     assert meta["extra"]["episodes"] == {"train": 2, "val": 1}
     assert model.cfg.image_size == (16, 16)
     assert (tmp_path / "repo" / "cache").is_dir()
+
+
+def test_demo_toml_matches_the_demo_preset():
+    from pathlib import Path
+
+    from teleskill.config import load_config
+
+    path = Path(__file__).resolve().parents[1] / "configs" / "train_demo.toml"
+    assert load_config(TrainConfig, path) == demo_config()
