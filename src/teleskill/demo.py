@@ -1,0 +1,254 @@
+"""The main job (``make demo`` / ``teleskill demo``): the whole system, end to end, in the simulated workcell.
+
+Stages (each with its own progress bar; every number comes from :class:`DemoConfig`):
+
+1. **collect**: the simulated operator teleoperates demonstrations of each task through the VR device
+   interface (controller samples -> frames -> constraints -> IK -> ``speed_j``), recorded into the
+   repository;
+2. **train**: one hierarchical skill network per task (conv encoder, small images);
+3. **calibrate**: eps of the uncertainty normalisation from held-out demonstration frames;
+4. **evaluate**: static autonomous trials with CSI on and CSI off on the same seeds;
+5. **shared autonomy**: one round of Algorithm 2 on the first task: the robot runs with CSI while the
+   simulated supervisor watches, takes over and corrects; the corrections are aggregated and the
+   policy is fine-tuned; the fine-tuned policy is evaluated again on the same seeds;
+6. **report**: results.json, report.md/report.html and an mp4 of a successful autonomous episode with
+   the uncertainty overlay, and a short table in the terminal.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from teleskill.skills.config import TrainConfig, demo_config
+
+
+@dataclass
+class DemoConfig:
+    """Every number the demo uses (override with ``--set key=value``; ``--config paper`` for the paper scale).
+
+    Attributes:
+        tasks: tasks to demonstrate, train and evaluate (the first one also runs the shared-autonomy round).
+        demos_per_task: scripted demonstrations collected per task (successful ones are kept).
+        collect_workers: parallel collection / evaluation worker processes.
+        image_size: side of the recorded square camera images [px].
+        max_episode_s: simulated time cap of a demonstration or trial [s].
+        train: HSN training settings (``task`` is set per task).
+        calibrate_quantile: quantile of in-distribution xi mapped to ``calibrate_level``.
+        calibrate_level: xi_hat at that quantile.
+        eval_trials: static evaluation trials per arm (CSI on, CSI off, after SAP).
+        sap_rollouts: supervised rollouts in the shared-autonomy round.
+        sap_finetune_steps: fine-tuning steps after the round.
+        reaction_delay_s: the simulated supervisor's reaction delay [s].
+        seed: base seed (demonstrations use ``seed``.., evaluation ``seed + 10000``.., SAP ``seed + 20000``..).
+        video: film a successful autonomous episode with the uncertainty overlay.
+    """
+
+    tasks: list[str] = field(default_factory=lambda: ["pick_place", "pouring"])
+    demos_per_task: int = 30
+    collect_workers: int = 2
+    image_size: int = 64
+    max_episode_s: float = 20.0
+    train: TrainConfig = field(default_factory=demo_config)
+    calibrate_quantile: float = 0.95
+    calibrate_level: float = 0.5
+    eval_trials: int = 10
+    sap_rollouts: int = 6
+    sap_finetune_steps: int = 300
+    reaction_delay_s: float = 0.3
+    seed: int = 0
+    video: bool = True
+
+
+def paper_config() -> DemoConfig:
+    """The paper-scale version: hundreds of demonstrations, the paper's 10-step/12-d HSN with full widths."""
+    from teleskill.skills.config import HSNConfig
+
+    return DemoConfig(
+        tasks=["pouring", "pick_place"], demos_per_task=300, image_size=96, eval_trials=50, sap_rollouts=50,
+        sap_finetune_steps=2000,
+        train=TrainConfig(model=HSNConfig(image_size=(96, 96)), steps=20000, epochs=0, lr=3e-4, batch_size=64),
+    )
+
+
+PRESETS = {"demo": DemoConfig, "paper": paper_config}
+
+
+class _Stages:
+    """Prints stage headers and keeps the wall time of each stage."""
+
+    def __init__(self, console: Any):
+        self.console = console
+        self.times: dict[str, float] = {}
+        self._t0 = time.perf_counter()
+        self._name = ""
+        self._start = 0.0
+
+    def start(self, name: str, text: str) -> None:
+        self._finish()
+        self._name, self._start = name, time.perf_counter()
+        self.console.rule(f"[bold]{name}[/bold]: {text}")
+
+    def _finish(self) -> None:
+        if self._name:
+            self.times[self._name] = round(time.perf_counter() - self._start, 1)
+            self.console.print(f"[dim]{self._name} took {self.times[self._name]:.0f} s[/dim]")
+            self._name = ""
+
+    def done(self) -> float:
+        self._finish()
+        return time.perf_counter() - self._t0
+
+
+def _arm(result: Any) -> dict:
+    s = result.summary
+    d = s.to_dict() if hasattr(s, "to_dict") else dataclasses.asdict(s)
+    return d
+
+
+def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
+    """Run every stage into ``out`` and return the results dict (also written to ``out/results.json``)."""
+    from rich.console import Console
+
+    from teleskill import __version__
+    from teleskill.autonomy.config import RunConfig, SapConfig
+    from teleskill.autonomy.sap import run_sap
+    from teleskill.config import to_dict
+    from teleskill.data.repository import Repository
+    from teleskill.evaluation.harness import EvalConfig, evaluate
+    from teleskill.evaluation.report import write_report
+    from teleskill.evaluation.results import write_json
+    from teleskill.inference.calibrate import calibrate_checkpoint
+    from teleskill.operator.collect import CollectConfig, collect
+    from teleskill.skills.train import train
+
+    console = Console()
+    out = Path(out)
+    if fresh and out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True, exist_ok=True)
+    repo_dir = out / "repository"
+    stages = _Stages(console)
+    results: dict[str, Any] = {"kind": "demo", "config": to_dict(cfg), "software": {"teleskill": __version__},
+                               "tasks": {}}
+
+    # 1. demonstrations through the VR device interface
+    stages.start("collect", f"{cfg.demos_per_task} simulated-operator demonstrations per task")
+    for task in cfg.tasks:
+        rep = collect(repo_dir, CollectConfig(task=task, episodes=cfg.demos_per_task, workers=cfg.collect_workers,
+                                              seed=cfg.seed, image_size=cfg.image_size, keep_failed=False,
+                                              max_episode_s=cfg.max_episode_s))
+        results["tasks"].setdefault(task, {})["collect"] = rep.as_dict()
+        console.print(f"{task}: {sum(r.success for r in rep.results)}/{len(rep.results)} demonstrations succeeded "
+                      f"({rep.episodes_per_minute():.1f} episodes/min)")
+    with Repository(repo_dir) as repo:
+        counts = {t: len(repo.episodes(task=t, success=True)) for t in cfg.tasks}
+    console.print(f"repository {repo_dir}: {counts}")
+
+    # 2. one HSN per task
+    stages.start("train", f"hierarchical skill network, {cfg.train.steps} steps per task")
+    ckpts: dict[str, Path] = {}
+    for task in cfg.tasks:
+        tcfg = dataclasses.replace(cfg.train, task=task, seed=cfg.seed)
+        final = out / "checkpoints" / task / "final"
+        if final.is_dir():
+            console.print(f"{task}: reusing {final}")
+            ckpts[task] = final
+            continue
+        res = train(tcfg, repo_dir, out / "checkpoints" / task, progress=True)
+        ckpts[task] = Path(res.checkpoint)
+        results["tasks"][task]["train"] = {"checkpoint": str(res.checkpoint), "steps": res.steps,
+                                           "metrics": res.metrics}
+
+    # 3. eps from held-out demonstration frames
+    stages.start("calibrate", "eps of xi_hat = 1 - exp(-eps xi) from demonstration frames")
+    for task in cfg.tasks:
+        cal, _ = calibrate_checkpoint(ckpts[task], repo_dir, quantile=cfg.calibrate_quantile,
+                                      level=cfg.calibrate_level, task=task, seed=cfg.seed)
+        results["tasks"][task]["calibration"] = cal.to_dict() if hasattr(cal, "to_dict") else dataclasses.asdict(cal)
+        console.print(f"{task}: eps = {cal.eps:.4g}")
+
+    # 4. CSI on vs off, static, same seeds
+    stages.start("evaluate", f"{cfg.eval_trials} static autonomous trials per task, CSI on and off (same seeds)")
+    eval_seed = cfg.seed + 10000
+    for task in cfg.tasks:
+        for arm, csi in (("csi_on", True), ("csi_off", False)):
+            ecfg = EvalConfig(policy=str(ckpts[task]), task=task, trials=cfg.eval_trials, seed=eval_seed, csi=csi,
+                              supervisor=False, help_requests=False, workers=cfg.collect_workers,
+                              max_duration_s=cfg.max_episode_s, record_size=(cfg.image_size, cfg.image_size),
+                              videos=["first_success"] if (cfg.video and csi) else [])
+            res = evaluate(ecfg, out / "eval" / task / arm)
+            results["tasks"][task][arm] = {"summary": _arm(res), "result_file": str(out / "eval" / task / arm /
+                                                                                   "results.json")}
+            s = results["tasks"][task][arm]["summary"]
+            console.print(f"{task} {arm}: success {s.get('successes')}/{s.get('trials')}")
+
+    # 5. one shared-autonomy round on the first task
+    task = cfg.tasks[0]
+    stages.start("shared autonomy", f"one round of Algorithm 2 on {task}: {cfg.sap_rollouts} supervised rollouts, "
+                 "corrections, fine-tuning")
+    sap_cfg = SapConfig(run=RunConfig(task=task, operator="expert", seed=cfg.seed + 20000, display=False),
+                        rounds=1, rollouts=cfg.sap_rollouts, finetune_steps=cfg.sap_finetune_steps)
+    sap_cfg.run.rollout = dataclasses.replace(sap_cfg.run.rollout, max_duration_s=cfg.max_episode_s,
+                                              record_size=(cfg.image_size, cfg.image_size))
+    sap_cfg.run.factors = dataclasses.replace(sap_cfg.run.factors, reaction_delay_s=cfg.reaction_delay_s)
+    with Repository(repo_dir) as repo:
+        rounds = run_sap(sap_cfg, ckpts[task], repo, out / "sap", progress=True)
+    results["sap"] = [dataclasses.asdict(r) for r in rounds]
+    tuned = Path(rounds[-1].checkpoint)
+    ecfg = EvalConfig(policy=str(tuned), task=task, trials=cfg.eval_trials, seed=eval_seed, csi=True,
+                      supervisor=False, help_requests=False, workers=cfg.collect_workers,
+                      max_duration_s=cfg.max_episode_s, record_size=(cfg.image_size, cfg.image_size))
+    res = evaluate(ecfg, out / "eval" / task / "after_sap")
+    results["tasks"][task]["after_sap"] = {"summary": _arm(res),
+                                           "result_file": str(out / "eval" / task / "after_sap" / "results.json")}
+
+    # 6. report
+    stages.start("report", "results.json, report.html, video")
+    results["stage_wall_s"] = stages.times
+    results["wall_s"] = round(stages.done(), 1)
+    results["stage_wall_s"] = stages.times
+    write_json(out / "results.json", results)
+    md, html = write_report(results, out, title="teleskill demo report")
+    _print_table(console, results, html)
+    (out / "summary.json").write_text(json.dumps(_summary_rows(results), indent=2))
+    return results
+
+
+def _summary_rows(results: dict) -> list[dict]:
+    rows = []
+    for task, t in results["tasks"].items():
+        for arm in ("csi_on", "csi_off", "after_sap"):
+            if arm not in t:
+                continue
+            s = t[arm]["summary"]
+            rows.append({"task": task, "arm": arm, "successes": s.get("successes"), "trials": s.get("trials"),
+                         "ci95": s.get("success_ci95"), "divergences": s.get("divergences"),
+                         "slowdown": s.get("slowdown")})
+    return rows
+
+
+def _print_table(console: Any, results: dict, html: Path) -> None:
+    from rich.table import Table
+
+    table = Table(title="teleskill demo: autonomous success (static trials, same seeds)")
+    for col in ("task", "arm", "success", "95 % interval", "trials with a safety event", "median slow-down"):
+        table.add_column(col)
+    for row in _summary_rows(results):
+        ci = row["ci95"] or [float("nan"), float("nan")]
+        slow = row["slowdown"]
+        table.add_row(row["task"], row["arm"], f"{row['successes']}/{row['trials']}",
+                      f"{ci[0]:.0%}-{ci[1]:.0%}", str(row["divergences"]),
+                      "-" if slow is None or slow != slow else f"{slow:.0%}")
+    console.print(table)
+    if results.get("sap"):
+        r = results["sap"][0]
+        console.print(f"shared-autonomy round: {r['successes']}/{r['rollouts']} supervised successes, "
+                      f"{r['interventions_per_episode']:.2f} interventions/episode, {r['help_requests']} help "
+                      f"requests, human-action ratio {r['human_action_ratio']:.0%}")
+    console.print(f"report: {html}  (total {results['wall_s'] / 60:.1f} min)")
