@@ -35,6 +35,7 @@ class HandConfig:
             waits for the arm; the teleop step holds on IK jumps larger than ~1 rad).
         press_ticks: control ticks a button is held for a short press.
         release_ticks: control ticks between two presses.
+        stall_ticks: ticks of an arm not following before the hand backs off.
         retry_s: press the trackpad again when the mode has not changed this long after a press [s].
         control_period_s: the loop period the operator is read at [s].
     """
@@ -45,6 +46,7 @@ class HandConfig:
     press_ticks: int = 3
     release_ticks: int = 3
     retry_s: float = 1.0
+    stall_ticks: int = 3
     control_period_s: float = 1.0 / 30.0
 
 
@@ -129,6 +131,8 @@ class ScriptedOperator(Device):
         self._mode_pending: tuple[str, float] | None = None  # (mode pressed for, press time [s])
         self._finished = False
         self._ticks = 0
+        self._stall = 0
+        self._prev_tcp: tuple[np.ndarray, np.ndarray] | None = None
         self._last_phase = ""
         self._last_t: float | None = None
 
@@ -150,6 +154,8 @@ class ScriptedOperator(Device):
         self._press = None
         self._mode_pending = None
         self._finished = False
+        self._stall = 0
+        self._prev_tcp = None
         self._last_t = now
 
     @property
@@ -183,6 +189,7 @@ class ScriptedOperator(Device):
         if self.planner.phase != self._last_phase:
             self._last_phase = self.planner.phase
             self.log.phases.append((now, self._last_phase))
+        self._notice_stall(obs)
         buttons = self._buttons(now, obs, tgt)
         moving = self._press is None or self._press.button == "grip"
         v = self._hand_velocity(obs, tgt, dt) if moving and obs.mode == tgt.mode else self._brake(dt)
@@ -190,6 +197,21 @@ class ScriptedOperator(Device):
         return self._sample(now, v, trigger=1.0, **buttons)
 
     # -- hand motion -------------------------------------------------------------------------------
+    def _notice_stall(self, obs: Observation) -> None:
+        """A person whose arm stops following (the teleop step holds, e.g. on an IK jump) slows the
+        hand and brings the wrist back toward the tool's orientation until the arm moves again."""
+        prev, self._prev_tcp = self._prev_tcp, (obs.tcp_pos.copy(), obs.tcp_quat.copy())
+        if prev is None:
+            return
+        moved = np.linalg.norm(obs.tcp_pos - prev[0]) > 2e-4 or float(quat_angle(obs.tcp_quat, prev[1])) > 2e-3
+        lead = float(quat_angle(obs.tcp_quat, self._hand_quat))
+        pushing = float(np.linalg.norm(self._v)) > 0.01 or lead > 0.05
+        self._stall = 0 if moved or not pushing else self._stall + 1
+        if self._stall >= self.hand.stall_ticks:
+            self._v *= 0.5
+            self._hand_quat = normalize_quat(quat_slerp(obs.tcp_quat, self._hand_quat, 0.5))
+            self._stall = 0
+
     def _accel_limit(self, v_des: np.ndarray, dt: float) -> np.ndarray:
         dv = v_des - self._v
         max_dv = self.factors.max_accel_mps2 * dt
