@@ -1,0 +1,34 @@
+"""collect: parallel workers, images in the repository, deterministic seeds, resumable."""
+
+import numpy as np
+
+from teleskill.data.repository import Repository
+from teleskill.operator.collect import CollectConfig, collect
+
+
+def test_collect_parallel_and_resumable(tmp_path):
+    root = tmp_path / "repo"
+    cfg = CollectConfig(task="pick_place", episodes=2, workers=2, seed=10, image_size=32)
+    rep = collect(root, cfg, progress=False)
+    assert [e.seed for e in rep.episodes] == [10, 11]
+    assert all(e.success for e in rep.episodes)
+    with Repository(root) as repo:
+        rows = repo.episodes(task="pick_place", source="scripted")
+        assert sorted(r.seed for r in rows) == [10, 11]
+        ep = repo.load(rows[0].id)
+        assert ep.images["rear"].shape[1:] == (32, 32, 3) and ep.images["front"].dtype == np.uint8
+        assert ep.done[-1] and ep.action.shape[1] == 9
+        assert rows[0].success is True
+        first_actions = ep.action.copy()
+        first_seed = rows[0].seed
+    # a second run continues: only the missing seed 12 is collected (one worker, in-process)
+    rep2 = collect(root, CollectConfig(task="pick_place", episodes=3, workers=1, seed=10, image_size=32),
+                   progress=False)
+    assert rep2.skipped_seeds == [10, 11] and [e.seed for e in rep2.episodes] == [12]
+    # deterministic for a seed: re-collecting seed 10 elsewhere gives the same actions
+    rep3 = collect(tmp_path / "other", CollectConfig(task="pick_place", episodes=1, workers=1, seed=first_seed,
+                                                     image_size=32), progress=False)
+    with Repository(tmp_path / "other") as other:
+        again = other.load(other.episodes()[0].id).action
+    assert rep3.episodes[0].steps == len(again)
+    np.testing.assert_allclose(again, first_actions, atol=1e-9)
