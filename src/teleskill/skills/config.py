@@ -144,14 +144,16 @@ class TrainConfig:
 
 def demo_config() -> TrainConfig:
     """A preset that trains the 64x64 conv-encoder HSN to a useful loss in a few minutes on 2 CPU cores
-    (about 30 episodes x 150 steps; see ``configs/train_demo.toml``)."""
+    (about 30 episodes x 150 steps; see ``configs/train_demo.toml``). Measured on the synthetic dataset
+    (30 x 150, 1 thread, busy 2-core machine): 1000 steps in 250 s; validation error of decoding the
+    prior mean 0.30 (predicting the mean action) -> 0.06 after 800 steps."""
     return TrainConfig(
         model=HSNConfig(prior_hidden=128, decoder_hidden=128, encoder_rnn_hidden=128, feature_dim=64),
         lr=1e-3,
         batch_size=64,
         epochs=0,
-        steps=1500,
-        val_every=250,
+        steps=1000,
+        val_every=200,
         log_every=25,
     )
 
