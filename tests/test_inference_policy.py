@@ -207,3 +207,18 @@ def test_policy_switches_a_training_model_to_eval():
     again = policy.act(*obs())
     assert not model.training
     np.testing.assert_allclose(again.raw_action, first.raw_action)
+
+
+def test_resume_replans_but_keeps_previous_skill():
+    cfg = InferenceConfig(k=16, eps=0.5, help_threshold=0.0, help_dwell_s=0.0)
+    policy = ConservativeSkillPolicy(make_model(), cfg)
+    off = ConservativeSkillPolicy(make_model(), replace(cfg, csi=False))
+    first = run(policy, 2)
+    run(off, 2)  # same generator stream as the CSI-on policy
+    assert first[-1].help_requested
+    policy.resume()
+    off.resume()
+    step, step_off = run(policy, 1)[0], run(off, 1)[0]
+    assert step.new_skill and step.step_in_skill == 0 and not step.help_requested
+    xh = step.xi_hat
+    np.testing.assert_allclose(step.z, (1 - xh) * step_off.z + xh * first[0].z, rtol=1e-6, atol=1e-7)
