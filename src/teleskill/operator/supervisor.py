@@ -55,7 +55,7 @@ class SupervisorConfig:
     knock_speed_mps: float = 0.15
     no_progress_s: float = 4.0
     no_progress_m: float = 0.01
-    handback_phases: int = 2
+    handback_phases: int = 4
     min_control_s: float = 1.0
 
 
@@ -121,6 +121,7 @@ class Supervisor:
         self._prev_t: float | None = None
         self._progress: tuple[float, np.ndarray] | None = None
         self._last_tcp: np.ndarray | None = None
+        self._failure_seen: str | None = None
         self._safety_seen = len(getattr(self.workcell, "safety_events", []))
         self.reason: str | None = None
 
@@ -136,9 +137,9 @@ class Supervisor:
         """A task object is in the closed gripper."""
         st = self.workcell.robot.state()
         objects = self.workcell.object_poses()
-        return any(
+        gripping = self.config.empty_grip < st.gripper < 0.95  # closed on something, not on nothing
+        return gripping and any(
             np.linalg.norm(np.asarray(objects[n][0]) - st.tcp_pos) < self.config.hold_radius_m
-            and st.gripper < 0.95
             for n in self._task_objects(objects)
         )
 
@@ -157,7 +158,9 @@ class Supervisor:
             self._safety_seen = len(events)
             return "safety_event"
         status = wc.evaluate()
-        if getattr(status, "failure", False):
+        failure = getattr(status, "failure", None)
+        if failure and failure != self._failure_seen:  # flags latch: react to each new one once
+            self._failure_seen = failure
             return "task_failure"
         if getattr(status, "success", False):
             return None

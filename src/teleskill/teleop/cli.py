@@ -68,7 +68,6 @@ def register(app: typer.Typer) -> None:
                     return evaluation_info(wc)
             elif robot == "ur3":
                 from teleskill.cameras.realsense import RealSenseCamera
-
                 from teleskill.robots.ur_rtde_robot import UR3Robot
 
                 bot = UR3Robot(wcfg.robot, wcfg.gripper)
