@@ -140,12 +140,21 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
     # 1. demonstrations through the VR device interface
     stages.start("collect", f"{cfg.demos_per_task} simulated-operator demonstrations per task")
     for task in cfg.tasks:
-        rep = collect(repo_dir, CollectConfig(task=task, episodes=cfg.demos_per_task, workers=cfg.collect_workers,
-                                              seed=cfg.seed, image_size=cfg.image_size, keep_failed=False,
-                                              max_episode_s=cfg.max_episode_s))
-        results["tasks"].setdefault(task, {})["collect"] = rep.as_dict()
-        console.print(f"{task}: {sum(r.success for r in rep.results)}/{len(rep.results)} demonstrations succeeded "
-                      f"({rep.episodes_per_minute():.1f} episodes/min)")
+        # failed demonstrations are not kept; top up with fresh seeds until enough succeeded (at most 2 passes)
+        seed, wanted, reports = cfg.seed, cfg.demos_per_task, []
+        for _ in range(2):
+            with Repository(repo_dir) as repo:
+                have = len(repo.episodes(task=task, success=True))
+            if have >= wanted:
+                break
+            rep = collect(repo_dir, CollectConfig(task=task, episodes=wanted - have if reports else wanted,
+                                                  workers=cfg.collect_workers, seed=seed, image_size=cfg.image_size,
+                                                  keep_failed=False, max_episode_s=cfg.max_episode_s))
+            reports.append(rep.as_dict())
+            seed += wanted + 1000
+            console.print(f"{task}: {sum(e.success for e in rep.episodes)}/{len(rep.episodes)} demonstrations "
+                          f"succeeded ({rep.episodes_per_minute():.1f} episodes/min)")
+        results["tasks"].setdefault(task, {})["collect"] = reports
     with Repository(repo_dir) as repo:
         counts = {t: len(repo.episodes(task=t, success=True)) for t in cfg.tasks}
     console.print(f"repository {repo_dir}: {counts}")
@@ -213,6 +222,9 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
     results["stage_wall_s"] = stages.times
     results["wall_s"] = round(stages.done(), 1)
     results["stage_wall_s"] = stages.times
+    arms = {f"{task} {arm}": {"summary": t[arm]["summary"], "result_file": t[arm]["result_file"]}
+            for task, t in results["tasks"].items() for arm in ("csi_on", "csi_off", "after_sap") if arm in t}
+    results["parts"] = {"eval": {"arms": arms}, "sap": {"rounds": results["sap"]}}
     write_json(out / "results.json", results)
     md, html = write_report(results, out, title="teleskill demo report")
     _print_table(console, results, html)
