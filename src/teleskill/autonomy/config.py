@@ -28,6 +28,9 @@ class RolloutConfig:
             still this long [s] and then continues; with a supervisor it holds until the takeover.
         move_speed: joint speed of autonomous mode switches [rad/s].
         move_accel: joint acceleration of those moves [rad/s^2].
+        alerts: buzz the supervisor's device (:class:`teleskill.console.alerts.AlertPolicy`): one pulse
+            when ``xi_hat`` rises past ``alert_threshold``, the help pattern on a help request.
+        alert_threshold: normalised uncertainty ``xi_hat`` (0..1, exclusive) whose upward crossing buzzes.
     """
 
     max_duration_s: float = 25.0
@@ -37,6 +40,8 @@ class RolloutConfig:
     help_wait_s: float = 1.0
     move_speed: float = 1.05
     move_accel: float = 1.4
+    alerts: bool = True
+    alert_threshold: float = 0.5
 
 
 @dataclass

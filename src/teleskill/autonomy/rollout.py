@@ -15,6 +15,9 @@ Each control tick of :meth:`Rollout.run`:
    policy fault) the robot holds still until the supervisor takes over (without a supervisor: for
    ``help_wait_s``, then it goes on). Each request records its time, the response delay (request ->
    takeover) and its outcome;
+   with ``alerts`` on and a supervisor, :class:`teleskill.console.alerts.AlertPolicy` buzzes its
+   device (``haptic``) when ``xi_hat`` rises past ``alert_threshold`` and plays the help pattern on a
+   help request (the simulated supervisor's device ignores it; the keyboard rings the bell);
 5. wait for the next tick; end on task success, task failure, an emergency stop, the operator's menu
    button (hardware) or the time cap.
 
@@ -37,8 +40,10 @@ from typing import Any
 import numpy as np
 
 from teleskill.autonomy.config import RolloutConfig
+from teleskill.console.alerts import AlertPolicy
 from teleskill.constraints import CLIP_NAMES
 from teleskill.data.dataset import resize_frames
+from teleskill.errors import ConfigError
 from teleskill.spaces import null_action
 
 __all__ = ["Rollout", "RolloutConfig", "RolloutResult"]
@@ -181,6 +186,12 @@ class Rollout:
         self.hub = hub
         self.display = display
         self.teleop_step = teleop_step or TeleopStep(TeleopConfig())
+        self.alerts: AlertPolicy | None = None
+        if self.config.alerts:
+            try:
+                self.alerts = AlertPolicy(threshold=self.config.alert_threshold)
+            except ValueError as e:
+                raise ConfigError(f"rollout.alert_threshold: {e}") from e
         model_cfg = getattr(getattr(policy, "model", None), "cfg", None)
         self.model_size: tuple[int, int] = tuple(getattr(model_cfg, "image_size", self.config.record_size))
 
@@ -246,6 +257,8 @@ class Rollout:
             self.teleop_step.reset()
             if self.supervisor is not None:
                 self.supervisor.reset(seed)
+            if self.alerts is not None:
+                self.alerts.reset()
             task = task or getattr(wc, "task_name", "")
             ep = _Episode(self, seed, task, round, metadata or {}, episode_index)
         except BaseException:
@@ -340,9 +353,22 @@ class _Episode:
                 ro._publish(now, None, None, "paused", state, self.index, self.round, self.task)
             else:
                 end_event = self.control_tick(state, now)
+                self.alert(now)
             robot.sync()
             if self.finished(end_event):
                 return
+
+    def alert_device(self) -> Any:
+        """The device the haptic alerts go to (the supervisor's), or None without alerts or supervisor."""
+        if self.ro.alerts is None or self.ro.supervisor is None:
+            return None
+        return getattr(self.ro.supervisor, "device", None)
+
+    def alert(self, now: float) -> None:
+        """Step the haptic alerts with this tick's ``xi_hat`` (NaN when the robot did not plan)."""
+        device = self.alert_device()
+        if device is not None:
+            self.ro.alerts.update(self.xi_hat[-1], now, device)
 
     def control_tick(self, state: Any, now: float) -> str | None:
         """One unpaused tick; returns the operator's menu event (``save``/``discard``) or None."""
@@ -413,6 +439,9 @@ class _Episode:
             self.event(now, "help_request", ps.fault or f"xi_hat={ps.xi_hat:.3f}")
             if ro.supervisor is not None:  # hold still until the human takes over
                 ro.supervisor.on_help_request(now)
+                device = self.alert_device()
+                if device is not None:
+                    ro.alerts.on_help_request(device, now)
                 self.help_hold_until = math.inf
             else:  # nobody to answer: hold a moment, then go on
                 self.help_hold_until = now + ro.config.help_wait_s

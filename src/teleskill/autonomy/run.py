@@ -97,14 +97,16 @@ def build_session(cfg: RunConfig, policy: Any, repository: Any = None, hub: Any 
         hub: a console hub to feed (None: no console).
         display: a :class:`teleskill.autonomy.display.LiveDisplay` (None: none).
         workcell_config: :class:`teleskill.workcell_config.WorkcellConfig` (hardware host, camera,
-            VR calibration); defaults when None.
+            VR calibration and trigger threshold, limits, joint-speed clamp; on ``ur3`` also the arm
+            model and TCP offset, see :mod:`teleskill.teleop.from_workcell`); defaults when None.
 
     Raises:
         ConfigError, ConnectionLostError: bad settings, or the robot/camera/device cannot be reached.
     """
     from teleskill.autonomy.rollout import Rollout
-    from teleskill.geometry.frames import VRCalibration
-    from teleskill.teleop.step import TeleopConfig, TeleopStep
+    from teleskill.teleop.execute import ActionExecutor
+    from teleskill.teleop.from_workcell import teleop_config
+    from teleskill.teleop.step import TeleopStep
     from teleskill.workcell_config import WorkcellConfig
 
     check_run_config(cfg)
@@ -116,7 +118,6 @@ def build_session(cfg: RunConfig, policy: Any, repository: Any = None, hub: Any 
 
             cell = make_workcell(cfg.task, seed=cfg.seed, dynamic=cfg.dynamic)
             session.closers.append(cell.close)
-            calibration = VRCalibration()
         else:
             from teleskill.autonomy.hardware import HardwareCell
             from teleskill.cameras.realsense import RealSenseCamera
@@ -130,21 +131,23 @@ def build_session(cfg: RunConfig, policy: Any, repository: Any = None, hub: Any 
             session.closers.append(cam.close)
             cell = HardwareCell(robot, {cfg.rollout.camera: cam}, cfg.task, wcfg.robot.engage_margin_rad,
                                 wcfg.robot.ramp_step_rad)
-            calibration = VRCalibration(wcfg.vr.calibration_a, wcfg.vr.calibration_b)
+        tcfg = teleop_config(wcfg, hardware=cfg.robot == "ur3")
         supervisor = None
         if cfg.operator == "expert":
             from teleskill.operator.supervisor import Supervisor
 
             supervisor = Supervisor(cell, factors=cfg.factors, task=cfg.task, config=cfg.supervisor, seed=cfg.seed)
         elif cfg.operator in ("vive", "keyboard"):
-            from teleskill.autonomy.takeover import OperatorTakeover
+            from teleskill.autonomy.takeover import OperatorTakeover, TakeoverConfig
 
             dev = _device(cfg.operator, wcfg)
             dev.connect()
             session.closers.append(dev.close)
-            supervisor = OperatorTakeover(dev)
-        session.rollout = Rollout(cell, policy, supervisor=supervisor, repository=repository, config=cfg.rollout,
-                                  hub=hub, teleop_step=TeleopStep(TeleopConfig(calibration=calibration)),
+            # with haptic alerts on, the rollout's AlertPolicy plays the help pattern instead of one pulse
+            supervisor = OperatorTakeover(dev, TakeoverConfig(trigger_threshold=wcfg.vr.trigger_threshold,
+                                                              help_haptic=not cfg.rollout.alerts))
+        session.rollout = Rollout(cell, policy, executor=ActionExecutor(tcfg.executor), supervisor=supervisor,
+                                  repository=repository, config=cfg.rollout, hub=hub, teleop_step=TeleopStep(tcfg),
                                   display=display)
     except BaseException:
         session.close()

@@ -32,12 +32,15 @@ class TakeoverConfig:
         stale_timeout_s: a sample older than this is a lost stream [s].
         help_haptic_strength: haptic pulse strength on a help request (0..1).
         help_haptic_s: haptic pulse duration [s].
+        help_haptic: buzz on a help request (False when another alert, e.g. the rollout's
+            :class:`teleskill.console.alerts.AlertPolicy`, plays the help pattern).
     """
 
     trigger_threshold: float = 0.5
     stale_timeout_s: float = 0.1
     help_haptic_strength: float = 1.0
     help_haptic_s: float = 0.2
+    help_haptic: bool = True
 
 
 class OperatorTakeover:
@@ -68,6 +71,8 @@ class OperatorTakeover:
         """The robot asked for help at ``t`` [s]: buzz the controller and log the request."""
         self.events.append(SupervisorEvent(t, "help_request", reason))
         self._help_at = t
+        if not self.config.help_haptic:
+            return
         try:
             self.device.haptic(self.config.help_haptic_strength, self.config.help_haptic_s)
         except Exception:  # noqa: BLE001 - an alert that fails must not stop the (already holding) loop

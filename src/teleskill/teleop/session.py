@@ -13,7 +13,12 @@ One :class:`TeleopSession` drives one robot from one device at a fixed control r
 
 An episode ends when the operator saves (menu short press: a final step with the null action and
 ``done = 1`` is appended, as Algorithm 1 line 5), discards (menu held), or the optional time cap
-passes. The next episode starts from the base pose plus uniform joint noise (sim: ``reset(seed)``).
+passes. The next episode starts from the base pose plus uniform joint noise (sim: ``reset(seed)``;
+hardware: reached through the small-step engage ramp, :meth:`TeleopSession.engage`, never a jump).
+
+With a console hub, every tick is published (state, ``operator`` while engaged, else ``idle``) with
+episode start/end events and a camera frame now and then; while the hub is paused a tick only
+commands zero velocity (no step, no recording).
 
 Fail-safe: any exception inside the loop first stops the robot (zero velocity), discards the
 partial episode (never a half-written file) and re-raises as a :class:`TeleskillError` saying
@@ -60,10 +65,31 @@ class SimImageSource:
 
 
 class CameraImageSource:
-    """Images from :class:`teleskill.cameras.base.Camera` objects (``read() -> Frame`` with ``.image``)."""
+    """Images from :class:`teleskill.cameras.base.Camera` objects (``read() -> Frame`` with ``.image``).
+
+    :meth:`connect` opens every camera before the session's first tick (a missing camera fails then,
+    not at the first recorded step); :meth:`close` releases them.
+    """
 
     def __init__(self, cameras: dict[str, Any]):
         self.cameras = dict(cameras)
+
+    def connect(self) -> None:
+        """Open every camera; on a failure the ones already opened are closed and the error re-raised."""
+        opened = []
+        try:
+            for cam in self.cameras.values():
+                cam.connect()
+                opened.append(cam)
+        except BaseException:
+            for cam in opened:
+                cam.close()
+            raise
+
+    def close(self) -> None:
+        """Close every camera (cameras' ``close`` is idempotent and does not raise)."""
+        for cam in self.cameras.values():
+            cam.close()
 
     def grab(self) -> dict[str, np.ndarray]:
         return {name: cam.read().image for name, cam in self.cameras.items()}
@@ -86,6 +112,14 @@ class SessionConfig:
         status_line: draw the live status line.
         finish_grace_s: a device that reports ``finished`` (a replayed trace at its end) without a menu
             event ends the episode (saved, reason ``device_finished``) after this long [s].
+        engage_ramp: on hardware (no ``reset_fn``), bring the arm to each episode's start pose with the
+            small-step engage ramp (:func:`teleskill.robots.engage.ramp_to`); False: refuse to start
+            when any joint is more than ``engage_margin_rad`` away (then ramp the short rest).
+        engage_margin_rad: largest joint difference to the start pose accepted [rad] (after the ramp,
+            or before it when ``engage_ramp`` is False).
+        ramp_step_rad: joint step per control tick of the engage ramp [rad].
+        ramp_tol_rad: the ramp has arrived when every joint is within this of the start pose [rad].
+        console_frame_period_s: loop time between two camera frames published to the console [s].
     """
 
     control_hz: float = 30.0
@@ -99,6 +133,11 @@ class SessionConfig:
     keep_failed: bool = True
     status_line: bool = True
     finish_grace_s: float = 1.0
+    engage_ramp: bool = True
+    engage_margin_rad: float = 0.8
+    ramp_step_rad: float = 0.01
+    ramp_tol_rad: float = 0.01
+    console_frame_period_s: float = 0.2
 
 
 @dataclass
@@ -111,6 +150,8 @@ class TickResult:
         recorded: a step was appended to the episode.
         event: ``"save"``, ``"discard"`` or None (from the operator's menu button).
         mode_switched: the robot moved to another configuration mode's base pose this tick.
+        paused: the console had paused motion: zero velocity was commanded, the step did not run
+            (``output`` is None) and nothing was recorded.
     """
 
     output: Any
@@ -118,6 +159,7 @@ class TickResult:
     recorded: bool = False
     event: str | None = None
     mode_switched: bool = False
+    paused: bool = False
 
 
 @dataclass
@@ -168,6 +210,8 @@ class TeleopSession:
             ``workcell.reset``); default: ``move_j`` to the base pose plus noise (hardware).
         evaluate_fn: returns ``(success, info_dict)`` of the finished episode (sim ``evaluate``), or None.
         clock: wall clock [s] for step timestamps and cadence.
+        hub: a :class:`teleskill.console.hub.ConsoleHub` fed every tick (state, who is in control,
+            episode events, camera frames); while it is paused the arm holds still. None: no console.
     """
 
     def __init__(
@@ -183,6 +227,7 @@ class TeleopSession:
         reset_fn: Callable[[int | None], None] | None = None,
         evaluate_fn: Callable[[], tuple[bool, dict]] | None = None,
         clock: Callable[[], float] = time.time,
+        hub: Any = None,
     ):
         self.robot = robot
         self.device = device
@@ -198,6 +243,9 @@ class TeleopSession:
         self.reset_fn = reset_fn
         self.evaluate_fn = evaluate_fn
         self.clock = clock
+        self.hub = hub
+        self._frame_t = -math.inf
+        self._last_images: dict[str, np.ndarray] = {}
         self.cadence = Cadence(1.0 / self.config.control_hz)
         self.status = StatusLine(enabled=self.config.status_line)
         self.episode_count = 0
@@ -215,10 +263,29 @@ class TeleopSession:
         else:
             q = base_pose_with_noise(self.config.start_mode, self.config.reset_noise_deg, np.random.default_rng(seed))
             self.robot.set_gripper(1.0)
-            self.robot.move_j(q, self.config.move_speed, self.config.move_accel)
+            self.engage(q)
             self.robot.set_mode(self.config.start_mode)
         if hasattr(self.step, "reset"):
             self.step.reset()
+
+    def engage(self, q_start: np.ndarray) -> None:
+        """Bring the arm to ``q_start`` [rad] (6,) in small joint steps and confirm it is there.
+
+        Raises:
+            SafetyStop: ``engage_ramp`` is False and a joint is more than ``engage_margin_rad`` away,
+                or the ramp did not arrive (the arm has been stopped in both cases).
+        """
+        from teleskill.errors import SafetyStop
+        from teleskill.robots.engage import check_engage, ramp_to
+
+        c = self.config
+        if not c.engage_ramp:
+            try:
+                check_engage(self.robot.state().q, q_start, c.engage_margin_rad)
+            except SafetyStop as e:
+                raise SafetyStop(f"{e}; or allow the engage ramp (teleskill teleop --ramp)") from e
+        ramp_to(self.robot, q_start, step_rad=c.ramp_step_rad, tol_rad=c.ramp_tol_rad)
+        check_engage(self.robot.state().q, q_start, c.engage_margin_rad)
 
     def begin_episode(self, seed: int | None = None, metadata: dict | None = None) -> None:
         """Open a new episode writer (nothing is written until a step is recorded)."""
@@ -240,7 +307,8 @@ class TeleopSession:
     def _images(self) -> dict[str, np.ndarray]:
         if self.camera_source is None or not self.config.record_images:
             return {}
-        return self.camera_source.grab()
+        self._last_images = self.camera_source.grab()
+        return self._last_images
 
     def record(self, state: RobotState, action: np.ndarray, *, done: bool = False, clipped=None,
                actor: str = "operator", **extra: Any) -> None:
@@ -322,10 +390,20 @@ class TeleopSession:
         self._mode_sequence.append(mode)
 
     def tick(self, sample: ControllerSample | None = None) -> TickResult:
-        """One control tick (see the module docstring). Reads the device unless ``sample`` is given."""
+        """One control tick (see the module docstring). Reads the device unless ``sample`` is given.
+
+        While the console hub is paused the tick commands zero velocity and does nothing else.
+        """
         self.cadence.tick_start()
         state = self.robot.state()
         now = state.timestamp
+        if self.hub is not None and self.hub.paused:
+            self.robot.speed_j(np.zeros(6))
+            self.cadence.tick_done()
+            self._publish(state, "paused")
+            self.robot.sync()
+            return TickResult(output=None, state=state, paused=True)
+        self._last_images = {}
         if sample is None:
             sample = self.device.read(now)
         out = self.step.step(sample, state, now)
@@ -342,8 +420,27 @@ class TeleopSession:
             self.robot.set_gripper(float(out.gripper_target))
         self.cadence.tick_done()
         self._draw_status(out)
+        self._publish(state, "operator" if out.engaged else "idle")
         self.robot.sync()
         return result
+
+    def _publish(self, state: RobotState, controller: str) -> None:
+        """Feed the console: one tick, and a camera frame every ``console_frame_period_s``."""
+        if self.hub is None:
+            return
+        t = float(state.timestamp)
+        self.hub.publish_tick(t, None, None, self.robot.mode, float(state.gripper), controller, self.episode_count,
+                              0, self.task)
+        if self.camera_source is None or t - self._frame_t < self.config.console_frame_period_s:
+            return
+        images = self._last_images or self.camera_source.grab()
+        if images:
+            self.hub.publish_frame(next(iter(images.values())), t)
+            self._frame_t = t
+
+    def _event(self, kind: str, detail: dict) -> None:
+        if self.hub is not None:
+            self.hub.publish_event(kind, float(self.robot.state().timestamp), detail)
 
     def _draw_status(self, out: Any) -> None:
         self.status.update(
@@ -365,6 +462,7 @@ class TeleopSession:
         try:
             self.reset(seed)
             self.begin_episode(seed, metadata)
+            self._event("episode_start", {"seed": seed, "task": self.task, "episode": self.episode_count})
             t0 = self.robot.state().timestamp
             finished_at: float | None = None
             while True:
@@ -383,6 +481,7 @@ class TeleopSession:
                         out = self.finish_episode(save=True, reason="device_finished")
                         break
             out.duration_s = self.robot.state().timestamp - t0
+            self._event("episode_end", {"success": out.success, "failure": None, "outcome": out.outcome})
         except KeyboardInterrupt:
             self.abort()
             self.status.message("interrupted: robot stopped, the open episode was discarded")
