@@ -37,7 +37,8 @@ class DemoConfig:
         demos_per_task: scripted demonstrations collected per task (successful ones are kept).
         collect_workers: parallel collection / evaluation worker processes.
         image_size: side of the recorded square camera images [px].
-        max_episode_s: simulated time cap of a demonstration or trial [s].
+        max_episode_s: simulated time cap of a demonstration [s].
+        trial_max_s: simulated time cap of an autonomous trial or supervised rollout [s].
         train: HSN training settings (``task`` is set per task).
         calibrate_quantile: quantile of in-distribution xi mapped to ``calibrate_level``.
         calibrate_level: xi_hat at that quantile.
@@ -54,6 +55,7 @@ class DemoConfig:
     collect_workers: int = 2
     image_size: int = 64
     max_episode_s: float = 20.0
+    trial_max_s: float = 20.0
     train: TrainConfig = field(default_factory=demo_config)
     calibrate_quantile: float = 0.95
     calibrate_level: float = 0.5
@@ -189,7 +191,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
         for arm, csi in (("csi_on", True), ("csi_off", False)):
             ecfg = EvalConfig(policy=str(ckpts[task]), task=task, trials=cfg.eval_trials, seed=eval_seed, csi=csi,
                               supervisor=False, help_requests=False, workers=cfg.collect_workers,
-                              max_duration_s=cfg.max_episode_s, record_size=(cfg.image_size, cfg.image_size),
+                              max_duration_s=cfg.trial_max_s, record_size=(cfg.image_size, cfg.image_size),
                               videos=["first_success"] if (cfg.video and csi) else [])
             res = evaluate(ecfg, out / "eval" / task / arm)
             results["tasks"][task][arm] = {"summary": _arm(res), "result_file": str(out / "eval" / task / arm /
@@ -203,7 +205,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
                  "corrections, fine-tuning")
     sap_cfg = SapConfig(run=RunConfig(task=task, operator="expert", seed=cfg.seed + 20000, display=False),
                         rounds=1, rollouts=cfg.sap_rollouts, finetune_steps=cfg.sap_finetune_steps)
-    sap_cfg.run.rollout = dataclasses.replace(sap_cfg.run.rollout, max_duration_s=cfg.max_episode_s,
+    sap_cfg.run.rollout = dataclasses.replace(sap_cfg.run.rollout, max_duration_s=cfg.trial_max_s,
                                               record_size=(cfg.image_size, cfg.image_size))
     sap_cfg.run.factors = dataclasses.replace(sap_cfg.run.factors, reaction_delay_s=cfg.reaction_delay_s)
     with Repository(repo_dir) as repo:
@@ -212,7 +214,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
     tuned = Path(rounds[-1].checkpoint)
     ecfg = EvalConfig(policy=str(tuned), task=task, trials=cfg.eval_trials, seed=eval_seed, csi=True,
                       supervisor=False, help_requests=False, workers=cfg.collect_workers,
-                      max_duration_s=cfg.max_episode_s, record_size=(cfg.image_size, cfg.image_size))
+                      max_duration_s=cfg.trial_max_s, record_size=(cfg.image_size, cfg.image_size))
     res = evaluate(ecfg, out / "eval" / task / "after_sap")
     results["tasks"][task]["after_sap"] = {"summary": _arm(res),
                                            "result_file": str(out / "eval" / task / "after_sap" / "results.json")}
