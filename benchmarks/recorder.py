@@ -16,11 +16,13 @@ from pathlib import Path
 import numpy as np
 
 from teleskill.data import Repository
+from teleskill.data.recorder import RecorderConfig
 from teleskill.data.synthetic import synthetic_image, synthetic_steps
 
 
-def recorder(root: Path, cameras: tuple[str, ...], steps: int, hz: float, noise: int) -> dict:
-    repo = Repository(root)
+def recorder(root: Path, cameras: tuple[str, ...], steps: int, hz: float, noise: int,
+             config: RecorderConfig) -> dict:
+    repo = Repository(root, recorder=config)
     rng = np.random.default_rng(0)
     frames = [synthetic_image(t, 480, 640, noise=noise, rng=rng) for t in range(30)]
     times = []
@@ -36,11 +38,12 @@ def recorder(root: Path, cameras: tuple[str, ...], steps: int, hz: float, noise:
         t0 = time.perf_counter()
         eid = w.save(True)
         save_s = time.perf_counter() - t0
-        backlog = w.max_backlog
+        backlog, raw, pending = w.max_backlog, w.raw_frames, w.max_pending_bytes
     ms = np.array(times) * 1e3
     row = repo.row(eid)
     return {"mean_ms": float(ms.mean()), "p99_ms": float(np.percentile(ms, 99)), "max_ms": float(ms.max()),
-            "save_s": save_s, "max_backlog_steps": backlog,
+            "save_s": save_s, "max_backlog_steps": backlog, "raw_frame_fraction": raw / (steps * len(cameras)),
+            "max_pending_mib": pending / 2**20,
             "bytes_per_frame": row.file_size / (steps * len(cameras)), "compression_ratio":
             row.file_size / (steps * len(cameras) * 480 * 640 * 3)}
 
@@ -77,19 +80,25 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=150)
     ap.add_argument("--hz", type=float, default=30.0)
     ap.add_argument("--noise", type=int, default=6, help="sensor noise amplitude of the frames (0..255)")
+    ap.add_argument("--gzip-threads", type=int, default=RecorderConfig.gzip_threads, help="recorder gzip threads")
+    ap.add_argument("--nice", type=int, default=RecorderConfig.gzip_nice, help="niceness of the gzip threads")
     args = ap.parse_args()
-    out = {}
+    config = RecorderConfig(gzip_threads=args.gzip_threads, gzip_nice=args.nice)
+    out: dict = {"gzip_threads": args.gzip_threads, "gzip_nice": args.nice}
     with tempfile.TemporaryDirectory() as d:
         for cams in (("rear",), ("rear", "front")):
-            r = recorder(Path(d) / f"rec{len(cams)}", cams, args.steps, args.hz, args.noise)
+            r = recorder(Path(d) / f"rec{len(cams)}", cams, args.steps, args.hz, args.noise, config)
             out[f"recorder_{len(cams)}cam_640x480"] = r
             print(f"{len(cams)} camera(s) 640x480 at {args.hz:g} Hz: append mean {r['mean_ms']:.3f} ms, "
                   f"p99 {r['p99_ms']:.3f} ms, max {r['max_ms']:.2f} ms; save {r['save_s']:.2f} s; "
-                  f"backlog {r['max_backlog_steps']} steps; {r['compression_ratio']:.2f} of raw size")
+                  f"backlog {r['max_backlog_steps']} steps, {r['max_pending_mib']:.0f} MiB; "
+                  f"{r['raw_frame_fraction']:.0%} frames stored raw; {r['compression_ratio']:.2f} of raw size")
         lo = loader(Path(d) / "loader", 4, 150)
         out["loader"] = lo
         print(f"loader: {lo['samples_per_s']:.0f} samples/s at 64x64 batch 64; first build {lo['first_build_s']:.2f} s, "
               f"cached {lo['cached_build_s']:.3f} s")
+    with open("/proc/loadavg") as f:
+        out["loadavg"] = f.read().split()[0]
     print(json.dumps(out))
 
 

@@ -7,6 +7,7 @@ their final name and renamed by :mod:`teleskill.data.recorder` once complete and
 from __future__ import annotations
 
 import json
+import threading
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -72,17 +73,23 @@ class Episode:
         return int(self.state.shape[0])
 
 
-def compress_frame(image: np.ndarray, level: int) -> bytes:
-    """Deflate bytes of one (H, W, 3) uint8 frame as HDF5's gzip filter stores them (level 0 = raw).
+def compress_frame(image: np.ndarray, level: int) -> bytes | np.ndarray:
+    """The chunk payload of one (H, W, 3) uint8 frame as HDF5's gzip filter stores it.
 
-    ``zlib.compress`` releases the GIL, so a background thread can compress while the control loop runs.
+    Returns zlib (deflate) bytes for ``level`` 1..9, or the frame's raw bytes as a flat uint8 array for
+    level 0 (no copy when ``image`` is C-contiguous). ``zlib.compress`` releases the GIL, so background
+    threads can compress while the control loop runs.
     """
-    raw = np.ascontiguousarray(image).tobytes()
-    return raw if level == 0 else zlib.compress(raw, level)
+    flat = np.ascontiguousarray(image).reshape(-1)
+    return flat if level == 0 else zlib.compress(flat, level)
 
 
 class PartialEpisodeFile:
     """A ``.partial`` HDF5 file being written: images stream in, the rest is written by :meth:`finish`.
+
+    :meth:`write_frame` may be called from several threads and in any frame order. A frame can be stored
+    unfiltered inside a gzip dataset (its chunk's filter mask skips gzip); libhdf5 readers decode such
+    chunks transparently, so the layout and the read-back are the same as for all-gzip files.
 
     Args:
         path: the partial file's path (ends with ``.partial``).
@@ -97,28 +104,52 @@ class PartialEpisodeFile:
         self._f = h5py.File(path, "w", libver="latest")
         self._f.attrs["complete"] = False
         self._images = self._f.create_group("images")
-        self._frames: dict[str, int] = {}
+        self._frames: dict[str, set[int]] = {}
+        self._lock = threading.Lock()
+        self.raw_frames = 0
+        self.gzip_frames = 0
 
-    def write_frame(self, camera: str, index: int, payload: bytes, shape: tuple[int, int, int]) -> None:
-        """Store frame ``index`` of ``camera`` from :func:`compress_frame` bytes (frames in order)."""
-        if camera not in self._images:
-            opts = {"compression": "gzip", "compression_opts": self.gzip_level} if self.gzip_level else {}
-            ds = self._images.create_dataset(
-                camera, shape=(_GROW, *shape), maxshape=(None, *shape), chunks=(1, *shape), dtype=np.uint8, **opts
-            )
-            ds.attrs["channel_order"] = CHANNEL_ORDER
-        ds = self._images[camera]
-        if index >= ds.shape[0]:
-            ds.resize(index + _GROW, axis=0)
-        ds.id.write_direct_chunk((index, 0, 0, 0), payload)
-        self._frames[camera] = index + 1
+    def write_frame(self, camera: str, index: int, payload: bytes | np.ndarray, shape: tuple[int, int, int],
+                    gzipped: bool = True) -> None:
+        """Store frame ``index`` of ``camera`` (thread-safe, any order, each index once).
+
+        Args:
+            camera: camera name (the dataset ``/images/<camera>``).
+            index: step index of the frame.
+            payload: :func:`compress_frame` output; with ``gzipped=False`` the frame's raw bytes.
+            shape: (H, W, 3) of the frame [pixels].
+            gzipped: False stores ``payload`` raw (uncompressed) in a gzip dataset (filter mask bit 0 set).
+        """
+        mask = 0 if gzipped or not self.gzip_level else 1
+        with self._lock:
+            if camera not in self._images:
+                opts = {"compression": "gzip", "compression_opts": self.gzip_level} if self.gzip_level else {}
+                ds = self._images.create_dataset(
+                    camera, shape=(_GROW, *shape), maxshape=(None, *shape), chunks=(1, *shape), dtype=np.uint8,
+                    **opts,
+                )
+                ds.attrs["channel_order"] = CHANNEL_ORDER
+                self._frames[camera] = set()
+            ds = self._images[camera]
+            if index in self._frames[camera]:
+                raise DataError(f"{self.path}: frame {index} of camera {camera!r} was written twice")
+            if index >= ds.shape[0]:
+                ds.resize(index + _GROW, axis=0)
+            ds.id.write_direct_chunk((index, 0, 0, 0), payload, filter_mask=mask)
+            self._frames[camera].add(index)
+            if mask:
+                self.raw_frames += 1
+            else:
+                self.gzip_frames += 1
 
     def finish(self, arrays: dict[str, np.ndarray], attrs: dict[str, Any]) -> None:
         """Write the per-step arrays and attributes, mark complete, close (fsync is the caller's)."""
         n = len(arrays["state"])
         for cam, ds in self._images.items():
-            if self._frames.get(cam, 0) != n:
-                raise DataError(f"{self.path}: camera {cam!r} has {self._frames.get(cam, 0)} frames, expected {n}")
+            got = self._frames.get(cam, set())
+            if got != set(range(n)):
+                raise DataError(f"{self.path}: camera {cam!r} has {len(got)} frames, expected frames 0..{n - 1}; "
+                                "the episode cannot be saved, discard it")
             ds.resize(n, axis=0)
         for name, dtype in STEP_FIELDS.items():
             self._f.create_dataset(name, data=np.asarray(arrays[name], dtype=dtype))

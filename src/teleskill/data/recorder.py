@@ -1,6 +1,13 @@
 """Recording one episode: :class:`EpisodeWriter` buffers small per-step data in memory and streams
-compressed images to a ``.partial`` HDF5 file from a background thread, so :meth:`EpisodeWriter.append`
-costs well under a millisecond of the control loop's time.
+images to a ``.partial`` HDF5 file from background threads, so :meth:`EpisodeWriter.append` costs a
+copy of the frames and an enqueue (about a millisecond for two 640x480 cameras).
+
+Keeping up: the writer threads gzip frames while they keep up and store frames uncompressed (same
+dataset, the chunk's gzip filter skipped, bit-exact read-back) while more than
+:attr:`RecorderConfig.compress_backlog_steps` steps wait, so a slow or busy CPU costs disk space,
+never frames. Memory is bounded: frames waiting to be written take at most
+:attr:`RecorderConfig.max_pending_mb`; when that is full, ``append`` waits up to
+:attr:`RecorderConfig.full_wait_s` and then refuses the step with a DataError (the disk cannot keep up).
 
 Crash safety: the partial file carries an ``flock``-ed ``.lock`` beside it while its writer lives.
 :meth:`EpisodeWriter.save` completes the file, fsyncs it, renames it to its final name
@@ -27,10 +34,44 @@ from teleskill.data.catalog import EpisodeRow
 from teleskill.data.checksum import atomic_write_text, fsync_path, sha256_file
 from teleskill.data.episode_file import LOCK_SUFFIX, PartialEpisodeFile, compress_frame, labels_path
 from teleskill.data.schema import ACTORS, OVER_BUDGET_TOLERANCE, SCHEMA_VERSION, Step, state_mode
-from teleskill.errors import DataError
+from teleskill.errors import ConfigError, DataError
 
 if TYPE_CHECKING:
     from teleskill.data.repository import Repository
+
+
+@dataclass
+class RecorderConfig:
+    """How an :class:`EpisodeWriter` writes images in the background.
+
+    One writer thread (at the process's priority) takes the frames in order; it hands a frame to a gzip
+    thread when one is free and the writer keeps up, and stores it raw itself otherwise.
+
+    Attributes:
+        gzip_threads: threads that gzip frames (zlib releases the GIL); 0 stores every frame raw.
+        gzip_nice: niceness added to the gzip threads (Linux sets it per thread), so the control loop and
+            the writer win the CPU; 0 leaves them at the process's priority.
+        compress_backlog_steps: while more steps than this wait for the writer, frames are stored
+            uncompressed (noisy 640x480 frames: gzip-1 is 0.74 of raw; camera frames compress better).
+        max_pending_mb: bound on the frames copied but not yet written [MiB] (64 MiB = 1.2 s of two
+            640x480 cameras at 30 Hz).
+        full_wait_s: how long ``append`` waits for room when the bound is reached before refusing the
+            step [s].
+    """
+
+    gzip_threads: int = 1
+    gzip_nice: int = 10
+    compress_backlog_steps: int = 2
+    max_pending_mb: float = 64.0
+    full_wait_s: float = 0.1
+
+    def __post_init__(self) -> None:
+        if self.gzip_threads < 0 or self.gzip_nice < 0 or self.compress_backlog_steps < 0:
+            raise ConfigError(f"RecorderConfig: gzip_threads, gzip_nice and compress_backlog_steps must be >= 0, "
+                              f"got {self.gzip_threads}, {self.gzip_nice}, {self.compress_backlog_steps}")
+        if not (self.max_pending_mb > 0 and self.full_wait_s >= 0):
+            raise ConfigError(f"RecorderConfig: max_pending_mb must be > 0 and full_wait_s >= 0, got "
+                              f"{self.max_pending_mb}, {self.full_wait_s}")
 
 
 @dataclass
@@ -95,6 +136,7 @@ class EpisodeWriter:
         metadata: dict[str, Any] | None,
         control_hz: float,
         gzip_level: int,
+        config: RecorderConfig | None = None,
     ) -> None:
         self.repo = repo
         self.episode_id = episode_id
@@ -108,26 +150,49 @@ class EpisodeWriter:
         fcntl.flock(self._lock_fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         self._file = PartialEpisodeFile(self.partial_path, gzip_level)
         self._gzip_level = gzip_level
+        self.config = config or RecorderConfig()
         self._rows: dict[str, list] = {k: [] for k in ("state", "action", "done", "timestamp", "sim_time", "actor",
                                                        "clipped", "xi", "xi_hat", "speed_factor", "intervention")}
         self._cameras: dict[str, tuple[int, int, int]] | None = None
-        self._queue: queue.Queue = queue.Queue()
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()  # (index, {camera: frame}) | None = stop
+        self._gzip_queue: queue.SimpleQueue = queue.SimpleQueue()  # (index, camera, frame) | None = stop
+        self._gzip_free = threading.Semaphore(self.config.gzip_threads)
+        self._room = threading.Condition()
+        self._pending_bytes = 0
         self._error: BaseException | None = None
-        self._thread = threading.Thread(target=self._drain, name=f"episode-{episode_id}-writer", daemon=True)
-        self._thread.start()
+        self._stop_compressing = False
+        self._skip_writes = False
+        self._writer = threading.Thread(target=self._drain, name=f"episode-{episode_id}-writer", daemon=True)
+        self._gzippers = [threading.Thread(target=self._gzip_loop, name=f"episode-{episode_id}-gzip-{i}", daemon=True)
+                          for i in range(self.config.gzip_threads if gzip_level else 0)]
+        for th in (self._writer, *self._gzippers):
+            th.start()
         self._closed = False
         self.max_backlog = 0
+        self.max_pending_bytes = 0
 
     # -- the control-loop side ---------------------------------------------------------------------
     def __len__(self) -> int:
         return len(self._rows["state"])
 
+    @property
+    def raw_frames(self) -> int:
+        """Frames written so far uncompressed (no gzip thread free, or the writer was behind)."""
+        return self._file.raw_frames
+
+    @property
+    def gzip_frames(self) -> int:
+        """Frames written so far gzip-compressed."""
+        return self._file.gzip_frames
+
     def append(self, step: Step) -> None:
-        """Record one step (copies its arrays; returns in well under a millisecond).
+        """Record one step (copies its arrays and enqueues the frames; about 1 ms for two 640x480 cameras).
 
         Raises:
-            DataError: the step is malformed (NaN, wrong shape, camera set changed, time went backwards)
-                or the background writer failed (disk full, ...). Nothing of the step is recorded.
+            DataError: the step is malformed (NaN, wrong shape, camera set changed, time went backwards),
+                the background writer failed (disk full, ...), or the frames waiting to be written
+                filled :attr:`RecorderConfig.max_pending_mb` for :attr:`RecorderConfig.full_wait_s` (the
+                disk cannot keep up). Nothing of the step is recorded; the episode stays valid.
         """
         if self._closed:
             raise DataError(f"episode {self.episode_id} is already saved or discarded; begin a new episode")
@@ -146,7 +211,9 @@ class EpisodeWriter:
             raise DataError(f"step timestamp {step.timestamp} is not after the previous {ts[-1]}; "
                             "timestamps must increase (use one clock for the whole episode)")
         index = len(ts)
-        self._queue.put((index, {k: np.array(v, copy=True) for k, v in step.images.items()}))
+        images = {k: np.array(v, copy=True) for k, v in step.images.items()}
+        self._reserve(sum(img.nbytes for img in images.values()))
+        self._queue.put((index, images))
         self.max_backlog = max(self.max_backlog, self._queue.qsize())
         r = self._rows
         r["state"].append(np.array(step.state, dtype=np.float64))
@@ -165,24 +232,75 @@ class EpisodeWriter:
         """The cadence of the steps recorded so far."""
         return Cadence.from_timestamps(np.asarray(self._rows["timestamp"]), self.control_hz)
 
-    # -- the background writer ---------------------------------------------------------------------
+    def _reserve(self, nbytes: int) -> None:
+        """Count ``nbytes`` of frames as pending, waiting for room up to ``full_wait_s``."""
+        limit = self.config.max_pending_mb * 2**20
+        with self._room:
+            room = self._room.wait_for(lambda: self._pending_bytes == 0 or self._pending_bytes + nbytes <= limit,
+                                       timeout=self.config.full_wait_s)
+            if not room:
+                raise DataError(
+                    f"{self.partial_path}: {self._pending_bytes / 2**20:.0f} MiB of frames are still waiting to be "
+                    f"written after {self.config.full_wait_s:.2f} s (the disk cannot keep up); the step was not "
+                    "recorded: hold the robot, then save or discard the episode and check the disk")
+            self._pending_bytes += nbytes
+            self.max_pending_bytes = max(self.max_pending_bytes, self._pending_bytes)
+
+    # -- the background writers --------------------------------------------------------------------
+    def _done_with(self, img: np.ndarray) -> None:
+        with self._room:
+            self._pending_bytes -= img.nbytes
+            self._room.notify_all()
+
     def _drain(self) -> None:
+        """Writer thread: frames in step order, each to a free gzip thread or written raw."""
         while True:
             item = self._queue.get()
             if item is None:
+                for _ in self._gzippers:
+                    self._gzip_queue.put(None)
                 return
-            if self._error is not None:
-                continue
             index, images = item
+            for cam, img in images.items():
+                try:
+                    if self._error is not None or self._skip_writes:
+                        self._done_with(img)
+                    elif self._keeping_up() and self._gzip_free.acquire(blocking=False):
+                        self._gzip_queue.put((index, cam, img))
+                    else:
+                        self._file.write_frame(cam, index, compress_frame(img, 0), img.shape, gzipped=False)
+                        self._done_with(img)
+                except Exception as e:  # noqa: BLE001 - reported to the control loop by append()/save()
+                    self._error = e
+                    self._done_with(img)
+
+    def _keeping_up(self) -> bool:
+        return (bool(self._gzippers) and not self._stop_compressing
+                and self._queue.qsize() <= self.config.compress_backlog_steps)
+
+    def _gzip_loop(self) -> None:
+        """Gzip thread (niced): compress one frame at a time and write it."""
+        if self.config.gzip_nice > 0:
+            tid = threading.get_native_id()
+            os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid) + self.config.gzip_nice)
+        while True:
+            item = self._gzip_queue.get()
+            if item is None:
+                return
+            index, cam, img = item
             try:
-                for cam, img in images.items():
+                if self._error is None and not self._skip_writes:
                     self._file.write_frame(cam, index, compress_frame(img, self._gzip_level), img.shape)
             except Exception as e:  # noqa: BLE001 - reported to the control loop by append()/save()
                 self._error = e
+            finally:
+                self._gzip_free.release()
+                self._done_with(img)
 
-    def _stop_thread(self) -> None:
+    def _stop_threads(self) -> None:
         self._queue.put(None)
-        self._thread.join()
+        for th in (self._writer, *self._gzippers):
+            th.join()
 
     # -- ending the episode ------------------------------------------------------------------------
     def save(self, success: bool | None = None, metadata: dict[str, Any] | None = None) -> int:
@@ -201,7 +319,8 @@ class EpisodeWriter:
         if not len(self):
             self.discard()
             raise DataError(f"episode {self.episode_id} has no steps; it was discarded")
-        self._stop_thread()
+        self._stop_compressing = True  # the frames still waiting are written raw: save() returns quickly
+        self._stop_threads()
         self._closed = True
         if self._error is not None:
             self._cleanup_partial()
@@ -263,7 +382,8 @@ class EpisodeWriter:
         if self._closed:
             return
         self._closed = True
-        self._stop_thread()
+        self._skip_writes = True
+        self._stop_threads()
         self._cleanup_partial()
 
     def _cleanup_partial(self) -> None:

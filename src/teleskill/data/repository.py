@@ -31,7 +31,7 @@ from teleskill.data.episode_file import (
     read_episode,
     read_episode_info,
 )
-from teleskill.data.recorder import EpisodeWriter
+from teleskill.data.recorder import EpisodeWriter, RecorderConfig
 from teleskill.data.schema import SOURCES
 from teleskill.errors import DataError
 
@@ -115,9 +115,11 @@ class Repository:
         create: create the folder and catalog when missing (else DataError).
         gzip_level: image compression of new episodes, 1..9 (0 = uncompressed).
         busy_timeout_s: how long to wait for another process holding the catalog [s].
+        recorder: how new episodes write their images (defaults: :class:`RecorderConfig`).
     """
 
-    def __init__(self, root: str | Path, create: bool = True, gzip_level: int = 1, busy_timeout_s: float = 30.0):
+    def __init__(self, root: str | Path, create: bool = True, gzip_level: int = 1, busy_timeout_s: float = 30.0,
+                 recorder: RecorderConfig | None = None):
         self.root = Path(root)
         db = self.root / "catalog.sqlite"
         if not db.exists() and not create:
@@ -125,6 +127,7 @@ class Repository:
                             "pass create=True or check the --repo path")
         (self.root / "episodes").mkdir(parents=True, exist_ok=True)
         self.gzip_level = gzip_level
+        self.recorder = recorder or RecorderConfig()
         self.catalog = Catalog(db, busy_timeout_s)
         self.open_report = self._scan(checksums=False)
         if not self.open_report.ok:
@@ -152,7 +155,7 @@ class Repository:
         folder = self.root / "episodes" / task
         folder.mkdir(parents=True, exist_ok=True)
         return EpisodeWriter(self, episode_id, folder / f"ep_{episode_id:06d}.h5", task, source, int(round), seed,
-                             metadata, control_hz, self.gzip_level)
+                             metadata, control_hz, self.gzip_level, self.recorder)
 
     # -- reading -------------------------------------------------------------------------------------
     def episodes(
