@@ -2,10 +2,10 @@
 images to a ``.partial`` HDF5 file from background threads, so :meth:`EpisodeWriter.append` costs a
 copy of the frames and an enqueue (about a millisecond for two 640x480 cameras).
 
-Keeping up: the writer threads gzip frames while they keep up and store frames uncompressed (same
-dataset, the chunk's gzip filter skipped, bit-exact read-back) while more than
-:attr:`RecorderConfig.compress_backlog_steps` steps wait, so a slow or busy CPU costs disk space,
-never frames. Memory is bounded: frames waiting to be written take at most
+Keeping up: one writer thread takes the frames in order and hands each to a free, niced gzip thread
+while it keeps up; when no gzip thread is free or more than :attr:`RecorderConfig.compress_backlog_steps`
+steps wait, it stores the frame uncompressed itself (same dataset, that chunk's gzip filter skipped,
+bit-exact read-back), so a slow or busy CPU costs disk space, never frames. Memory is bounded: frames waiting to be written take at most
 :attr:`RecorderConfig.max_pending_mb`; when that is full, ``append`` waits up to
 :attr:`RecorderConfig.full_wait_s` and then refuses the step with a DataError (the disk cannot keep up).
 
@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import fcntl
 import json
+import logging
 import os
 import queue
 import threading
@@ -38,6 +39,8 @@ from teleskill.errors import ConfigError, DataError
 
 if TYPE_CHECKING:
     from teleskill.data.repository import Repository
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -122,6 +125,11 @@ class EpisodeWriter:
 
     Use as a context manager: leaving the block by an exception discards the episode; leaving it without
     :meth:`save` or :meth:`discard` discards it with a warning.
+
+    Attributes:
+        config: the :class:`RecorderConfig` in use.
+        max_backlog: most steps that waited for the writer thread so far.
+        max_pending_bytes: most bytes of frames copied but not yet written so far [B].
     """
 
     def __init__(
@@ -282,7 +290,10 @@ class EpisodeWriter:
         """Gzip thread (niced): compress one frame at a time and write it."""
         if self.config.gzip_nice > 0:
             tid = threading.get_native_id()
-            os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid) + self.config.gzip_nice)
+            try:
+                os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid) + self.config.gzip_nice)
+            except OSError as e:
+                log.warning("gzip thread of episode %d keeps normal priority (%s)", self.episode_id, e)
         while True:
             item = self._gzip_queue.get()
             if item is None:
