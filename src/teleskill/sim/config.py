@@ -80,6 +80,9 @@ class PickPlaceConfig:
         fruit_x, fruit_y: ranges [m] of the fruit start positions (base frame).
         basket_x, basket_y: ranges [m] of the basket start position (base frame).
         min_separation_m: minimum distance between the two fruits' centres [m].
+        target: the fruit to put into the basket: ``apple`` (default; the orange is a distractor),
+            ``orange``, or ``random`` (drawn per episode; the camera cannot tell which, so a learned
+            policy can then reach at most about half the successes).
     """
 
     fruit_x: tuple[float, float] = (0.25, 0.40)
@@ -87,6 +90,7 @@ class PickPlaceConfig:
     basket_x: tuple[float, float] = (0.28, 0.38)
     basket_y: tuple[float, float] = (0.10, 0.15)
     min_separation_m: float = 0.10
+    target: str = "apple"
 
 
 @dataclass

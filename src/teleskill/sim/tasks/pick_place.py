@@ -1,6 +1,7 @@
 """Pick-and-place: pick the target toy fruit and drop it into the basket (downward configuration).
 
-Both fruits (apple and orange) are on the table; one is the episode's target (seeded). Success: the
+Both fruits (apple and orange) are on the table; one is the episode's target (``pick_place.target``:
+the apple by default, the orange, or drawn per episode). Success: the
 target fruit is inside the basket and the gripper is open. Flags: ``fruit_lifted``, ``fruit_dropped``
 (lifted, then lost by the gripper outside the basket while falling), ``fruit_off_table``.
 """
@@ -27,7 +28,10 @@ class PickPlaceTask(Task):
 
     def randomise(self, rng: np.random.Generator) -> None:
         p = self.cfg.pick_place
-        self.target = FRUITS[int(rng.integers(len(FRUITS)))]
+        draw = FRUITS[int(rng.integers(len(FRUITS)))]  # always drawn: the rest of the episode's randomness stays put
+        if p.target not in (*FRUITS, "random"):
+            raise ValueError(f"pick_place.target {p.target!r} is unknown; use apple, orange or random")
+        self.target = draw if p.target == "random" else p.target
         spots: list[np.ndarray] = []
         while len(spots) < len(FRUITS):
             xy = np.array([rng.uniform(*p.fruit_x), rng.uniform(*p.fruit_y)])
