@@ -32,7 +32,7 @@ def _tri(v: bool | None) -> str:
 def register(app: typer.Typer) -> None:
     """Add the ``data`` sub-command group."""
     data = typer.Typer(help="Demonstration repository: ls, show, check, replay, label, export, import.",
-                       no_args_is_help=True)
+                       no_args_is_help=True, rich_markup_mode=None)
     app.add_typer(data, name="data")
 
     @data.command("ls")

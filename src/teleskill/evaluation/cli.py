@@ -65,7 +65,7 @@ def register(app: typer.Typer) -> None:
                                "high_uncertainty": asdict(s)["high_uncertainty"]["rule"]},
                               default=str))
 
-    experiment = typer.Typer(help="Reproduce the paper's experiments in simulation.", no_args_is_help=True)
+    experiment = typer.Typer(help="Reproduce the paper's experiments in simulation.", no_args_is_help=True, rich_markup_mode=None)
     app.add_typer(experiment, name="experiment")
 
     @experiment.command("paper")

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-sim_app = typer.Typer(help="The simulated workcell (MuJoCo UR3 + gripper, pouring / pick-and-place).", no_args_is_help=True)
+sim_app = typer.Typer(help="The simulated workcell (MuJoCo UR3 + gripper, pouring / pick-and-place).", no_args_is_help=True, rich_markup_mode=None)
 
 
 @sim_app.command("snapshot")
