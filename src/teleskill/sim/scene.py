@@ -114,11 +114,19 @@ def _bottle_xml() -> str:
             f'pos="{_f(r_mid * math.cos(th), r_mid * math.sin(th), BOTTLE_HEIGHT + rise / 2)}" '
             f'quat="{_f(*q)}" rgba="{rgba}" {ex}/>'
         )
+    # the polygonal wall holds the beads; a smooth massless cylinder just around it is what the robot (and the
+    # table, the cup) touches, so closing fingers press a round surface, not the polygon's corners
+    shell_r = BOTTLE_RADIUS / math.cos(math.pi / n) + 0.0005
+    shell = (f'<geom name="bottle_shell" type="cylinder" size="{_f(shell_r, BOTTLE_HEIGHT / 2)}" '
+             f'pos="0 0 {BOTTLE_HEIGHT / 2:g}" rgba="{rgba}" mass="0" contype="{OBJECT_CT}" conaffinity="{ROBOT_CT}" '
+             'group="2" friction="1.0 0.01 0.0001" condim="4"/>')
+    wall_ex = f'contype="0" conaffinity="{BEAD_CT}" group="2" density="1500"'
     return (
         '<body name="bottle" pos="0.47 -0.11 0"><freejoint name="bottle_free"/>'
         + f'<geom name="bottle_bottom" type="cylinder" size="{_f(BOTTLE_RADIUS, 0.004)}" pos="0 0 0.004" '
         f'rgba="{rgba}" {ex}/>'
-        + _ring("bottle_wall", BOTTLE_RADIUS, BOTTLE_HEIGHT, 0.004, n, 0.0, rgba, ex)
+        + shell
+        + _ring("bottle_wall", BOTTLE_RADIUS, BOTTLE_HEIGHT, 0.004, n, 0.0, rgba, wall_ex)
         + shoulder
         + _ring("bottle_neck", NECK_RADIUS, NECK_HEIGHT, 0.003, 8, BOTTLE_HEIGHT + rise, rgba, ex)
         + f'<site name="bottle_top" pos="0 0 {BOTTLE_TOP:.4g}" size="0.003" rgba="1 1 1 0"/>'
