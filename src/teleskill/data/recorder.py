@@ -56,8 +56,9 @@ class RecorderConfig:
             the writer win the CPU; 0 leaves them at the process's priority.
         compress_backlog_steps: while more steps than this wait for the writer, frames are stored
             uncompressed (noisy 640x480 frames: gzip-1 is 0.74 of raw; camera frames compress better).
-        max_pending_mb: bound on the frames copied but not yet written [MiB] (64 MiB = 1.2 s of two
-            640x480 cameras at 30 Hz).
+        max_pending_mb: bound on the frames copied but not yet written [MiB] (256 MiB = 4.9 s of two
+            640x480 cameras at 30 Hz: rides out a disk stall; a 64 MiB bound once overflowed on this
+            shared machine).
         full_wait_s: how long ``append`` waits for room when the bound is reached before refusing the
             step [s].
     """
@@ -65,7 +66,7 @@ class RecorderConfig:
     gzip_threads: int = 1
     gzip_nice: int = 10
     compress_backlog_steps: int = 2
-    max_pending_mb: float = 64.0
+    max_pending_mb: float = 256.0
     full_wait_s: float = 0.1
 
     def __post_init__(self) -> None:
@@ -162,11 +163,14 @@ class EpisodeWriter:
         self._rows: dict[str, list] = {k: [] for k in ("state", "action", "done", "timestamp", "sim_time", "actor",
                                                        "clipped", "xi", "xi_hat", "speed_factor", "intervention")}
         self._cameras: dict[str, tuple[int, int, int]] | None = None
-        self._queue: queue.SimpleQueue = queue.SimpleQueue()  # (index, {camera: frame}) | None = stop
+        # to the writer: ("step", index, {camera: frame}) | ("gzip", index, camera, frame, payload) | None = stop
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._gzip_queue: queue.SimpleQueue = queue.SimpleQueue()  # (index, camera, frame) | None = stop
         self._gzip_free = threading.Semaphore(self.config.gzip_threads)
         self._room = threading.Condition()
         self._pending_bytes = 0
+        self._steps_waiting = 0
+        self._spare: dict[tuple[int, ...], list[np.ndarray]] = {}  # written frames' buffers, for reuse
         self._error: BaseException | None = None
         self._stop_compressing = False
         self._skip_writes = False
@@ -219,10 +223,10 @@ class EpisodeWriter:
             raise DataError(f"step timestamp {step.timestamp} is not after the previous {ts[-1]}; "
                             "timestamps must increase (use one clock for the whole episode)")
         index = len(ts)
-        images = {k: np.array(v, copy=True) for k, v in step.images.items()}
+        images = {k: self._copy(v) for k, v in step.images.items()}
         self._reserve(sum(img.nbytes for img in images.values()))
-        self._queue.put((index, images))
-        self.max_backlog = max(self.max_backlog, self._queue.qsize())
+        self._queue.put(("step", index, images))
+        self.max_backlog = max(self.max_backlog, self._steps_waiting)
         r = self._rows
         r["state"].append(np.array(step.state, dtype=np.float64))
         r["action"].append(np.array(step.action, dtype=np.float64))
@@ -240,6 +244,14 @@ class EpisodeWriter:
         """The cadence of the steps recorded so far."""
         return Cadence.from_timestamps(np.asarray(self._rows["timestamp"]), self.control_hz)
 
+    def _copy(self, img: np.ndarray) -> np.ndarray:
+        """A copy of ``img`` in a reused buffer (no fresh pages to fault in at 30 Hz)."""
+        with self._room:
+            spare = self._spare.get(img.shape)
+            buf = spare.pop() if spare else np.empty(img.shape, np.uint8)
+        np.copyto(buf, img)
+        return buf
+
     def _reserve(self, nbytes: int) -> None:
         """Count ``nbytes`` of frames as pending, waiting for room up to ``full_wait_s``."""
         limit = self.config.max_pending_mb * 2**20
@@ -252,42 +264,66 @@ class EpisodeWriter:
                     f"written after {self.config.full_wait_s:.2f} s (the disk cannot keep up); the step was not "
                     "recorded: hold the robot, then save or discard the episode and check the disk")
             self._pending_bytes += nbytes
+            self._steps_waiting += 1
             self.max_pending_bytes = max(self.max_pending_bytes, self._pending_bytes)
 
     # -- the background writers --------------------------------------------------------------------
     def _done_with(self, img: np.ndarray) -> None:
         with self._room:
             self._pending_bytes -= img.nbytes
+            self._spare.setdefault(img.shape, []).append(img)
             self._room.notify_all()
 
     def _drain(self) -> None:
-        """Writer thread: frames in step order, each to a free gzip thread or written raw."""
+        """Writer thread: all HDF5 writes, so the niced gzip threads never hold the GIL for long."""
+        stopping = False
         while True:
-            item = self._queue.get()
-            if item is None:
+            if not stopping:
+                item = self._queue.get()
+            else:
+                try:
+                    item = self._queue.get_nowait()
+                except queue.Empty:
+                    return
+            if item is None:  # stop: let the gzip threads finish, then write what they hand back
                 for _ in self._gzippers:
                     self._gzip_queue.put(None)
-                return
-            index, images = item
-            for cam, img in images.items():
-                try:
-                    if self._error is not None or self._skip_writes:
-                        self._done_with(img)
-                    elif self._keeping_up() and self._gzip_free.acquire(blocking=False):
+                for th in self._gzippers:
+                    th.join()
+                stopping = True
+            elif item[0] == "step":
+                _, index, images = item
+                with self._room:
+                    self._steps_waiting -= 1
+                for cam, img in images.items():
+                    if self._keeping_up() and self._gzip_free.acquire(blocking=False):
                         self._gzip_queue.put((index, cam, img))
                     else:
-                        self._file.write_frame(cam, index, compress_frame(img, 0), img.shape, gzipped=False)
-                        self._done_with(img)
-                except Exception as e:  # noqa: BLE001 - reported to the control loop by append()/save()
-                    self._error = e
-                    self._done_with(img)
+                        self._store(cam, index, img, None)
+            else:
+                _, index, cam, img, payload = item
+                self._gzip_free.release()
+                self._store(cam, index, img, payload)
+
+    def _store(self, cam: str, index: int, img: np.ndarray, gzipped: bytes | None) -> None:
+        """Write one frame: its gzip payload, or raw when ``gzipped`` is None."""
+        try:
+            if self._error is None and not self._skip_writes:
+                if gzipped is None:
+                    self._file.write_frame(cam, index, compress_frame(img, 0), img.shape, gzipped=False)
+                else:
+                    self._file.write_frame(cam, index, gzipped, img.shape)
+        except Exception as e:  # noqa: BLE001 - reported to the control loop by append()/save()
+            self._error = e
+        finally:
+            self._done_with(img)
 
     def _keeping_up(self) -> bool:
-        return (bool(self._gzippers) and not self._stop_compressing
-                and self._queue.qsize() <= self.config.compress_backlog_steps)
+        return (bool(self._gzippers) and not self._stop_compressing and self._error is None
+                and not self._skip_writes and self._steps_waiting <= self.config.compress_backlog_steps)
 
     def _gzip_loop(self) -> None:
-        """Gzip thread (niced): compress one frame at a time and write it."""
+        """Gzip thread (niced): compress frames (GIL released) and hand them back to the writer thread."""
         if self.config.gzip_nice > 0:
             tid = threading.get_native_id()
             try:
@@ -300,18 +336,15 @@ class EpisodeWriter:
                 return
             index, cam, img = item
             try:
-                if self._error is None and not self._skip_writes:
-                    self._file.write_frame(cam, index, compress_frame(img, self._gzip_level), img.shape)
-            except Exception as e:  # noqa: BLE001 - reported to the control loop by append()/save()
-                self._error = e
-            finally:
-                self._gzip_free.release()
-                self._done_with(img)
+                payload = compress_frame(img, self._gzip_level)
+            except Exception:  # noqa: BLE001 - the writer stores the frame raw instead
+                payload = None
+            self._queue.put(("gzip", index, cam, img, payload))
 
     def _stop_threads(self) -> None:
         self._queue.put(None)
-        for th in (self._writer, *self._gzippers):
-            th.join()
+        self._writer.join()
+        self._spare.clear()
 
     # -- ending the episode ------------------------------------------------------------------------
     def save(self, success: bool | None = None, metadata: dict[str, Any] | None = None) -> int:
