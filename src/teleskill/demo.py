@@ -37,6 +37,8 @@ class DemoConfig:
         demos_per_task: scripted demonstrations collected per task (successful ones are kept).
         collect_workers: parallel collection / evaluation worker processes.
         image_size: side of the recorded square camera images [px].
+        camera: the camera the policy sees. ``front`` by default: from the paper's ``rear`` view the arm hides
+            the fruit in pick-and-place (the paper reports the same occlusion); ``rear`` reproduces its choice.
         max_episode_s: simulated time cap of a demonstration [s].
         trial_max_s: simulated time cap of an autonomous trial or supervised rollout [s].
         train: HSN training settings (``task`` is set per task).
@@ -54,6 +56,7 @@ class DemoConfig:
     demos_per_task: int = 30
     collect_workers: int = 2
     image_size: int = 64
+    camera: str = "front"
     max_episode_s: float = 20.0
     trial_max_s: float = 20.0
     train: TrainConfig = field(default_factory=demo_config)
@@ -165,7 +168,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
     stages.start("train", f"hierarchical skill network, {cfg.train.steps} steps per task")
     ckpts: dict[str, Path] = {}
     for task in cfg.tasks:
-        tcfg = dataclasses.replace(cfg.train, task=task, seed=cfg.seed)
+        tcfg = dataclasses.replace(cfg.train, task=task, seed=cfg.seed, camera=cfg.camera)
         final = out / "checkpoints" / task / "final"
         if final.is_dir():
             console.print(f"{task}: reusing {final}")
@@ -180,7 +183,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
     stages.start("calibrate", "eps of xi_hat = 1 - exp(-eps xi) from demonstration frames")
     for task in cfg.tasks:
         cal, _ = calibrate_checkpoint(ckpts[task], repo_dir, quantile=cfg.calibrate_quantile,
-                                      level=cfg.calibrate_level, task=task, seed=cfg.seed)
+                                      level=cfg.calibrate_level, task=task, seed=cfg.seed, camera=cfg.camera)
         results["tasks"][task]["calibration"] = cal.to_dict() if hasattr(cal, "to_dict") else dataclasses.asdict(cal)
         console.print(f"{task}: eps = {cal.eps:.4g}")
 
@@ -190,6 +193,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
     for task in cfg.tasks:
         for arm, csi in (("csi_on", True), ("csi_off", False)):
             ecfg = EvalConfig(policy=str(ckpts[task]), task=task, trials=cfg.eval_trials, seed=eval_seed, csi=csi,
+                              camera=cfg.camera,
                               supervisor=False, help_requests=False, workers=cfg.collect_workers,
                               max_duration_s=cfg.trial_max_s, record_size=(cfg.image_size, cfg.image_size),
                               videos=["first_success"] if (cfg.video and csi) else [])
@@ -205,14 +209,14 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
                  "corrections, fine-tuning")
     sap_cfg = SapConfig(run=RunConfig(task=task, operator="expert", seed=cfg.seed + 20000, display=False),
                         rounds=1, rollouts=cfg.sap_rollouts, finetune_steps=cfg.sap_finetune_steps)
-    sap_cfg.run.rollout = dataclasses.replace(sap_cfg.run.rollout, max_duration_s=cfg.trial_max_s,
+    sap_cfg.run.rollout = dataclasses.replace(sap_cfg.run.rollout, max_duration_s=cfg.trial_max_s, camera=cfg.camera,
                                               record_size=(cfg.image_size, cfg.image_size))
     sap_cfg.run.factors = dataclasses.replace(sap_cfg.run.factors, reaction_delay_s=cfg.reaction_delay_s)
     with Repository(repo_dir) as repo:
         rounds = run_sap(sap_cfg, ckpts[task], repo, out / "sap", progress=True)
     results["sap"] = [dataclasses.asdict(r) for r in rounds]
     tuned = Path(rounds[-1].checkpoint)
-    ecfg = EvalConfig(policy=str(tuned), task=task, trials=cfg.eval_trials, seed=eval_seed, csi=True,
+    ecfg = EvalConfig(policy=str(tuned), task=task, trials=cfg.eval_trials, seed=eval_seed, csi=True, camera=cfg.camera,
                       supervisor=False, help_requests=False, workers=cfg.collect_workers,
                       max_duration_s=cfg.trial_max_s, record_size=(cfg.image_size, cfg.image_size))
     res = evaluate(ecfg, out / "eval" / task / "after_sap")

@@ -43,6 +43,7 @@ class EvalConfig:
         workers: parallel worker processes.
         inference: extra ``InferenceConfig`` overrides (e.g. ``["k=16"]``).
         max_duration_s: episode time cap [s] (simulation time).
+        camera: the camera the policy sees (the one it was trained on).
         record_size: (height, width) at which the policy camera is rendered [px] (then resized to the model).
         high_xi_hat_threshold: fixed xi_hat threshold of "high uncertainty" (> 0), or 0 for the quantile rule.
         high_quantile: quantile of the arm's robot-tick xi_hat used as that threshold when the fixed one is 0.
@@ -63,6 +64,7 @@ class EvalConfig:
     workers: int = 2
     inference: list[str] = field(default_factory=list)
     max_duration_s: float = 25.0
+    camera: str = "rear"
     record_size: tuple[int, int] = (96, 96)
     high_xi_hat_threshold: float = 0.0
     high_quantile: float = 0.8
@@ -135,7 +137,8 @@ class TrialRunner:
 
             self.supervisor = Supervisor(self.workcell, HumanFactors(reaction_delay_s=config.reaction_delay_s),
                                          task=config.task, seed=config.seed)
-        rc = RolloutConfig(max_duration_s=config.max_duration_s, record_size=tuple(config.record_size))
+        rc = RolloutConfig(max_duration_s=config.max_duration_s, record_size=tuple(config.record_size),
+                           camera=config.camera)
         self.rollout = Rollout(self.timed, self.policy, supervisor=self.supervisor, config=rc, hub=hub)
 
     def run(self, index: int) -> TrialResult:

@@ -29,7 +29,9 @@ BEAD_DAMPING = 0.002
 #: camera name -> (position [m], look-at point [m], vertical field of view [deg]), base frame.
 CAMERAS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float], float]] = {
     "rear": ((-0.18, 0.12, 1.0), (0.40, -0.04, 0.0), 48.0),
-    "front": ((1.05, 0.40, 0.50), (0.30, -0.02, 0.10), 50.0),
+    # in front of the workspace, so the objects are never behind the arm (the paper's rear view is
+    # occluded by the arm in pick-and-place); frames the reachable table area for videos and policies.
+    "front": ((0.95, 0.30, 0.55), (0.34, -0.02, 0.05), 42.0),
 }
 
 #: bottle geometry [m]: outer radius, wall height (to the shoulder), neck radius, neck height.
@@ -183,7 +185,9 @@ def _basket_xml() -> str:
 
 
 def _fruits_xml() -> str:
-    ex = _obj('density="600" friction="1.2 0.01 0.0001" condim="4"')
+    # rolling friction (condim 6): a toy fruit knocked by the fingers stops within centimetres, it does not roll
+    # across the whole table like a frictionless ball
+    ex = _obj('density="600" friction="1.2 0.01 0.003" condim="6"')
     return (
         '<body name="apple" pos="0.30 -0.10 0.04"><freejoint name="apple_free"/>'
         f'<geom name="apple" type="sphere" size="{APPLE_RADIUS}" rgba="0.80 0.10 0.12 1" {ex}/>'
