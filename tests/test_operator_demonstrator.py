@@ -10,7 +10,7 @@ from teleskill.sim import make_workcell
 
 
 @pytest.mark.parametrize(("task", "seeds", "dynamic"), [
-    ("pouring", [1001], False),
+    ("pouring", [1001, 1003], False),  # 1003: closing fingers once jolted the bottle and flung beads out
     ("pick_place", [0, 1], False),
     ("pick_place", [2], True),
     ("multi_skill", [2], False),  # seed 2 starts in the wrong mode: a trackpad switch is needed

@@ -6,14 +6,15 @@ from teleskill.operator.supervisor import Supervisor
 from teleskill.sim import make_workcell
 
 
-def test_takeover_after_reaction_delay_on_missed_grasp():
-    alone = run_supervised_episode("pick_place", 0, supervise=False, max_episode_s=12)
+def test_supervisor_prevents_the_missed_grasp_and_hands_back_on_track():
+    alone = run_supervised_episode("pick_place", 9, supervise=False, max_episode_s=12)
     assert alone.mistake == "poor_approach" and not alone.success
-    helped = run_supervised_episode("pick_place", 0, supervise=True, max_episode_s=20)
+    helped = run_supervised_episode("pick_place", 9, supervise=True, max_episode_s=25)
     assert helped.takeovers, "the supervisor never took over"
     t, reason = helped.takeovers[0]
-    assert reason == "grasp_missed"
-    assert t > 2.0  # after the driver's own (missed) grasp, not at the start
+    assert reason == "approach_off_target"  # predicted on the way down, before the fingers close
+    assert 1.0 < t < 4.0
+    assert helped.success and helped.safety_events == 0, helped
 
 
 def test_help_request_answered_after_delay_and_events_recorded():
@@ -27,3 +28,20 @@ def test_help_request_answered_after_delay_and_events_recorded():
     assert kinds == ["help_request", "takeover"]
     sample = sup.device.read(0.35)
     assert sample.trigger == 1.0  # the supervisor's device now drives
+
+
+def test_gripper_state_is_read_from_the_finger_motion():
+    wc = make_workcell("pick_place", seed=2)
+    sup = Supervisor(wc, HumanFactors(), task="pick_place", seed=2)
+    sup.update(0.0)
+    assert not sup.gripper_closed()  # fully open, not moving
+    wc.robot.set_gripper(0.0)
+    for _ in range(4):
+        wc.robot.sync()
+        sup.update(wc.time)
+    assert sup.gripper_closed() and wc.robot.state().gripper > 0.5  # closing: closed, though still wide
+    wc.robot.set_gripper(1.0)
+    for _ in range(3):
+        wc.robot.sync()
+        sup.update(wc.time)
+    assert not sup.gripper_closed() and wc.robot.state().gripper < 0.95  # opening: open, though not yet wide

@@ -107,3 +107,20 @@ def test_multi_skill_draws_both_tasks_and_start_modes():
         assert {m for _, m in seen} == {"forward", "downward"}
     finally:
         wc.close()
+
+
+def test_dropped_fruit_is_a_failure_only_out_of_reach():
+    wc = make_workcell("pick_place", seed=5)
+    try:
+        task = wc.task
+        task.flags["fruit_lifted"] = task.flags["fruit_dropped"] = True  # as after a drop
+        status = wc.evaluate()
+        assert status.flags["fruit_dropped"] and status.failure is None  # lies on the table within reach
+        task.set_free_pose(task.target, np.array([0.60, -0.10, 0.04]))  # beyond the downward box (x <= 0.44)
+        import mujoco
+
+        mujoco.mj_forward(wc.model, wc.data)
+        assert wc.evaluate().failure == "fruit_dropped"
+    finally:
+        wc.close()
+

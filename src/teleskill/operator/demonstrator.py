@@ -36,6 +36,8 @@ class HandConfig:
         press_ticks: control ticks a button is held for a short press.
         release_ticks: control ticks between two presses.
         stall_ticks: ticks of an arm not following before the hand backs off.
+        grip_settle_s: after a grip press, finger motion against the press is not taken as a surprise
+            for this long [s] (fingers squeezing a slipping object take a moment to turn around).
         retry_s: press the trackpad again when the mode has not changed this long after a press [s].
         control_period_s: the loop period the operator is read at [s].
     """
@@ -46,6 +48,7 @@ class HandConfig:
     press_ticks: int = 3
     release_ticks: int = 3
     retry_s: float = 1.0
+    grip_settle_s: float = 1.0
     stall_ticks: int = 3
     control_period_s: float = 1.0 / 30.0
 
@@ -133,6 +136,7 @@ class ScriptedOperator(Device):
         self._ticks = 0
         self._stall = 0
         self._prev_tcp: tuple[np.ndarray, np.ndarray] | None = None
+        self._prev_gripper: float | None = None
         self._last_phase = ""
         self._last_t: float | None = None
 
@@ -144,6 +148,7 @@ class ScriptedOperator(Device):
             holding: the task object is in the gripper.
             grip_closed: the gripper is currently commanded closed.
         """
+        self._view.clear()  # re-plan from the objects as they are now, not as last seen
         obs = self.observe(now)
         self.log.mistake = None
         self.planner.mistake = None
@@ -156,6 +161,7 @@ class ScriptedOperator(Device):
         self._finished = False
         self._stall = 0
         self._prev_tcp = None
+        self._prev_gripper = None
         self._last_t = now
 
     @property
@@ -190,6 +196,7 @@ class ScriptedOperator(Device):
             self._last_phase = self.planner.phase
             self.log.phases.append((now, self._last_phase))
         self._notice_stall(obs)
+        self._notice_gripper(obs)
         buttons = self._buttons(now, obs, tgt)
         moving = self._press is None or self._press.button == "grip"
         v = self._hand_velocity(obs, tgt, dt) if moving and obs.mode == tgt.mode else self._brake(dt)
@@ -211,6 +218,17 @@ class ScriptedOperator(Device):
             self._v *= 0.5
             self._hand_quat = normalize_quat(quat_slerp(obs.tcp_quat, self._hand_quat, 0.5))
             self._stall = 0
+
+    def _notice_gripper(self, obs: Observation) -> None:
+        """A person who sees the fingers move against what they believe they commanded (the state changed
+        hands at a take-over in the middle of a press) corrects the belief, so the next press is right."""
+        prev, self._prev_gripper = self._prev_gripper, obs.gripper
+        last_press = self.log.presses[-1][0] if self.log.presses else -np.inf
+        if prev is None or self._press is not None or obs.time - last_press < self.hand.grip_settle_s:
+            return  # after one's own press the fingers may take a moment to turn around
+        step = obs.gripper - prev
+        if abs(step) > 0.03:  # about half the fingers' full speed per tick: a real opening or closing, not slip
+            self._grip_closed = step < 0
 
     def _accel_limit(self, v_des: np.ndarray, dt: float) -> np.ndarray:
         dv = v_des - self._v

@@ -74,8 +74,7 @@ def run_supervised_episode(task: str, seed: int, supervise: bool, mistake_rate: 
         if sup is not None:
             dec = sup.update(now)
             if in_control and not dec.takeover:
-                st = wc.robot.state()
-                driver.resume(now, holding=sup.holding(), grip_closed=bool(st.gripper < 0.95))
+                driver.resume(now, holding=sup.holding(), grip_closed=sup.gripper_closed())
             in_control = dec.takeover
             active = sup.device if dec.takeover else driver
         res = session.tick(active.read(now))

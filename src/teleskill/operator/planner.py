@@ -6,6 +6,11 @@ configuration mode to be in, a tolerance and a dwell time. :class:`TaskPlanner` 
 phase once the target is reached and its dwell time has passed. Waypoints are recomputed from the
 latest (delayed) object poses every tick, so moving objects are followed.
 
+With ``PlannerConfig.recover`` on (the supervisor's corrector), the plan also goes *back* when the
+state says a passed phase no longer holds (:meth:`TaskPlanner.recover`): the object slipped out of or
+was never in the gripper after the grasp (re-approach it where it lies now, open, grasp again), or it
+moved away from under a hand that is already low (rise and approach again).
+
 Tool orientation conventions (base frame, the constraint module's base rpy):
 
 * forward: tool z along base +x (the gripper points away from the robot), tool y up;
@@ -85,6 +90,11 @@ class PouringGeometry:
     Attributes:
         grasp_height_m: TCP height above the bottle's origin at the grasp.
         approach_back_m: stand-off behind the bottle (along -x) before the grasp.
+        approach_up_m: the stand-off is this much above the grasp height (the final approach descends
+            slightly, so the palm never sweeps along the bottle wall).
+        approach_tol_m: position tolerance of the stand-off [m] (the final approach starts from a
+            well-aligned hand).
+        final_speed_mps: hand speed cap of the final approach to the grasp.
         lift_m: lift height above the grasp height.
         mouth_above_tcp_m: distance from the TCP to the bottle mouth along the bottle axis.
         mouth_above_cup_m: height of the tilted mouth above the cup origin.
@@ -94,10 +104,13 @@ class PouringGeometry:
     """
 
     grasp_height_m: float = 0.07
-    approach_back_m: float = 0.07
+    approach_back_m: float = 0.10
+    approach_up_m: float = 0.02
+    approach_tol_m: float = 0.008
+    final_speed_mps: float = 0.06
     lift_m: float = 0.10
     mouth_above_tcp_m: float = 0.085
-    mouth_above_cup_m: float = 0.10
+    mouth_above_cup_m: float = 0.13
     pour_angle_rad: float = math.radians(125.0)
     pour_hold_s: float = 1.5
     pour_speed_mps: float = 0.12
@@ -130,6 +143,16 @@ class PlannerConfig:
         bottle, cup, basket: object names; fruits are the objects whose name starts with ``fruit_prefix``.
         grasp_dwell_s: time for the gripper to close/open once in place [s].
         box_margin_m: waypoints stay this far inside the mode's workspace box [m].
+        recover: go back to an earlier phase when the state contradicts a passed one
+            (:meth:`TaskPlanner.recover`; the supervisor's corrector has it on, the demonstrator off).
+        hold_tol_m: the object's grasp point within this of the TCP, gripper closed on something,
+            counts as held [m].
+        empty_grip: a closed gripper opening below this (0..1) has closed on nothing.
+        retarget_m: a lowered hand more than this (horizontally) from its grasp point goes up and
+            approaches again [m].
+        recover_after_s: a contradiction must last this long before the plan goes back [s] (the
+            delayed view of a fast lift must not look like a drop).
+        reach_tol_m: how far outside the mode's box (x/y) an object still counts as reachable [m].
     """
 
     pouring: PouringGeometry = field(default_factory=PouringGeometry)
@@ -140,6 +163,12 @@ class PlannerConfig:
     fruit_prefix: str = "fruit"
     grasp_dwell_s: float = 0.5
     box_margin_m: float = 0.004
+    recover: bool = False
+    hold_tol_m: float = 0.04
+    empty_grip: float = 0.04
+    retarget_m: float = 0.03
+    recover_after_s: float = 0.3
+    reach_tol_m: float = 0.015
 
 
 def roll_about_base_x(quat: np.ndarray, angle: float) -> np.ndarray:
@@ -175,6 +204,9 @@ class TaskPlanner:
         self._phase_start = 0.0
         self._fruit: str | None = None
         self._anchor: np.ndarray | None = None  # TCP position when the grasp closed
+        self._doubt_since: float | None = None  # since when the state contradicts the phase (recover)
+        #: (time [s], reason) of each step back made by :meth:`recover`.
+        self.recoveries: list[tuple[float, str]] = []
 
     @property
     def phases(self) -> tuple[str, ...]:
@@ -211,9 +243,10 @@ class TaskPlanner:
         if phase == "mode":
             return Target(obs.tcp_pos.copy(), q0, False, "forward", tol_m=1.0, tol_rad=math.pi)
         if phase == "approach":
-            return Target(grasp - np.array([g.approach_back_m, 0, 0]), q0, False, "forward", tol_m=0.015)
+            return Target(grasp + np.array([-g.approach_back_m, 0, g.approach_up_m]), q0, False, "forward",
+                          tol_m=g.approach_tol_m)
         if phase == "pregrasp":
-            return Target(grasp, q0, False, "forward", tol_m=0.006)
+            return Target(grasp, q0, False, "forward", tol_m=0.006, max_speed=g.final_speed_mps)
         if phase == "grasp":
             return Target(grasp, q0, True, "forward", tol_m=0.02, dwell_s=dw)
         if phase == "lift":  # straight up from where the grasp closed (the bottle now moves with the hand)
@@ -276,6 +309,74 @@ class TaskPlanner:
             return Target(np.array([release[0], release[1], g.carry_z]), q0, False, "downward", tol_m=0.02)
         return Target(obs.tcp_pos.copy(), q0, False, "downward", tol_m=1.0, tol_rad=math.pi, end=True)
 
+    def grasp_point(self, obs: Observation) -> np.ndarray:
+        """Where the TCP holds the task object now (3,) [m]: on the bottle axis at the grasp height, or
+        the fruit's centre."""
+        if self.task == "pouring":
+            pos, quat = obs.objects[self.config.bottle]
+            axis = Rotation.from_quat(quat).apply([0.0, 0.0, 1.0])
+            return pos + self.config.pouring.grasp_height_m * axis
+        return obs.objects[self._pick_fruit(obs)][0] + np.array([0.0, 0.0, self.config.pick_place.grasp_dz])
+
+    def holding(self, obs: Observation) -> bool:
+        """The gripper is closed on the task object (its grasp point within ``hold_tol_m`` of the TCP)."""
+        c = self.config
+        return c.empty_grip < obs.gripper < 0.95 and float(
+            np.linalg.norm(self.grasp_point(obs) - obs.tcp_pos)) < c.hold_tol_m
+
+    def reachable(self, obs: Observation) -> bool:
+        """The object's grasp point lies inside the task mode's workspace box in x/y (``reach_tol_m`` slack)."""
+        from teleskill.constraints.limits import MODE_LIMITS
+
+        (x0, x1), (y0, y1), _ = MODE_LIMITS["forward" if self.task == "pouring" else "downward"].box()
+        x, y = self.grasp_point(obs)[:2]
+        tol = self.config.reach_tol_m
+        return bool(x0 - tol <= x <= x1 + tol and y0 - tol <= y <= y1 + tol)
+
+    def recover(self, obs: Observation) -> str | None:
+        """Go back to the approach when a passed phase no longer holds; returns why, or None.
+
+        * after the grasp (lift .. the last phase that carries the object): the object is not in the
+          closed gripper (missed, slipped, dropped) -> approach it again where it lies now;
+        * while the gripper closes: it closed on nothing -> approach again;
+        * on the final approach / descent: the object moved more than ``retarget_m`` away from under
+          the hand -> back to the approach waypoint (rise first instead of sweeping along the table);
+        * the object, not held, lies out of the mode's reach (:meth:`reachable`) -> the ``end`` phase:
+          the operator ends the episode instead of retrying forever.
+        """
+        if self.task is None:
+            self.task = recognise_task(obs.objects)
+        phase = self.phase
+        carry = ("lift", "carry", "tilt", "pour", "upright") if self.task == "pouring" else ("lift", "carry", "lower")
+        start = "approach" if self.task == "pouring" else "hover"
+        final = "pregrasp" if self.task == "pouring" else "descend"
+        reason = None
+        holding = self.holding(obs)
+        if phase != "end" and not holding and not self.reachable(obs):
+            reason = "unreachable"  # e.g. knocked out of the mode's box: nothing left to retry, end the episode
+        elif phase in carry and not holding:
+            reason = "object_lost"
+        elif phase == "grasp" and obs.gripper <= self.config.empty_grip:
+            reason = "grasp_missed"
+        elif phase == final:
+            err = self.grasp_point(obs) - obs.tcp_pos
+            if float(np.linalg.norm(err[1:] if self.task == "pouring" else err[:2])) > self.config.retarget_m:
+                reason = "object_moved"  # pouring: sideways or vertical; pick-and-place: horizontal
+        if reason is None:
+            self._doubt_since = None
+            return None
+        if self._doubt_since is None:
+            self._doubt_since = obs.time
+        if obs.time - self._doubt_since < self.config.recover_after_s:
+            return None
+        self._doubt_since = None
+        self.index = self.phases.index("end" if reason == "unreachable" else start)
+        self._reached_at = None
+        self._phase_start = obs.time
+        self._anchor = None
+        self.recoveries.append((obs.time, reason))
+        return reason
+
     def held_object(self) -> str:
         """Name of the object this plan grasps (the bottle, or the chosen fruit)."""
         return self.config.bottle if self.task == "pouring" else (self._fruit or "")
@@ -301,6 +402,7 @@ class TaskPlanner:
         self.index = self.phases.index(name) if obs.mode == self.target(obs).mode else 0
         self._anchor = obs.tcp_pos.copy()
         self._reached_at = None
+        self._doubt_since = None
         self._phase_start = obs.time
 
     # -- progression -------------------------------------------------------------------------------
@@ -327,6 +429,8 @@ class TaskPlanner:
         (``grip_closed``, what the operator last commanded) matches, the TCP is within tolerance and
         the dwell time has passed. At most one phase is passed per call.
         """
+        if self.config.recover:
+            self.recover(obs)
         tgt = self.target(obs)
         if tgt.end:
             return tgt

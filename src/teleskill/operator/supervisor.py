@@ -5,9 +5,14 @@ predicts a failure or safety event within ``lookahead_s`` (linear extrapolation 
 motion, bottle tilt away from the cup, a grasp closing on nothing, a dropped or knocked object, no
 progress). After its reaction delay it takes over: :attr:`Supervisor.device` (a
 :class:`ScriptedOperator` resumed from the current state, mistakes off) then holds the trigger and
-drives the task with the demonstrator's phase logic. It hands back (trigger released) once the
-correction has passed ``handback_phases`` phases with no hazard in sight, or when the task is done.
-Every take-over, hand-back and answered help request is an :class:`SupervisorEvent`.
+drives the task with the demonstrator's phase logic, re-planned from the objects as they are at the
+take-over and going back to retry whenever the state contradicts the plan (a missed grasp, an object
+that moved or dropped; ``PlannerConfig.recover``). It hands back (trigger released) only when the
+task is back on track: the object is held in the closed gripper and the correction has reached
+``handback_phase`` (the carry, after a successful lift) with no hazard in sight. A take-over later in
+the task (while carrying, pouring or placing) is finished under the supervisor's control: handing the
+last move back to the policy that just went wrong makes no sense. Every take-over, hand-back and
+answered help request is an :class:`SupervisorEvent`.
 """
 
 from __future__ import annotations
@@ -40,7 +45,12 @@ class SupervisorConfig:
         knock_speed_mps: an object not held moving faster than this was knocked [m/s].
         no_progress_s: TCP moving less than ``no_progress_m`` for this long is a hazard [s].
         no_progress_m: see ``no_progress_s`` [m].
-        handback_phases: phases the correction must pass before handing back.
+        approach_offset_m: an open hand approaching the object's grasp point more than this off it is a
+            hazard [m] (see :meth:`Supervisor._approach_off_target`).
+        approach_back_m: pouring: how far behind the bottle the final approach is watched [m].
+        approach_speed_mps: the hand counts as approaching when it moves toward the object faster [m/s].
+        handback_phase: the phase in which the correction hands back, once it got there (from an
+            earlier phase) with the object held and no hazard in sight.
         min_control_s: shortest correction [s].
     """
 
@@ -55,7 +65,10 @@ class SupervisorConfig:
     knock_speed_mps: float = 0.15
     no_progress_s: float = 4.0
     no_progress_m: float = 0.01
-    handback_phases: int = 4
+    approach_offset_m: float = 0.015
+    approach_back_m: float = 0.06
+    approach_speed_mps: float = 0.01
+    handback_phase: str = "carry"
     min_control_s: float = 1.0
 
 
@@ -105,7 +118,10 @@ class Supervisor:
             self.config = dataclasses.replace(self.config, lookahead_s=lookahead_s)
         self.task = task
         self.planner_config = planner_config or PlannerConfig()
-        self.device = ScriptedOperator(workcell, task, self.factors, seed, planner_config=self.planner_config)
+        # the corrector re-plans from what it sees: it goes back and retries when a grasp misses or the object
+        # moves or drops (PlannerConfig.recover)
+        self.device = ScriptedOperator(workcell, task, self.factors, seed,
+                                       planner_config=dataclasses.replace(self.planner_config, recover=True))
         self.reset(seed)
 
     def reset(self, seed: int) -> None:
@@ -121,6 +137,8 @@ class Supervisor:
         self._prev_t: float | None = None
         self._progress: tuple[float, np.ndarray] | None = None
         self._last_tcp: np.ndarray | None = None
+        self._last_gripper: float | None = None
+        self._closed_seen: bool | None = None
         self._failure_seen: str | None = None
         self._safety_seen = len(getattr(self.workcell, "safety_events", []))
         self.reason: str | None = None
@@ -132,6 +150,19 @@ class Supervisor:
         if task == "pouring":
             return [c.bottle]
         return [n for n in objects if n.startswith(c.fruit_prefix)]
+
+    def gripper_closed(self) -> bool:
+        """Whether the gripper is commanded closed, as a person sees it (updated by :meth:`update`): closing
+        or opening while its fingers move, else closed when not fully open (a gripper that just started to
+        open is open, however small its opening still is)."""
+        if self._closed_seen is None:
+            return bool(self.workcell.robot.state().gripper < 0.95)
+        return self._closed_seen
+
+    def _watch_gripper(self) -> None:
+        g = float(self.workcell.robot.state().gripper)
+        prev, self._last_gripper = self._last_gripper, g
+        self._closed_seen = g < prev if prev is not None and abs(g - prev) > 0.03 else g < 0.95
 
     def holding(self) -> bool:
         """A task object is in the closed gripper."""
@@ -204,12 +235,37 @@ class Supervisor:
                     return "tilt_not_over_cup"
         if closed and st.gripper < c.empty_grip:
             return "grasp_missed"
+        if not closed and last_tcp is not None and dt is not None and self._approach_off_target(
+                objects, tcp, (tcp - last_tcp) / dt):
+            return "approach_off_target"
         if self._progress is None or np.linalg.norm(tcp - self._progress[1]) > c.no_progress_m:
             self._progress = (now, tcp)
         elif now - self._progress[0] > c.no_progress_s:
             self._progress = (now, tcp)
             return "no_progress"
         return None
+
+    def _approach_off_target(self, objects: dict, tcp: np.ndarray, v: np.ndarray) -> bool:
+        """The open hand is on its final approach toward a point beside the object's grasp point: the
+        fingers would hit the object off-centre (knock it away or grasp it badly). Pick-and-place: the TCP
+        descends below the hover height more than ``approach_offset_m`` (horizontally) from the fruit;
+        pouring: the TCP moves toward the bottle within ``approach_back_m`` behind it, more than
+        ``approach_offset_m`` sideways or vertically off the grasp point."""
+        c, pc = self.config, self.planner_config
+        task = self.task if self.task != "multi_skill" else recognise_task(objects)
+        if task == "pouring":
+            bottle = objects[pc.bottle][0]
+            grasp = bottle + np.array([0.0, 0.0, pc.pouring.grasp_height_m])
+            behind = 0.0 < grasp[0] - tcp[0] < c.approach_back_m
+            off = float(np.linalg.norm((tcp - grasp)[1:]))
+            return behind and v[0] > c.approach_speed_mps and off > c.approach_offset_m
+        fruits = self._task_objects(objects)
+        if not fruits:
+            return False
+        fruit = objects[fruits[0]][0]
+        low = tcp[2] < pc.pick_place.hover_z - 0.01
+        off = float(np.linalg.norm((tcp - fruit)[:2]))
+        return low and v[2] < -c.approach_speed_mps and c.approach_offset_m < off < c.hold_radius_m
 
     # -- decisions ---------------------------------------------------------------------------------
     def on_help_request(self, t: float, reason: str = "help_request") -> None:
@@ -221,15 +277,12 @@ class Supervisor:
     def update(self, now: float) -> SupervisorDecision:
         """Watch one tick; returns whether :attr:`device` is in control now, and why."""
         hazard = self.predict(now)
+        self._watch_gripper()
         if self.in_control:
-            done = self.device.finished
-            passed = self.device.planner.index - self._phase_at_takeover
-            if done or (passed >= self.config.handback_phases and hazard is None
-                        and now - self._since >= self.config.min_control_s):
-                if not done:
-                    self.in_control = False
-                    self.events.append(SupervisorEvent(now, "handback", "on_track"))
-                    return SupervisorDecision(False, "on_track")
+            if not self.device.finished and self._on_track(now, hazard):
+                self.in_control = False
+                self.events.append(SupervisorEvent(now, "handback", "on_track"))
+                return SupervisorDecision(False, "on_track")
             return SupervisorDecision(True, self.reason)
         if hazard is not None and self._pending is None:
             self._pending = _Pending(now + self.factors.reaction_delay_s, hazard)
@@ -238,9 +291,16 @@ class Supervisor:
             return SupervisorDecision(True, self.reason)
         return SupervisorDecision(False, None)
 
+    def _on_track(self, now: float, hazard: str | None) -> bool:
+        """The correction may hand back: it reached ``handback_phase`` from an earlier phase, the object is
+        held, no hazard is in sight and it lasted ``min_control_s``."""
+        planner = self.device.planner
+        return (hazard is None and now - self._since >= self.config.min_control_s
+                and planner.phase == self.config.handback_phase and planner.index > self._phase_at_takeover
+                and self.holding())
+
     def _take_over(self, now: float, reason: str) -> None:
-        st = self.workcell.robot.state()
-        self.device.resume(now, holding=self.holding(), grip_closed=bool(st.gripper < 0.95))
+        self.device.resume(now, holding=self.holding(), grip_closed=self.gripper_closed())
         self._phase_at_takeover = self.device.planner.index
         self.in_control = True
         self._since = now

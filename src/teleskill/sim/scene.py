@@ -42,6 +42,8 @@ SHOULDER_ANGLE = math.radians(35.0)
 BOTTLE_TOP = BOTTLE_HEIGHT + (BOTTLE_RADIUS - NECK_RADIUS) / math.tan(SHOULDER_ANGLE) + NECK_HEIGHT
 #: cup geometry [m]: outer radius, height, bottom thickness (thick so falling beads cannot tunnel through).
 CUP_RADIUS, CUP_HEIGHT, CUP_BOTTOM = 0.055, 0.09, 0.012
+#: damping of each fruit's free joint [N s/m, N m s/rad] (rolling resistance of a toy fruit, see _fruits_xml).
+FRUIT_DAMPING = 0.0006
 #: basket inner half width [m] and wall height [m].
 BASKET_HALF, BASKET_HEIGHT = 0.08, 0.06
 #: fruit sizes [m]: apple sphere radius, orange ellipsoid half axes.
@@ -185,15 +187,16 @@ def _basket_xml() -> str:
 
 
 def _fruits_xml() -> str:
-    # rolling friction (condim 6): a toy fruit knocked by the fingers stops within centimetres, it does not roll
-    # across the whole table like a frictionless ball
-    ex = _obj('density="600" friction="1.2 0.01 0.003" condim="6"')
+    # rolling resistance as angular damping of the free joints (a time constant of ~0.3 s on a rolling apple,
+    # negligible on its flight): a toy fruit knocked by the fingers stops within centimetres instead of rolling
+    # across the table like a frictionless ball
+    ex = _obj('density="600" friction="1.2 0.01 0.0001" condim="4"')
     return (
-        '<body name="apple" pos="0.30 -0.10 0.04"><freejoint name="apple_free"/>'
+        f'<body name="apple" pos="0.30 -0.10 0.04"><joint name="apple_free" type="free" damping="{FRUIT_DAMPING:g}"/>'
         f'<geom name="apple" type="sphere" size="{APPLE_RADIUS}" rgba="0.80 0.10 0.12 1" {ex}/>'
         '<geom name="apple_stem" type="capsule" size="0.003 0.008" pos="0 0 0.034" rgba="0.35 0.2 0.05 1" '
         'contype="0" conaffinity="0" group="2"/></body>'
-        '<body name="orange" pos="0.36 -0.02 0.04"><freejoint name="orange_free"/>'
+        f'<body name="orange" pos="0.36 -0.02 0.04"><joint name="orange_free" type="free" damping="{FRUIT_DAMPING:g}"/>'
         f'<geom name="orange" type="ellipsoid" size="{_f(*ORANGE_SIZE)}" rgba="1.0 0.55 0.05 1" {ex}/></body>'
     )
 

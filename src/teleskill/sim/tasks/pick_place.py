@@ -2,14 +2,21 @@
 
 Both fruits (apple and orange) are on the table; one is the episode's target (``pick_place.target``:
 the apple by default, the orange, or drawn per episode). Success: the
-target fruit is inside the basket and the gripper is open. Flags: ``fruit_lifted``, ``fruit_dropped``
-(lifted, then lost by the gripper outside the basket while falling), ``fruit_off_table``.
+target fruit is inside the basket and the gripper is open. Flags (latched, the episode's history):
+``fruit_lifted``, ``fruit_dropped`` (lifted, then lost by the gripper outside the basket while falling),
+``fruit_off_table``.
+
+A drop is not the end of the task: a fruit lying on the table within the downward mode's reach can be
+picked up again (a supervisor's correction does exactly that). So :attr:`TaskStatus.failure` is
+``fruit_off_table`` once the fruit left the table, and ``fruit_dropped`` only while a dropped fruit lies
+out of reach (outside the downward workspace box in x/y); the ``fruit_dropped`` flag itself stays set.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from teleskill.constraints.limits import MODE_LIMITS
 from teleskill.sim.scene import APPLE_RADIUS, BASKET_HALF, BASKET_HEIGHT, ORANGE_SIZE, ObjectSet
 from teleskill.sim.tasks.base import Task, TaskStatus
 
@@ -49,6 +56,19 @@ class PickPlaceTask(Task):
         rel = f - b
         return bool(np.all(np.abs(rel[:2]) < BASKET_HALF) and 0.0 < rel[2] < BASKET_HEIGHT + 0.02)
 
+    def _reachable(self) -> bool:
+        """The target fruit lies where the downward configuration's TCP can reach it (x/y box)."""
+        (x0, x1), (y0, y1), _ = MODE_LIMITS[self.mode].box()
+        x, y = self.data.xpos[self.model.body(self.target).id][:2]
+        return bool(x0 <= x <= x1 and y0 <= y <= y1)
+
+    def _failure(self) -> str | None:
+        if self.flags["fruit_off_table"]:
+            return "fruit_off_table"
+        if self.flags["fruit_dropped"] and not self._reachable():
+            return "fruit_dropped"
+        return None
+
     def observe(self) -> None:
         z = float(self.data.xpos[self.model.body(self.target).id][2])
         if z > FRUIT_HEIGHT[self.target] + 0.03:
@@ -68,7 +88,7 @@ class PickPlaceTask(Task):
         success = inside and self.robot.gripper_opening() > 0.5 and not self.held(self.target)
         return TaskStatus(
             success=success,
-            failure=None if success else self.status_failure(),
+            failure=None if success else self._failure(),
             flags=dict(self.flags),
             object_in_target=inside,
         )

@@ -1,0 +1,82 @@
+"""Planner recovery: the corrector's plan goes back when the state contradicts a passed phase."""
+
+import numpy as np
+
+from teleskill.operator.planner import NOMINAL_QUAT, Observation, PlannerConfig, TaskPlanner
+
+IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
+
+
+def _pick_obs(t, tcp, gripper, fruit):
+    objects = {"fruit": (np.asarray(fruit, float), IDENTITY), "basket": (np.array([0.33, 0.12, 0.0]), IDENTITY)}
+    return Observation(t, np.asarray(tcp, float), NOMINAL_QUAT["downward"], gripper, "downward", objects)
+
+
+def _planner(task, recover=True):
+    return TaskPlanner(task, PlannerConfig(recover=recover, recover_after_s=0.3))
+
+
+def test_lost_object_after_the_grasp_goes_back_to_the_approach():
+    p = _planner("pick_place")
+    p.index = p.phases.index("lift")
+    fruit = [0.30, -0.10, 0.035]
+    # holding: closed on the fruit, the fruit at the TCP -> no step back, however long
+    for k in range(20):
+        assert p.recover(_pick_obs(0.05 * k, [0.30, -0.10, 0.05], 0.75, fruit)) is None
+    assert p.phase == "lift"
+    # closed on nothing: a step back only once the contradiction lasted recover_after_s
+    assert p.recover(_pick_obs(1.0, [0.30, -0.10, 0.06], 0.0, fruit)) is None
+    assert p.recover(_pick_obs(1.2, [0.30, -0.10, 0.06], 0.0, fruit)) is None and p.phase == "lift"
+    assert p.recover(_pick_obs(1.31, [0.30, -0.10, 0.06], 0.0, fruit)) == "object_lost"
+    assert p.phase == "hover" and p.recoveries == [(1.31, "object_lost")]
+    # the new hover waypoint is over the fruit where it lies now, with the gripper to be opened
+    moved = [0.36, -0.05, 0.035]
+    tgt = p.target(_pick_obs(1.4, [0.30, -0.10, 0.06], 0.0, moved))
+    np.testing.assert_allclose(tgt.pos[:2], moved[:2])
+    assert not tgt.grip_closed
+
+
+def test_fruit_moving_away_during_the_descent_rises_again():
+    p = _planner("pick_place")
+    p.index = p.phases.index("descend")
+    tcp = [0.30, -0.10, 0.07]
+    assert p.recover(_pick_obs(0.0, tcp, 1.0, [0.31, -0.10, 0.035])) is None  # 1 cm: follow it
+    assert p.recover(_pick_obs(0.1, tcp, 1.0, [0.35, -0.10, 0.035])) is None
+    assert p.recover(_pick_obs(0.45, tcp, 1.0, [0.35, -0.10, 0.035])) == "object_moved"
+    assert p.phase == "hover"
+
+
+def test_pouring_bottle_pushed_aside_on_the_final_approach():
+    p = _planner("pouring")
+    p.index = p.phases.index("pregrasp")
+    bottle, cup = np.array([0.47, -0.11, 0.0]), np.array([0.47, 0.03, 0.0])
+
+    def obs(t, b):
+        return Observation(t, np.array([0.44, -0.11, 0.07]), NOMINAL_QUAT["forward"], 1.0, "forward",
+                           {"bottle": (b, IDENTITY), "cup": (cup, IDENTITY)})
+
+    assert p.recover(obs(0.0, bottle)) is None  # only the approach distance along x: on track
+    assert p.recover(obs(0.5, bottle)) is None
+    assert p.recover(obs(0.6, bottle + [0, 0.05, 0])) is None
+    assert p.recover(obs(1.0, bottle + [0, 0.05, 0])) == "object_moved"
+    assert p.phase == "approach"
+    tgt = p.target(obs(1.0, bottle + [0, 0.05, 0]))  # stand-off behind and above the bottle's new place
+    assert tgt.pos[0] < bottle[0] - 0.05 and abs(tgt.pos[1] - (bottle[1] + 0.05)) < 1e-9
+    assert tgt.pos[2] > 0.07
+
+
+def test_the_demonstrator_plan_never_goes_back():
+    p = _planner("pick_place", recover=False)
+    p.index = p.phases.index("lift")
+    tgt = p.update(_pick_obs(0.0, [0.30, -0.10, 0.06], 0.0, [0.30, -0.10, 0.035]), grip_closed=True)
+    p.update(_pick_obs(1.0, [0.30, -0.10, 0.06], 0.0, [0.30, -0.10, 0.035]), grip_closed=True)
+    assert p.phase in ("lift", "carry") and p.recoveries == [] and tgt.grip_closed
+
+
+def test_object_out_of_reach_ends_the_episode():
+    p = _planner("pick_place")
+    p.index = p.phases.index("hover")
+    far = [0.60, -0.10, 0.035]  # beyond the downward box (x <= 0.44)
+    assert p.recover(_pick_obs(0.0, [0.40, -0.10, 0.12], 1.0, far)) is None
+    assert p.recover(_pick_obs(0.4, [0.40, -0.10, 0.12], 1.0, far)) == "unreachable"
+    assert p.phase == "end" and p.target(_pick_obs(0.5, [0.40, -0.10, 0.12], 1.0, far)).end
