@@ -32,3 +32,21 @@ def test_collect_parallel_and_resumable(tmp_path):
         again = other.load(other.episodes()[0].id).action
     assert rep3.episodes[0].steps == len(again)
     np.testing.assert_allclose(again, first_actions, atol=1e-9)
+
+
+def test_failure_flags_name_the_latched_failures_not_progress():
+    from types import SimpleNamespace
+
+    from teleskill.operator.collect import evaluation_info, failure_flags
+    from teleskill.sim.tasks.base import TaskStatus
+
+    status = TaskStatus(success=False, failure="beads_spilled", beads_spilled=0.24,
+                        flags={"bottle_lifted": True, "bottle_dropped": False, "beads_spilled": True})
+    wc = SimpleNamespace(evaluate=lambda: status, safety_events=[],
+                         task=SimpleNamespace(failure_flags=("bottle_dropped", "bottle_fallen", "beads_spilled")))
+    ok, info = evaluation_info(wc)
+    assert not ok and failure_flags(info) == ["beads_spilled"]
+    status.success, status.failure, status.object_in_target = True, None, True
+    assert failure_flags(evaluation_info(wc)[1]) == ["beads_spilled"]  # latched history stays visible
+    status.flags["beads_spilled"] = False
+    assert failure_flags(evaluation_info(wc)[1]) == []  # a success names no progress flag as a failure

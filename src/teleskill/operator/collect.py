@@ -117,14 +117,22 @@ def evaluation_info(workcell: Any) -> tuple[bool, dict[str, Any]]:
         for k, v in dataclasses.asdict(status).items():
             if isinstance(v, bool | int | float | str) and not (isinstance(v, float) and math.isnan(v)):
                 info[k] = v
+    failures = getattr(getattr(workcell, "task", None), "failure_flags", ())
+    info["failure_flags"] = sorted(k for k, v in (getattr(status, "flags", None) or {}).items()
+                                   if v and k in failures)
     events = list(getattr(workcell, "safety_events", []))
     info["safety_events"] = [str(e) for e in events]
     return bool(status.success), info
 
 
 def failure_flags(info: dict[str, Any]) -> list[str]:
-    """Names of the true boolean flags of an evaluation other than ``success``."""
-    return sorted(k for k, v in info.items() if v is True and k != "success")
+    """Names of the task's latched failure flags that are set (e.g. ``beads_spilled``), plus the status's
+    ``failure`` when it is not one of them."""
+    flags = list(info.get("failure_flags", []))
+    failure = info.get("failure")
+    if isinstance(failure, str) and failure not in flags:
+        flags.append(failure)
+    return sorted(flags)
 
 
 class EpisodeRunner:
