@@ -48,6 +48,9 @@ class DemoConfig:
         sap_rollouts: supervised rollouts in the shared-autonomy round.
         sap_finetune_steps: fine-tuning steps after the round.
         reaction_delay_s: the simulated supervisor's reaction delay [s].
+        sim: simulator overrides for every stage (``SimConfig`` dotted keys). The default narrows the
+            pick-and-place start region to 6 x 6 cm (fruit) so that 30 demonstrations cover it at 64x64 pixels;
+            ``--set 'sim=[]'`` uses the full manipulable region.
         seed: base seed (demonstrations use ``seed``.., evaluation ``seed + 10000``.., SAP ``seed + 20000``..).
         video: film a successful autonomous episode with the uncertainty overlay.
     """
@@ -66,6 +69,10 @@ class DemoConfig:
     sap_rollouts: int = 6
     sap_finetune_steps: int = 300
     reaction_delay_s: float = 0.3
+    sim: list[str] = field(default_factory=lambda: [
+        "pick_place.fruit_x=[0.30, 0.36]", "pick_place.fruit_y=[-0.12, -0.06]",
+        "pick_place.basket_x=[0.30, 0.34]", "pick_place.basket_y=[0.11, 0.14]",
+    ])
     seed: int = 0
     video: bool = True
 
@@ -154,7 +161,8 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
                 break
             rep = collect(repo_dir, CollectConfig(task=task, episodes=wanted - have if reports else wanted,
                                                   workers=cfg.collect_workers, seed=seed, image_size=cfg.image_size,
-                                                  keep_failed=False, max_episode_s=cfg.max_episode_s))
+                                                  keep_failed=False, max_episode_s=cfg.max_episode_s,
+                                                  sim=list(cfg.sim)))
             reports.append(rep.as_dict())
             seed += wanted + 1000
             console.print(f"{task}: {sum(e.success for e in rep.episodes)}/{len(rep.episodes)} demonstrations "
@@ -193,7 +201,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
     for task in cfg.tasks:
         for arm, csi in (("csi_on", True), ("csi_off", False)):
             ecfg = EvalConfig(policy=str(ckpts[task]), task=task, trials=cfg.eval_trials, seed=eval_seed, csi=csi,
-                              camera=cfg.camera,
+                              camera=cfg.camera, sim=list(cfg.sim),
                               supervisor=False, help_requests=False, workers=cfg.collect_workers,
                               max_duration_s=cfg.trial_max_s, record_size=(cfg.image_size, cfg.image_size),
                               videos=["first_success"] if (cfg.video and csi) else [])
@@ -207,7 +215,8 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
     task = cfg.tasks[0]
     stages.start("shared autonomy", f"one round of Algorithm 2 on {task}: {cfg.sap_rollouts} supervised rollouts, "
                  "corrections, fine-tuning")
-    sap_cfg = SapConfig(run=RunConfig(task=task, operator="expert", seed=cfg.seed + 20000, display=False),
+    sap_cfg = SapConfig(run=RunConfig(task=task, operator="expert", seed=cfg.seed + 20000, display=False,
+                                      sim=list(cfg.sim)),
                         rounds=1, rollouts=cfg.sap_rollouts, finetune_steps=cfg.sap_finetune_steps)
     sap_cfg.run.rollout = dataclasses.replace(sap_cfg.run.rollout, max_duration_s=cfg.trial_max_s, camera=cfg.camera,
                                               record_size=(cfg.image_size, cfg.image_size))
@@ -216,7 +225,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
         rounds = run_sap(sap_cfg, ckpts[task], repo, out / "sap", progress=True)
     results["sap"] = [dataclasses.asdict(r) for r in rounds]
     tuned = Path(rounds[-1].checkpoint)
-    ecfg = EvalConfig(policy=str(tuned), task=task, trials=cfg.eval_trials, seed=eval_seed, csi=True, camera=cfg.camera,
+    ecfg = EvalConfig(policy=str(tuned), task=task, trials=cfg.eval_trials, seed=eval_seed, csi=True, camera=cfg.camera, sim=list(cfg.sim),
                       supervisor=False, help_requests=False, workers=cfg.collect_workers,
                       max_duration_s=cfg.trial_max_s, record_size=(cfg.image_size, cfg.image_size))
     res = evaluate(ecfg, out / "eval" / task / "after_sap")

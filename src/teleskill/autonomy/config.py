@@ -61,6 +61,7 @@ class RunConfig:
             the checkpoint's calibration unless set here).
         supervisor: the simulated supervisor's hazard thresholds.
         factors: the simulated supervisor's human factors (its reaction delay).
+        sim: simulator overrides (``SimConfig`` dotted keys, e.g. ``pick_place.fruit_x=[0.3, 0.34]``).
     """
 
     task: str = "pouring"
@@ -74,6 +75,7 @@ class RunConfig:
     inference: InferenceConfig = field(default_factory=InferenceConfig)
     supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
     factors: HumanFactors = field(default_factory=HumanFactors)
+    sim: list[str] = field(default_factory=list)
 
 
 @dataclass

@@ -115,8 +115,9 @@ def build_session(cfg: RunConfig, policy: Any, repository: Any = None, hub: Any 
     try:
         if cfg.robot == "sim":
             from teleskill.sim import make_workcell
+            from teleskill.sim.config import sim_config
 
-            cell = make_workcell(cfg.task, seed=cfg.seed, dynamic=cfg.dynamic)
+            cell = make_workcell(cfg.task, config=sim_config(cfg.sim), seed=cfg.seed, dynamic=cfg.dynamic)
             session.closers.append(cell.close)
         else:
             from teleskill.autonomy.hardware import HardwareCell

@@ -44,6 +44,7 @@ class EvalConfig:
         inference: extra ``InferenceConfig`` overrides (e.g. ``["k=16"]``).
         max_duration_s: episode time cap [s] (simulation time).
         camera: the camera the policy sees (the one it was trained on).
+        sim: simulator overrides (``SimConfig`` dotted keys).
         record_size: (height, width) at which the policy camera is rendered [px] (then resized to the model).
         high_xi_hat_threshold: fixed xi_hat threshold of "high uncertainty" (> 0), or 0 for the quantile rule.
         high_quantile: quantile of the arm's robot-tick xi_hat used as that threshold when the fixed one is 0.
@@ -65,6 +66,7 @@ class EvalConfig:
     inference: list[str] = field(default_factory=list)
     max_duration_s: float = 25.0
     camera: str = "rear"
+    sim: list[str] = field(default_factory=list)
     record_size: tuple[int, int] = (96, 96)
     high_xi_hat_threshold: float = 0.0
     high_quantile: float = 0.8
@@ -126,7 +128,10 @@ class TrialRunner:
         from teleskill.sim import make_workcell
 
         self.config = config
-        self.workcell = make_workcell(config.task, seed=config.seed, dynamic=config.dynamic)
+        from teleskill.sim.config import sim_config
+
+        self.workcell = make_workcell(config.task, config=sim_config(config.sim), seed=config.seed,
+                                      dynamic=config.dynamic)
         self.timed = TimedWorkcell(self.workcell)
         control_hz = 1.0 / self.workcell.robot.control_period_s
         self.policy = build_policy(config.policy, config.csi, config.help_requests, config.inference, control_hz)

@@ -37,6 +37,7 @@ class CollectConfig:
         keep_failed: save failed episodes (success False, reason in metadata); False: skip them.
         max_episode_s: simulated time cap of one episode [s].
         factors: the operator's :class:`HumanFactors`.
+        sim: simulator overrides (``SimConfig`` dotted keys, e.g. ``pick_place.fruit_x=[0.3, 0.34]``).
     """
 
     task: str = "pouring"
@@ -49,6 +50,7 @@ class CollectConfig:
     keep_failed: bool = True
     max_episode_s: float = 25.0
     factors: HumanFactors = field(default_factory=HumanFactors)
+    sim: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -146,10 +148,12 @@ class EpisodeRunner:
     def __init__(self, config: CollectConfig, repository: Any = None):
         from teleskill.operator.demonstrator import ScriptedOperator
         from teleskill.sim import make_workcell
+        from teleskill.sim.config import sim_config
         from teleskill.teleop.session import SessionConfig, SimImageSource, TeleopSession
 
         self.config = config
-        self.workcell = make_workcell(config.task, seed=config.seed, dynamic=config.dynamic)
+        self.workcell = make_workcell(config.task, config=sim_config(config.sim), seed=config.seed,
+                                      dynamic=config.dynamic)
         self.operator = ScriptedOperator(self.workcell, config.task, config.factors, seed=config.seed)
         size = (config.image_size, config.image_size)
         images = SimImageSource(self.workcell, {c: size for c in config.cameras}) if repository is not None else None

@@ -175,3 +175,13 @@ class SimConfig:
     disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
+
+
+def sim_config(overrides: list[str] | tuple[str, ...] = ()) -> SimConfig | None:
+    """A :class:`SimConfig` with dotted overrides (e.g. ``["pick_place.fruit_x=[0.3, 0.34]"]``), or None
+    (the defaults) when there are none. Lists of strings travel to worker processes; configs are built there."""
+    if not overrides:
+        return None
+    from teleskill.config import apply_overrides
+
+    return apply_overrides(SimConfig(), list(overrides))
