@@ -49,7 +49,7 @@ class DemoConfig:
         sap_finetune_steps: fine-tuning steps after the round.
         reaction_delay_s: the simulated supervisor's reaction delay [s].
         sim: simulator overrides for every stage (``SimConfig`` dotted keys). The default narrows the
-            pick-and-place start region to 6 x 6 cm (fruit) so that 30 demonstrations cover it at 64x64 pixels;
+            pick-and-place start region to 10 x 8 cm (fruits 6 cm apart) so that 30 demonstrations cover it at 64x64 pixels;
             ``--set 'sim=[]'`` uses the full manipulable region.
         seed: base seed (demonstrations use ``seed``.., evaluation ``seed + 10000``.., SAP ``seed + 20000``..).
         video: film a successful autonomous episode with the uncertainty overlay.
@@ -70,7 +70,7 @@ class DemoConfig:
     sap_finetune_steps: int = 300
     reaction_delay_s: float = 0.3
     sim: list[str] = field(default_factory=lambda: [
-        "pick_place.fruit_x=[0.30, 0.36]", "pick_place.fruit_y=[-0.12, -0.06]",
+        "pick_place.fruit_x=[0.28, 0.38]", "pick_place.fruit_y=[-0.14, -0.06]", "pick_place.min_separation_m=0.06",
         "pick_place.basket_x=[0.30, 0.34]", "pick_place.basket_y=[0.11, 0.14]",
     ])
     seed: int = 0

@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from teleskill.constraints.limits import MODE_LIMITS
+from teleskill.errors import ConfigError
 from teleskill.sim.scene import APPLE_RADIUS, BASKET_HALF, BASKET_HEIGHT, ORANGE_SIZE, ObjectSet
 from teleskill.sim.tasks.base import Task, TaskStatus
 
@@ -40,10 +41,17 @@ class PickPlaceTask(Task):
             raise ValueError(f"pick_place.target {p.target!r} is unknown; use apple, orange or random")
         self.target = draw if p.target == "random" else p.target
         spots: list[np.ndarray] = []
-        while len(spots) < len(FRUITS):
+        for _ in range(1000):
             xy = np.array([rng.uniform(*p.fruit_x), rng.uniform(*p.fruit_y)])
             if all(np.linalg.norm(xy - s) >= p.min_separation_m for s in spots):
                 spots.append(xy)
+                if len(spots) == len(FRUITS):
+                    break
+        else:
+            raise ConfigError(
+                f"cannot place {len(FRUITS)} fruits {p.min_separation_m} m apart in x {p.fruit_x}, y {p.fruit_y}: "
+                "widen pick_place.fruit_x / fruit_y or lower pick_place.min_separation_m"
+            )
         for name, xy in zip(FRUITS, spots, strict=True):
             yaw = rng.uniform(-np.pi, np.pi)
             self.set_free_pose(name, np.array([*xy, FRUIT_HEIGHT[name] + 0.001]), (np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)))
