@@ -80,3 +80,19 @@ def test_object_out_of_reach_ends_the_episode():
     assert p.recover(_pick_obs(0.0, [0.40, -0.10, 0.12], 1.0, far)) is None
     assert p.recover(_pick_obs(0.4, [0.40, -0.10, 0.12], 1.0, far)) == "unreachable"
     assert p.phase == "end" and p.target(_pick_obs(0.5, [0.40, -0.10, 0.12], 1.0, far)).end
+
+
+def test_regrasp_opens_in_place_then_approaches_again():
+    p = _planner("pick_place")
+    tcp, fruit = [0.36, -0.06, 0.047], [0.372, -0.06, 0.035]  # closed 1.2 cm beside the fruit's centre
+    p.regrasp(_pick_obs(0.0, tcp, 0.75, fruit))
+    assert p.phase == "descend" and p.recoveries == [(0.0, "regrasp")]
+    tgt = p.update(_pick_obs(0.0, tcp, 0.75, fruit), grip_closed=True)
+    np.testing.assert_allclose(tgt.pos, tcp)  # set down where it is, not a move toward the fruit
+    assert not tgt.grip_closed
+    assert p.update(_pick_obs(0.3, tcp, 0.9, fruit), grip_closed=False) and p.phase == "descend"  # dwell
+    p.update(_pick_obs(0.6, tcp, 1.0, fruit), grip_closed=False)
+    assert p.phase == "descend"  # still opening (dwell 0.5 s from 0.3 s)
+    p.update(_pick_obs(0.85, tcp, 1.0, fruit), grip_closed=False)
+    assert p.phase == "hover"
+    np.testing.assert_allclose(p.target(_pick_obs(0.7, tcp, 1.0, fruit)).pos[:2], fruit[:2])

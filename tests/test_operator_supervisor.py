@@ -1,5 +1,7 @@
 """Supervisor: a mistake-making driver fails alone; the supervisor predicts, takes over after its delay."""
 
+import pytest
+
 from teleskill.operator.human_factors import HumanFactors
 from teleskill.operator.mistake_study import run_supervised_episode
 from teleskill.operator.supervisor import Supervisor
@@ -45,3 +47,9 @@ def test_gripper_state_is_read_from_the_finger_motion():
         wc.robot.sync()
         sup.update(wc.time)
     assert not sup.gripper_closed() and wc.robot.state().gripper < 0.95  # opening: open, though not yet wide
+
+
+@pytest.mark.parametrize(("task", "seed"), [("pick_place", 3), ("pouring", 4)])
+def test_no_takeover_of_a_driver_that_makes_no_mistake(task, seed):
+    out = run_supervised_episode(task, seed, supervise=True, mistake_rate=0.0, max_episode_s=25)
+    assert out.success and out.takeovers == [], out  # no false alarm on a good approach and grasp

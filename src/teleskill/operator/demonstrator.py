@@ -140,19 +140,22 @@ class ScriptedOperator(Device):
         self._last_phase = ""
         self._last_t: float | None = None
 
-    def resume(self, now: float, holding: bool, grip_closed: bool) -> None:
+    def resume(self, now: float, holding: bool, grip_closed: bool, regrasp: bool = False) -> None:
         """Take over mid-episode from the current state (a supervisor's correction), without mistakes.
 
         Args:
             now: loop time [s].
             holding: the task object is in the gripper.
             grip_closed: the gripper is currently commanded closed.
+            regrasp: the object is held badly: open where it is and grasp it again.
         """
         self._view.clear()  # re-plan from the objects as they are now, not as last seen
         obs = self.observe(now)
         self.log.mistake = None
         self.planner.mistake = None
         self.planner.resume(obs, holding)
+        if regrasp:
+            self.planner.regrasp(obs)
         self._hand_quat = obs.tcp_quat.copy()
         self._v = np.zeros(3)
         self._grip_closed = grip_closed

@@ -207,6 +207,7 @@ class TaskPlanner:
         self._doubt_since: float | None = None  # since when the state contradicts the phase (recover)
         #: (time [s], reason) of each step back made by :meth:`recover`.
         self.recoveries: list[tuple[float, str]] = []
+        self._putdown: np.ndarray | None = None  # where a poorly grasped object is set down (regrasp)
 
     @property
     def phases(self) -> tuple[str, ...]:
@@ -246,6 +247,8 @@ class TaskPlanner:
             return Target(grasp + np.array([-g.approach_back_m, 0, g.approach_up_m]), q0, False, "forward",
                           tol_m=g.approach_tol_m)
         if phase == "pregrasp":
+            if self._putdown is not None:  # regrasp: open where the bottle stands, then approach again
+                return Target(self._putdown, q0, False, "forward", tol_m=0.02, dwell_s=dw)
             return Target(grasp, q0, False, "forward", tol_m=0.006, max_speed=g.final_speed_mps)
         if phase == "grasp":
             return Target(grasp, q0, True, "forward", tol_m=0.02, dwell_s=dw)
@@ -293,6 +296,8 @@ class TaskPlanner:
         if phase == "hover":
             return Target(hover, q0, False, "downward", tol_m=0.012)
         if phase == "descend":
+            if self._putdown is not None:  # regrasp: open where the fruit is, then hover and descend again
+                return Target(self._putdown, q0, False, "downward", tol_m=0.02, dwell_s=dw)
             return Target(grasp, q0, False, "downward", tol_m=0.006)
         if phase == "grasp":
             return Target(grasp, q0, True, "downward", tol_m=0.02, dwell_s=dw)
@@ -358,7 +363,7 @@ class TaskPlanner:
             reason = "object_lost"
         elif phase == "grasp" and obs.gripper <= self.config.empty_grip:
             reason = "grasp_missed"
-        elif phase == final:
+        elif phase == final and self._putdown is None:
             err = self.grasp_point(obs) - obs.tcp_pos
             if float(np.linalg.norm(err[1:] if self.task == "pouring" else err[:2])) > self.config.retarget_m:
                 reason = "object_moved"  # pouring: sideways or vertical; pick-and-place: horizontal
@@ -376,6 +381,18 @@ class TaskPlanner:
         self._anchor = None
         self.recoveries.append((obs.time, reason))
         return reason
+
+    def regrasp(self, obs: Observation) -> None:
+        """The object is held badly (off-centre, low above the table): open the gripper where it is, then
+        approach it again from the approach waypoint and grasp it properly."""
+        if self.task is None:
+            self.task = recognise_task(obs.objects)
+        self.index = self.phases.index("pregrasp" if self.task == "pouring" else "descend")
+        self._putdown = obs.tcp_pos.copy()
+        self._reached_at = None
+        self._doubt_since = None
+        self._phase_start = obs.time
+        self.recoveries.append((obs.time, "regrasp"))
 
     def held_object(self) -> str:
         """Name of the object this plan grasps (the bottle, or the chosen fruit)."""
@@ -403,6 +420,7 @@ class TaskPlanner:
         self._anchor = obs.tcp_pos.copy()
         self._reached_at = None
         self._doubt_since = None
+        self._putdown = None
         self._phase_start = obs.time
 
     # -- progression -------------------------------------------------------------------------------
@@ -447,6 +465,9 @@ class TaskPlanner:
             return tgt
         if self.phase == "grasp":
             self._anchor = obs.tcp_pos.copy()
+        if self._putdown is not None:  # set down and opened: approach again
+            self._putdown = None
+            self.index = self.phases.index("approach" if self.task == "pouring" else "hover") - 1
         self.index += 1
         self._reached_at = None
         self._phase_start = obs.time

@@ -49,6 +49,14 @@ class SupervisorConfig:
             hazard [m] (see :meth:`Supervisor._approach_off_target`).
         approach_back_m: pouring: how far behind the bottle the final approach is watched [m].
         approach_speed_mps: the hand counts as approaching when it moves toward the object faster [m/s].
+        approach_level_m: pouring: the final approach is watched within this of the grasp height [m].
+        finger_reach_m: pouring: a hand further than this sideways passes the bottle (no hazard) [m].
+        approach_lookahead_s: pouring: the final approach's TCP is extrapolated this far ahead [s].
+        approach_past_m: pouring: an approach predicted to end more than this past the bottle's axis is a
+            hazard [m] (the palm is ~8 mm behind the bottle's surface at a centred grasp).
+        poor_grasp_m: a closed grasp this far off the object's grasp point, while still low, is a hazard [m].
+        low_m: "low" for ``poor_grasp_m``: the TCP at most this far above the grasp height of an object
+            standing on the table [m] (an object already lifted is never set down in mid-air).
         handback_phase: the phase in which the correction hands back, once it got there (from an
             earlier phase) with the object held and no hazard in sight.
         min_control_s: shortest correction [s].
@@ -66,8 +74,14 @@ class SupervisorConfig:
     no_progress_s: float = 4.0
     no_progress_m: float = 0.01
     approach_offset_m: float = 0.015
-    approach_back_m: float = 0.06
+    approach_back_m: float = 0.08
     approach_speed_mps: float = 0.01
+    approach_level_m: float = 0.035
+    finger_reach_m: float = 0.08
+    approach_lookahead_s: float = 0.25
+    approach_past_m: float = 0.005
+    poor_grasp_m: float = 0.01
+    low_m: float = 0.03
     handback_phase: str = "carry"
     min_control_s: float = 1.0
 
@@ -235,6 +249,8 @@ class Supervisor:
                     return "tilt_not_over_cup"
         if closed and st.gripper < c.empty_grip:
             return "grasp_missed"
+        if self._poor_grasp(objects, tcp, float(st.gripper)):
+            return "poor_grasp"
         if not closed and last_tcp is not None and dt is not None and self._approach_off_target(
                 objects, tcp, (tcp - last_tcp) / dt):
             return "approach_off_target"
@@ -245,20 +261,52 @@ class Supervisor:
             return "no_progress"
         return None
 
+    def _poor_grasp(self, objects: dict, tcp: np.ndarray, gripper: float) -> bool:
+        """The gripper closed on the object off-centre while it is still low above the table: it will
+        slip out during the lift (pick-and-place: the fruit's centre more than ``poor_grasp_m`` beside
+        the TCP horizontally; pouring: the bottle's grasp point more than ``poor_grasp_m`` from the TCP)."""
+        c, pc = self.config, self.planner_config
+        if not c.empty_grip < gripper < 0.95:
+            return False
+        task = self.task if self.task != "multi_skill" else recognise_task(objects)
+        if task == "pouring":
+            pos, quat = objects[pc.bottle]
+            grasp = pos + pc.pouring.grasp_height_m * _z_axis(quat)
+            low = tcp[2] < pc.pouring.grasp_height_m + c.low_m  # a standing bottle's grasp height (table z = 0)
+            off = float(np.linalg.norm((grasp - tcp)[:2]))  # depth and side; a vertical slip is no poor grasp
+            return low and c.poor_grasp_m < off and float(np.linalg.norm(grasp - tcp)) < c.hold_radius_m
+        fruits = self._task_objects(objects)
+        if not fruits:
+            return False
+        from teleskill.constraints.limits import MODE_LIMITS
+
+        fruit = objects[fruits[0]][0]
+        low = tcp[2] < MODE_LIMITS["downward"].z[0] + c.low_m  # just above the lowest grasp height
+        off = float(np.linalg.norm((fruit - tcp)[:2]))
+        return low and c.poor_grasp_m < off and float(np.linalg.norm(fruit - tcp)) < c.hold_radius_m
+
     def _approach_off_target(self, objects: dict, tcp: np.ndarray, v: np.ndarray) -> bool:
         """The open hand is on its final approach toward a point beside the object's grasp point: the
         fingers would hit the object off-centre (knock it away or grasp it badly). Pick-and-place: the TCP
         descends below the hover height more than ``approach_offset_m`` (horizontally) from the fruit;
         pouring: the TCP moves toward the bottle within ``approach_back_m`` behind it, more than
-        ``approach_offset_m`` sideways or vertically off the grasp point."""
+        ``approach_offset_m`` sideways off the grasp point at about the grasp height, or heading past the
+        bottle's axis."""
         c, pc = self.config, self.planner_config
         task = self.task if self.task != "multi_skill" else recognise_task(objects)
         if task == "pouring":
             bottle = objects[pc.bottle][0]
             grasp = bottle + np.array([0.0, 0.0, pc.pouring.grasp_height_m])
             behind = 0.0 < grasp[0] - tcp[0] < c.approach_back_m
-            off = float(np.linalg.norm((tcp - grasp)[1:]))
-            return behind and v[0] > c.approach_speed_mps and off > c.approach_offset_m
+            level = abs(tcp[2] - grasp[2]) < c.approach_level_m  # at the grasp height: the final approach
+            off = abs(float(tcp[1] - grasp[1]))  # sideways (the height is the operator's to choose)
+            if behind and level and v[0] > c.approach_speed_mps and c.approach_offset_m < off < c.finger_reach_m:
+                return True
+            # heading past the bottle's axis: the palm would push into the bottle (short look-ahead: a hand
+            # slowing down onto the axis never predicts past it)
+            ahead = tcp[0] + v[0] * c.approach_lookahead_s - grasp[0]
+            near = -c.approach_back_m < tcp[0] - grasp[0] < c.hold_radius_m and off < c.approach_offset_m * 2
+            return near and v[0] > c.approach_speed_mps and ahead > c.approach_past_m
         fruits = self._task_objects(objects)
         if not fruits:
             return False
@@ -300,7 +348,8 @@ class Supervisor:
                 and self.holding())
 
     def _take_over(self, now: float, reason: str) -> None:
-        self.device.resume(now, holding=self.holding(), grip_closed=self.gripper_closed())
+        self.device.resume(now, holding=self.holding(), grip_closed=self.gripper_closed(),
+                           regrasp=reason == "poor_grasp")
         self._phase_at_takeover = self.device.planner.index
         self.in_control = True
         self._since = now
