@@ -181,3 +181,11 @@ def test_ten_thousand_random_and_adversarial_samples(seed):
         if kind in (1, 3, 4, 5, 8) and out.engaged:
             assert kind == 1 and np.all(np.isfinite(s.linear_velocity))  # only finite specials may engage
     assert n_engaged > 500
+
+
+def test_gripper_state_handed_over_from_another_controller():
+    step = TeleopStep()
+    st = state_at("forward", FWD_OFFSET, gripper=0.75)  # closed on a wide object: reads as "open" by its opening
+    step.set_gripper_state(0.0)  # the policy's last command: closed
+    out = step.step(sample_for(step, st, t=0.0), st, 0.0)
+    assert out.gripper_target == 0.0 and out.action[7] == 1.0  # keeps holding, does not drop the object

@@ -298,6 +298,7 @@ class _Episode:
         self.mode_sequence = [self.robot.mode]
         self.n_robot = self.n_corr = self.n_paused = 0
         self.in_control = False
+        self.policy_grip: float | None = None  # the policy's last gripper command (0 closed .. 1 open)
         self.help_hold_until: float | None = None
         self.failure: str | None = None
         self.success: bool | None = None
@@ -380,6 +381,8 @@ class _Episode:
             reason = decision.reason if decision is not None else None
             self.event(now, "takeover" if takeover else "handback", reason)
             if takeover:
+                if self.policy_grip is not None:  # the operator's grip toggle starts from the policy's command
+                    ro.teleop_step.set_gripper_state(self.policy_grip)
                 for h in self.help:
                     if h.outcome == "unanswered":
                         h.answered_at, h.outcome = now, "takeover"
@@ -456,6 +459,7 @@ class _Episode:
             else:
                 robot.speed_j(np.asarray(cmd.qd, dtype=float))
             robot.set_gripper(float(cmd.gripper_target))
+            self.policy_grip = float(cmd.gripper_target)
         ro._publish(now, ps.xi_hat, ps.speed_factor, "robot", state, self.index, self.round, self.task, rec)
 
     def _switch(self, mode: str) -> None:

@@ -105,6 +105,12 @@ class TeleopStep:
         self.buttons.reset()
         self._gripper_open: bool | None = None
 
+    def set_gripper_state(self, opening_target: float) -> None:
+        """Start from the gripper command another controller last sent (0 = closed .. 1 = open), e.g. the
+        policy's at a take-over: the operator's next grip press then toggles from what the robot does now
+        (re-reading the measured opening would call a gripper closed on a wide object open)."""
+        self._gripper_open = bool(opening_target >= 0.5)
+
     def _hold(self, reason: str, episode_event: str | None = None, clipped=_NO_CLIP) -> TeleopOutput:
         return TeleopOutput(
             qd=np.zeros(6), gripper_target=1.0 if self._gripper_open in (None, True) else 0.0,
