@@ -110,7 +110,7 @@ class PouringGeometry:
     final_speed_mps: float = 0.06
     lift_m: float = 0.10
     mouth_above_tcp_m: float = 0.085
-    mouth_above_cup_m: float = 0.13
+    mouth_above_cup_m: float = 0.145
     pour_angle_rad: float = math.radians(125.0)
     pour_hold_s: float = 1.5
     pour_speed_mps: float = 0.12

@@ -40,6 +40,9 @@ class SupervisorConfig:
         tilt_hazard_rad: a bottle tilted more than this while its mouth is not over the cup is a hazard [rad].
         cup_radius_m: horizontal distance from the cup centre that counts as "over the cup" [m].
         mouth_offset_m: bottle origin to mouth distance along the bottle axis [m].
+        cup_rim_m: height of the cup's rim above its origin, plus a margin [m].
+        cup_clear_radius_m: a held upright bottle whose bottom is predicted closer than this (horizontally)
+            to the cup's axis and below its rim is about to hit the cup [m] (cup + bottle radius + margin).
         hold_radius_m: object origin within this of the TCP (gripper closed) counts as held [m].
         empty_grip: gripper opening below this while closed means the grasp missed (0..1).
         knock_speed_mps: an object not held moving faster than this was knocked [m/s].
@@ -68,6 +71,8 @@ class SupervisorConfig:
     tilt_hazard_rad: float = math.radians(30.0)
     cup_radius_m: float = 0.04
     mouth_offset_m: float = 0.155
+    cup_rim_m: float = 0.095
+    cup_clear_radius_m: float = 0.10
     hold_radius_m: float = 0.09
     empty_grip: float = 0.04
     knock_speed_mps: float = 0.15
@@ -241,10 +246,15 @@ class Supervisor:
                     return "object_knocked"
             self._prev_objects[name] = pos
             if name == self.planner_config.bottle and self.planner_config.cup in objects:
+                cup = objects[self.planner_config.cup][0]
+                if name in self._held and last_tcp is not None and dt is not None:
+                    bottom = pos + (tcp - last_tcp) / dt * c.lookahead_s  # the held bottle moves with the TCP
+                    beside = np.linalg.norm(bottom[:2] - cup[:2]) < c.cup_clear_radius_m
+                    if beside and bottom[2] < cup[2] + c.cup_rim_m and _z_axis(quat)[2] > 0.7:
+                        return "bottle_toward_cup"  # an upright bottle carried into the cup's wall
                 axis = _z_axis(quat)
                 tilt = math.acos(float(np.clip(axis[2], -1.0, 1.0)))
                 mouth = pos + c.mouth_offset_m * axis
-                cup = objects[self.planner_config.cup][0]
                 if tilt > c.tilt_hazard_rad and np.linalg.norm(mouth[:2] - cup[:2]) > c.cup_radius_m:
                     return "tilt_not_over_cup"
         if closed and st.gripper < c.empty_grip:
