@@ -49,8 +49,9 @@ class DemoConfig:
         sap_finetune_steps: fine-tuning steps after the round.
         reaction_delay_s: the simulated supervisor's reaction delay [s].
         sim: simulator overrides for every stage (``SimConfig`` dotted keys). The default narrows the
-            pick-and-place start region to 10 x 8 cm (fruits 6 cm apart) so that 30 demonstrations cover it at 64x64 pixels;
-            ``--set 'sim=[]'`` uses the full manipulable region.
+            pick-and-place start region of the apple to 10 x 8 cm and parks the distractor orange at one spot,
+            so that a few dozen demonstrations cover the task at 64x64 pixels; ``--set 'sim=[]'`` uses the full
+            manipulable region with the orange anywhere.
         seed: base seed (demonstrations use ``seed``.., evaluation ``seed + 10000``.., SAP ``seed + 20000``..).
         video: film a successful autonomous episode with the uncertainty overlay.
     """
@@ -70,7 +71,7 @@ class DemoConfig:
     sap_finetune_steps: int = 300
     reaction_delay_s: float = 0.3
     sim: list[str] = field(default_factory=lambda: [
-        "pick_place.fruit_x=[0.28, 0.38]", "pick_place.fruit_y=[-0.14, -0.06]", "pick_place.min_separation_m=0.06",
+        "pick_place.fruit_x=[0.28, 0.38]", "pick_place.fruit_y=[-0.14, -0.06]", "pick_place.distractor_xy=[0.50, -0.22]",
         "pick_place.basket_x=[0.30, 0.34]", "pick_place.basket_y=[0.11, 0.14]",
     ])
     seed: int = 0

@@ -83,6 +83,8 @@ class PickPlaceConfig:
         target: the fruit to put into the basket: ``apple`` (default; the orange is a distractor),
             ``orange``, or ``random`` (drawn per episode; the camera cannot tell which, so a learned
             policy can then reach at most about half the successes).
+        distractor_xy: where the other fruit starts, (x, y) [m]; empty = drawn like the target, at least
+            ``min_separation_m`` away from it.
     """
 
     fruit_x: tuple[float, float] = (0.25, 0.40)
@@ -91,6 +93,7 @@ class PickPlaceConfig:
     basket_y: tuple[float, float] = (0.10, 0.15)
     min_separation_m: float = 0.10
     target: str = "apple"
+    distractor_xy: tuple[float, ...] = ()
 
 
 @dataclass

@@ -25,6 +25,7 @@ class HSNConfig:
         pretrained_weights: optional local torchvision-format ResNet18 state dict file (safetensors);
             never downloaded.
         feature_dim: conv encoder output size (resnet18 always gives 512).
+        conv_pool: conv encoder pooling, ``"spatial_softmax"`` (keypoint positions + averages) or ``"avg"``.
         prior_hidden: width of the prior's hidden layers.
         prior_layers: number of hidden Linear + LeakyReLU + dropout layers of the prior.
         prior_dropout: MC-dropout rate of the prior.
@@ -47,6 +48,7 @@ class HSNConfig:
     encoder_frozen: bool = False
     pretrained_weights: str = ""
     feature_dim: int = 128
+    conv_pool: str = "spatial_softmax"
     prior_hidden: int = 256
     prior_layers: int = 3
     prior_dropout: float = 0.2

@@ -40,18 +40,23 @@ class PickPlaceTask(Task):
         if p.target not in (*FRUITS, "random"):
             raise ValueError(f"pick_place.target {p.target!r} is unknown; use apple, orange or random")
         self.target = draw if p.target == "random" else p.target
+        fixed = len(p.distractor_xy) == 2  # the other fruit waits at a fixed spot
         spots: list[np.ndarray] = []
         for _ in range(1000):
             xy = np.array([rng.uniform(*p.fruit_x), rng.uniform(*p.fruit_y)])
             if all(np.linalg.norm(xy - s) >= p.min_separation_m for s in spots):
                 spots.append(xy)
-                if len(spots) == len(FRUITS):
+                if len(spots) == (1 if fixed else len(FRUITS)):
                     break
         else:
             raise ConfigError(
                 f"cannot place {len(FRUITS)} fruits {p.min_separation_m} m apart in x {p.fruit_x}, y {p.fruit_y}: "
                 "widen pick_place.fruit_x / fruit_y or lower pick_place.min_separation_m"
             )
+        if fixed:
+            ti = FRUITS.index(self.target)
+            spots = [spots[0], np.asarray(p.distractor_xy, dtype=float)]
+            spots = spots if ti == 0 else spots[::-1]
         for name, xy in zip(FRUITS, spots, strict=True):
             yaw = rng.uniform(-np.pi, np.pi)
             self.set_free_pose(name, np.array([*xy, FRUIT_HEIGHT[name] + 0.001]), (np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)))
