@@ -2,8 +2,11 @@
 
 While the robot acts on its own, :meth:`Supervisor.update` looks at the privileged simulator state and
 predicts a failure or safety event within ``lookahead_s`` (linear extrapolation of TCP and joint
-motion, bottle tilt away from the cup, a grasp closing on nothing, a dropped or knocked object, no
-progress). After its reaction delay it takes over: :attr:`Supervisor.device` (a
+motion, bottle tilt away from the cup, a held bottle carried into the cup's wall, a grasp closing on
+nothing, a dropped or knocked object, no progress) and, before the fingers close or the lift starts, an
+open hand approaching beside the object (or, pouring, past the bottle's axis) and a grasp closed
+off-centre while still low: these end in a knocked, missed or dropped object when nobody steps in.
+After its reaction delay it takes over (an off-centre grasp: set down, open, grasp again): :attr:`Supervisor.device` (a
 :class:`ScriptedOperator` resumed from the current state, mistakes off) then holds the trigger and
 drives the task with the demonstrator's phase logic, re-planned from the objects as they are at the
 take-over and going back to retry whenever the state contradicts the plan (a missed grasp, an object
