@@ -25,7 +25,9 @@ from teleskill.skills.config import HSNConfig
 from teleskill.skills.hsn import HSN
 
 TINY = HSNConfig(horizon=4, nz=6, image_size=(32, 32), feature_dim=8, prior_hidden=32, prior_layers=2,
-                 decoder_hidden=32, decoder_layers=2, encoder_rnn_hidden=16)
+                 decoder_hidden=32, decoder_layers=2, encoder_rnn_hidden=16,
+                 # the pre-keypoint conv encoder: these tests rely on how this untrained net behaves
+                 conv_pool="avg", conv_channels=(32, 64, 128, 128), conv_strides=(2, 2, 2, 2))
 FAST = RolloutConfig(max_duration_s=3.0, record_size=(32, 32))
 
 

@@ -8,8 +8,8 @@ from teleskill.demo import DemoConfig, run_demo
 
 def test_demo_pipeline_tiny(tmp_path):
     cfg = apply_overrides(DemoConfig(), [
-        'tasks=["pick_place"]', "demos_per_task=2", "collect_workers=1", "image_size=32", "max_episode_s=20.0", "trial_max_s=1.5",
-        "train.steps=4", "train.val_every=2", "train.log_every=2", "train.batch_size=8", "train.threads=1",
+        'tasks=["pick_place"]', "demos_per_task={pick_place=2}", "collect_workers=1", "image_size=32", "max_episode_s=20.0", "trial_max_s=1.5",
+        "train_steps={pick_place=4}", "train.val_every=2", "train.log_every=2", "train.batch_size=8", "train.threads=1",
         "train.model.image_size=[32, 32]", "eval_trials=1", "sap_rollouts=1", "sap_finetune_steps=2",
         "video=true",
     ])

@@ -34,14 +34,18 @@ class DemoConfig:
 
     Attributes:
         tasks: tasks to demonstrate, train and evaluate (the first one also runs the shared-autonomy round).
-        demos_per_task: scripted demonstrations collected per task (successful ones are kept).
+        demos_per_task: scripted demonstrations collected per task (successful ones are kept); a task
+            missing here gets ``default_demos``.
+        default_demos: demonstrations of a task not named in ``demos_per_task``.
         collect_workers: parallel collection / evaluation worker processes.
         image_size: side of the recorded square camera images [px].
         camera: the camera the policy sees. ``front`` by default: from the paper's ``rear`` view the arm hides
             the fruit in pick-and-place (the paper reports the same occlusion); ``rear`` reproduces its choice.
         max_episode_s: simulated time cap of a demonstration [s].
         trial_max_s: simulated time cap of an autonomous trial or supervised rollout [s].
-        train: HSN training settings (``task`` is set per task).
+        train: HSN training settings (``task`` is set per task). One torch thread: on 2 cores shared with
+            anything else, 1 thread trained at ~6 steps/s where 2 threads gave ~3.
+        train_steps: optimisation steps per task (a task missing here gets ``train.steps``).
         calibrate_quantile: quantile of in-distribution xi mapped to ``calibrate_level``.
         calibrate_level: xi_hat at that quantile.
         eval_trials: static evaluation trials per arm (CSI on, CSI off, after SAP).
@@ -57,17 +61,19 @@ class DemoConfig:
     """
 
     tasks: list[str] = field(default_factory=lambda: ["pick_place", "pouring"])
-    demos_per_task: int = 30
+    demos_per_task: dict[str, int] = field(default_factory=lambda: {"pick_place": 80, "pouring": 20})
+    default_demos: int = 30
     collect_workers: int = 2
     image_size: int = 64
     camera: str = "front"
     max_episode_s: float = 20.0
-    trial_max_s: float = 20.0
-    train: TrainConfig = field(default_factory=demo_config)
+    trial_max_s: float = 30.0
+    train: TrainConfig = field(default_factory=lambda: dataclasses.replace(demo_config(), threads=1))
+    train_steps: dict[str, int] = field(default_factory=lambda: {"pick_place": 3000, "pouring": 800})
     calibrate_quantile: float = 0.95
     calibrate_level: float = 0.5
     eval_trials: int = 10
-    sap_rollouts: int = 6
+    sap_rollouts: int = 4
     sap_finetune_steps: int = 300
     reaction_delay_s: float = 0.3
     sim: list[str] = field(default_factory=lambda: [
@@ -83,7 +89,8 @@ def paper_config() -> DemoConfig:
     from teleskill.skills.config import HSNConfig
 
     return DemoConfig(
-        tasks=["pouring", "pick_place"], demos_per_task=300, image_size=96, eval_trials=50, sap_rollouts=50,
+        tasks=["pouring", "pick_place"], demos_per_task={"pouring": 300, "pick_place": 300}, image_size=96,
+        eval_trials=50, sap_rollouts=50, train_steps={"pouring": 20000, "pick_place": 20000}, sim=[],
         sap_finetune_steps=2000,
         train=TrainConfig(model=HSNConfig(image_size=(96, 96)), steps=20000, epochs=0, lr=3e-4, batch_size=64),
     )
@@ -151,10 +158,12 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
                                "tasks": {}}
 
     # 1. demonstrations through the VR device interface
-    stages.start("collect", f"{cfg.demos_per_task} simulated-operator demonstrations per task")
+    demos = {t: int(cfg.demos_per_task.get(t, cfg.default_demos)) for t in cfg.tasks}
+    steps = {t: int(cfg.train_steps.get(t, cfg.train.steps)) for t in cfg.tasks}
+    stages.start("collect", "simulated-operator demonstrations: " + ", ".join(f"{t} {n}" for t, n in demos.items()))
     for task in cfg.tasks:
         # failed demonstrations are not kept; top up with fresh seeds until enough succeeded (at most 2 passes)
-        seed, wanted, reports = cfg.seed, cfg.demos_per_task, []
+        seed, wanted, reports = cfg.seed, demos[task], []
         for _ in range(2):
             with Repository(repo_dir) as repo:
                 have = len(repo.episodes(task=task, success=True))
@@ -174,10 +183,10 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
     console.print(f"repository {repo_dir}: {counts}")
 
     # 2. one HSN per task
-    stages.start("train", f"hierarchical skill network, {cfg.train.steps} steps per task")
+    stages.start("train", "hierarchical skill network: " + ", ".join(f"{t} {n} steps" for t, n in steps.items()))
     ckpts: dict[str, Path] = {}
     for task in cfg.tasks:
-        tcfg = dataclasses.replace(cfg.train, task=task, seed=cfg.seed, camera=cfg.camera)
+        tcfg = dataclasses.replace(cfg.train, task=task, seed=cfg.seed, camera=cfg.camera, steps=steps[task])
         final = out / "checkpoints" / task / "final"
         if final.is_dir():
             console.print(f"{task}: reusing {final}")

@@ -26,6 +26,8 @@ class HSNConfig:
             never downloaded.
         feature_dim: conv encoder output size (resnet18 always gives 512).
         conv_pool: conv encoder pooling, ``"spatial_softmax"`` (keypoint positions + averages) or ``"avg"``.
+        conv_channels: conv encoder channels per 3x3 layer.
+        conv_strides: conv encoder stride per layer (64x64 input and (2, 2, 1, 1) give 16x16 maps).
         prior_hidden: width of the prior's hidden layers.
         prior_layers: number of hidden Linear + LeakyReLU + dropout layers of the prior.
         prior_dropout: MC-dropout rate of the prior.
@@ -49,6 +51,8 @@ class HSNConfig:
     pretrained_weights: str = ""
     feature_dim: int = 128
     conv_pool: str = "spatial_softmax"
+    conv_channels: tuple[int, ...] = (32, 64, 64, 64)
+    conv_strides: tuple[int, ...] = (2, 2, 1, 1)
     prior_hidden: int = 256
     prior_layers: int = 3
     prior_dropout: float = 0.2

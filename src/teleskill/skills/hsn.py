@@ -60,7 +60,7 @@ class HSN(nn.Module):
             if cfg.pretrained_weights:
                 load_pretrained(enc, cfg.pretrained_weights)
         else:
-            enc = ConvEncoder(cfg.feature_dim, pool=cfg.conv_pool)
+            enc = ConvEncoder(cfg.feature_dim, tuple(cfg.conv_channels), tuple(cfg.conv_strides), cfg.conv_pool)
         self.image_encoder: nn.Module = enc
         self.feature_dim = int(enc.out_dim)
         if cfg.encoder_frozen:
