@@ -162,9 +162,23 @@ class SapSection:
 
 
 @dataclass
+class SceneSection:
+    """What the policies see and where the objects start, for every part.
+
+    Attributes:
+        camera: the policy camera (``rear`` = the paper's observation camera; ``front`` = not occluded by the arm).
+        sim: simulator overrides (``SimConfig`` dotted keys) for collection, training data and every arm.
+    """
+
+    camera: str = "rear"
+    sim: list[str] = field(default_factory=list)
+
+
+@dataclass
 class PaperExperimentConfig:
     """Every number of ``teleskill experiment paper`` (see ``configs/experiment_paper.toml``)."""
 
+    scene: SceneSection = field(default_factory=SceneSection)
     collect: CollectSection = field(default_factory=CollectSection)
     train: TrainSection = field(default_factory=TrainSection)
     policies: PoliciesSection = field(default_factory=PoliciesSection)
@@ -215,7 +229,7 @@ class PaperExperiment:
         c = self.cfg.collect
         cc = CollectConfig(task=task, episodes=c.episodes, workers=self.cfg.eval.workers,
                            seed=c.seed + 10000 * TASKS.index(task), image_size=c.image_size,
-                           max_episode_s=c.max_episode_s)
+                           max_episode_s=c.max_episode_s, sim=list(self.cfg.scene.sim))
         t0 = time.perf_counter()
         rep = collect(self.repo_dir, cc, progress=self.progress)
         self.results["pipeline"][f"collect_{task}"] = {**rep.as_dict(), "wall_s": time.perf_counter() - t0}
@@ -243,7 +257,8 @@ class PaperExperiment:
         preset = PRESETS.get(self.cfg.train.preset)
         if preset is None:
             raise ConfigError(f"train.preset {self.cfg.train.preset!r} is unknown; use one of {sorted(PRESETS)}")
-        tcfg = apply_overrides(preset(), [*self.cfg.train.overrides, f"task={'all' if task == 'multi_skill' else task}"])
+        tcfg = apply_overrides(preset(), [*self.cfg.train.overrides, f"task={'all' if task == 'multi_skill' else task}",
+                                          f"camera={self.cfg.scene.camera}"])
         t0 = time.perf_counter()
         res = train(tcfg, self.repo_dir, self.out / "policies" / task, progress=self.progress)
         info: dict[str, Any] = {"checkpoint": str(res.checkpoint), "steps": res.steps, "metrics": res.metrics,
@@ -254,7 +269,8 @@ class PaperExperiment:
             c = self.cfg.calibrate
             k = next((int(o.split("=", 1)[1]) for o in self.cfg.eval.inference if o.split("=")[0].strip() == "k"), 64)
             cal, _ = calibrate_checkpoint(res.checkpoint, self.repo_dir, c.quantile, c.level, c.median_max,
-                                          c.n_samples, k=k, task=None if task == "multi_skill" else task)
+                                          c.n_samples, k=k, task=None if task == "multi_skill" else task,
+                                          camera=self.cfg.scene.camera)
             info["eps"] = cal.eps
         self.results["pipeline"][f"train_{task}"] = info
         done.write_text(str(res.checkpoint))
@@ -273,7 +289,8 @@ class PaperExperiment:
                          inference=list(e.inference), max_duration_s=e.max_duration_s,
                          record_size=tuple(e.record_size), high_xi_hat_threshold=e.high_xi_hat_threshold,
                          high_quantile=e.high_quantile, help_requests=e.help_requests,
-                         reaction_delay_s=e.reaction_delay_s, videos=list(e.videos), progress=self.progress)
+                         reaction_delay_s=e.reaction_delay_s, videos=list(e.videos), progress=self.progress,
+                         camera=self.cfg.scene.camera, sim=list(self.cfg.scene.sim))
         return evaluate(replace(cfg, **kw), path.parent)
 
     def _arm_entry(self, name: str, res: EvalResult) -> dict:
@@ -370,8 +387,10 @@ class PaperExperiment:
             if not self.repo_dir.exists():
                 self._collect("pouring" if task == "multi_skill" else task)
             shutil.copytree(self.repo_dir, sap_repo)
+        sap_cfg = replace(s.sap, run=replace(s.sap.run, sim=list(self.cfg.scene.sim),
+                                             rollout=replace(s.sap.run.rollout, camera=self.cfg.scene.camera)))
         with Repository(sap_repo) as repo:
-            metrics = run_sap(s.sap, ckpt, repo, self.out / "sap", policy_overrides=list(self.cfg.eval.inference))
+            metrics = run_sap(sap_cfg, ckpt, repo, self.out / "sap", policy_overrides=list(self.cfg.eval.inference))
         from dataclasses import asdict
 
         return {"rounds": [asdict(m) for m in metrics]}
