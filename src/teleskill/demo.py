@@ -216,8 +216,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
                               max_duration_s=cfg.trial_max_s, record_size=(cfg.image_size, cfg.image_size),
                               videos=["first_success"] if (cfg.video and csi) else [])
             res = evaluate(ecfg, out / "eval" / task / arm)
-            results["tasks"][task][arm] = {"summary": _arm(res), "result_file": str(out / "eval" / task / arm /
-                                                                                   "results.json")}
+            results["tasks"][task][arm] = {"summary": _arm(res), "result_file": f"eval/{task}/{arm}/results.json"}
             s = results["tasks"][task][arm]["summary"]
             console.print(f"{task} {arm}: success {s.get('successes')}/{s.get('trials')}")
 
@@ -240,7 +239,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
                       max_duration_s=cfg.trial_max_s, record_size=(cfg.image_size, cfg.image_size))
     res = evaluate(ecfg, out / "eval" / task / "after_sap")
     results["tasks"][task]["after_sap"] = {"summary": _arm(res),
-                                           "result_file": str(out / "eval" / task / "after_sap" / "results.json")}
+                                           "result_file": f"eval/{task}/after_sap/results.json"}
 
     # 6. report
     stages.start("report", "results.json, report.html, video")
