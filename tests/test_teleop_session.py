@@ -218,3 +218,27 @@ def test_status_line_text():
     sl.update("abc")
     sl.message("done")
     assert buf.getvalue().endswith("done\n")
+
+
+def test_replay_device_session_in_the_simulator_reproduces_its_motion(tmp_path):
+    """Acceptance: a replay-device teleop session in MuJoCo records an episode whose actions, re-run in the
+    simulator from the same start (``teleskill data replay``), reproduce the recorded TCP motion."""
+    from teleskill.data.replay import replay_episode
+    from teleskill.sim import make_workcell
+
+    wc = make_workcell("pouring", seed=5)
+    repo = Repository(tmp_path / "repo")
+    dev = ReplayDevice(_samples(45))
+    dev.connect()
+    sess = TeleopSession(wc.robot, dev, None, repo, "pouring", SessionConfig(status_line=False),
+                         reset_fn=wc.reset)
+    res = sess.run_episode(seed=5)
+    wc.close()
+    assert res.outcome == "saved" and res.steps == 46
+    ep = repo.load(res.episode_id)
+    moved = np.linalg.norm(ep.state[-1, 6:9] - ep.state[0, 6:9])
+    assert moved > 0.03  # the simulated arm really moved
+    rep = replay_episode(repo, res.episode_id)
+    # physics (acceleration limits, servo lag) makes the replay close, not bit-exact: within 10 % of the motion
+    assert rep.max_error_m < 0.1 * moved, f"replayed TCP path deviates by {rep.max_error_m * 1000:.1f} mm"
+    assert rep.mean_error_m < 0.05 * moved
