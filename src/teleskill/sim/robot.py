@@ -16,6 +16,7 @@ import mujoco
 import numpy as np
 
 from teleskill.errors import SafetyStop
+from teleskill.geometry.rotations import matrix_to_quat
 from teleskill.kinematics.ur_params import UR_PARAMS
 from teleskill.robots.base import Robot, RobotState
 from teleskill.sim.config import SimConfig
@@ -25,15 +26,6 @@ from teleskill.sim.ur3_mjcf import JOINT_NAMES
 
 #: deceleration used by :meth:`SimRobot.stop` [rad/s^2].
 STOP_DECEL = 10.0
-
-
-def mat_to_quat_xyzw(mat: np.ndarray) -> np.ndarray:
-    """Rotation matrix (9,) or (3, 3) -> unit quaternion xyzw (4,), w >= 0."""
-    q = np.empty(4)
-    mujoco.mju_mat2Quat(q, np.asarray(mat, dtype=float).reshape(9))
-    if q[0] < 0:
-        q = -q
-    return np.array([q[1], q[2], q[3], q[0]])
 
 
 class SimRobot(Robot):
@@ -121,7 +113,7 @@ class SimRobot(Robot):
         return RobotState(
             q=d.qpos[self._qadr].copy(),
             tcp_pos=d.site_xpos[self._tcp].copy(),
-            tcp_quat=mat_to_quat_xyzw(d.site_xmat[self._tcp]),
+            tcp_quat=matrix_to_quat(d.site_xmat[self._tcp].reshape(3, 3)),
             gripper=self.gripper_opening(),
             mode=self.mode,
             timestamp=float(d.time),

@@ -13,9 +13,10 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from teleskill.geometry.rotations import matrix_to_quat
 from teleskill.sim.config import SimConfig
 from teleskill.sim.gripper import FINGER_BODIES
-from teleskill.sim.robot import SimRobot, mat_to_quat_xyzw
+from teleskill.sim.robot import SimRobot
 from teleskill.sim.scene import ObjectSet
 
 #: the paper's base joint configurations per mode [deg] (ModeToJoint).
@@ -79,7 +80,7 @@ class Task(abc.ABC):
     def body_pose(self, body: str) -> tuple[np.ndarray, np.ndarray]:
         """Position [m] (3,) and quaternion xyzw (4,) of ``body`` in the base frame."""
         b = self.model.body(body).id
-        return self.data.xpos[b].copy(), mat_to_quat_xyzw(self.data.xmat[b])
+        return self.data.xpos[b].copy(), matrix_to_quat(self.data.xmat[b].reshape(3, 3))
 
     def set_free_pose(self, body: str, pos: np.ndarray, quat_wxyz: np.ndarray = (1.0, 0.0, 0.0, 0.0)) -> None:
         """Place a free-joint body at rest at ``pos`` [m] with orientation ``quat_wxyz`` (MuJoCo order)."""
