@@ -17,11 +17,21 @@ class Outer:
     flag: bool = False
     inner: Inner = field(default_factory=Inner)
     sizes: tuple[int, ...] = (1, 2)
+    counts: dict[str, int] = field(default_factory=lambda: {"a": 1})
 
 
 def test_overrides_nested_and_typed():
     cfg = apply_overrides(Outer(), ["inner.nz=8", "flag=true", "name=abc", "sizes=[3, 4, 5]"])
     assert cfg.inner.nz == 8 and cfg.flag is True and cfg.name == "abc" and cfg.sizes == (3, 4, 5)
+
+
+def test_dict_override_is_a_toml_table_with_typed_values():
+    cfg = apply_overrides(Outer(), ["counts={pick_place = 200, pouring = 20}"])
+    assert cfg.counts == {"pick_place": 200, "pouring": 20}
+    with pytest.raises(ConfigError, match="inline table"):
+        apply_overrides(Outer(), ['counts={"pick_place": 200}'])  # JSON, not TOML: a clear error, no traceback
+    with pytest.raises(ConfigError):
+        apply_overrides(Outer(), ["counts={a = 'many'}"])
 
 
 def test_unknown_key_lists_valid(tmp_path):

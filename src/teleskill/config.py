@@ -79,6 +79,11 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
         seq = [_coerce(v, inner, where) for v in value]
         return tuple(seq) if origin is tuple else seq
     if origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where}: expected a table, e.g. {{pick_place = 80}} (TOML inline table), got {value!r}")
+        args = typing.get_args(tp)
+        if len(args) == 2:
+            return {_coerce(k, args[0], where): _coerce(v, args[1], f"{where}.{k}") for k, v in value.items()}
         return dict(value)
     if tp is Any:
         return value
