@@ -42,3 +42,18 @@ def test_median_ratio():
     v = np.array([1.0, 1.0, 0.6, 0.6])
     assert median_ratio(v, np.array([0, 0, 1, 1])) == pytest.approx(0.6)
     assert math.isnan(median_ratio(v, np.zeros(4)))
+
+
+def test_wilson_bounds_are_exact_at_zero_and_all_successes():
+    # floating point once put the k = 0 lower bound 1e-17 above 0, which made the success-bar error negative
+    for n in range(1, 201):
+        assert wilson_interval(0, n)[0] == 0.0
+        assert wilson_interval(n, n)[1] == 1.0
+
+
+def test_success_bars_with_zero_and_full_success(tmp_path):
+    from teleskill.evaluation.figures import success_bars
+
+    rows = [{"label": f"n={n}", "successes": k, "trials": n, "paper": 0.9} for n in (3, 50) for k in (0, n)]
+    path = success_bars(rows, tmp_path / "bars.png")
+    assert path.stat().st_size > 1000

@@ -41,7 +41,7 @@ def success_bars(rows: list[dict], path: Path, title: str = "Task success (Wilso
     x = np.arange(len(rows))
     rate = np.array([r["successes"] / r["trials"] if r["trials"] else math.nan for r in rows])
     ci = np.array([wilson_interval(r["successes"], r["trials"]) for r in rows]).reshape(-1, 2)
-    err = np.vstack([np.nan_to_num(rate - ci[:, 0]), np.nan_to_num(ci[:, 1] - rate)])
+    err = np.clip(np.vstack([np.nan_to_num(rate - ci[:, 0]), np.nan_to_num(ci[:, 1] - rate)]), 0.0, None)
     ax.bar(x, np.nan_to_num(rate), yerr=err, capsize=4, color="#4c72b0", label="measured (sim)")
     paper = [(i, r["paper"]) for i, r in enumerate(rows) if r.get("paper") is not None]
     if paper:
