@@ -11,7 +11,7 @@ from teleskill.skills.checkpoint import load_checkpoint
 from teleskill.skills.config import AugmentConfig, HSNConfig, TrainConfig, demo_config
 from teleskill.skills.events import read_scalars
 from teleskill.skills.synthetic import SyntheticSkillDataset
-from teleskill.skills.train import split_episodes, train
+from teleskill.skills.train import learning_rate, split_episodes, train
 
 TINY = HSNConfig(
     horizon=5, nz=4, image_size=(16, 16), feature_dim=16, prior_hidden=32, decoder_hidden=32, encoder_rnn_hidden=32
@@ -50,7 +50,7 @@ def test_loss_decreases_and_logs(tmp_path, data):
 
 
 def test_resume_continues_the_step_count_exactly(tmp_path, data):
-    cfg = _cfg(steps=8, ckpt_every=3, val_fraction=0.0, log_every=1)
+    cfg = _cfg(steps=8, ckpt_every=3, val_fraction=0.0, log_every=1, lr_schedule="cosine")
     full = train(cfg, data, tmp_path / "full", progress=False)
     part = train(cfg, data, tmp_path / "resumed", resume=tmp_path / "full" / "checkpoints" / "step_0000003", progress=False)
     assert part.steps == full.steps == 8
@@ -60,6 +60,22 @@ def test_resume_continues_the_step_count_exactly(tmp_path, data):
     b, _ = load_checkpoint(part.checkpoint)
     for (k, x), y in zip(a.state_dict().items(), b.state_dict().values(), strict=True):
         assert torch.allclose(x, y, atol=1e-6), k
+
+
+def test_cosine_schedule_decays_from_lr_to_the_floor_and_is_logged(tmp_path, data):
+    cfg = _cfg(lr=1e-2, lr_schedule="cosine", lr_min_ratio=0.1)
+    assert learning_rate(cfg, 0, 100) == pytest.approx(1e-2)
+    assert learning_rate(cfg, 50, 100) == pytest.approx(0.55e-2)
+    assert learning_rate(cfg, 100, 100) == pytest.approx(1e-3)
+    rates = [learning_rate(cfg, s, 100) for s in range(101)]
+    assert all(a >= b for a, b in zip(rates, rates[1:], strict=False))
+    assert learning_rate(_cfg(lr=1e-2), 70, 100) == 1e-2  # constant
+    run = _cfg(steps=20, log_every=5, val_fraction=0.0, lr=1e-2, lr_schedule="cosine")
+    train(run, data, tmp_path, progress=False)
+    logged = [float(r["lr"]) for r in _rows(tmp_path / "metrics.csv") if r["split"] == "train"]
+    assert logged == pytest.approx([learning_rate(run, s - 1, 20) for s in (5, 10, 15, 20)])
+    with pytest.raises(ConfigError, match="lr_schedule"):
+        train(_cfg(lr_schedule="step"), data, tmp_path / "bad", progress=False)
 
 
 def test_init_fine_tunes_and_keeps_the_normalizer(tmp_path, data):

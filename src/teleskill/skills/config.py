@@ -100,7 +100,10 @@ class TrainConfig:
     Attributes:
         model: the network (ignored with ``init``: the initial checkpoint's architecture is used).
         augment: training-time image augmentation.
-        lr: RAdam learning rate.
+        lr: RAdam learning rate (the peak one with a schedule).
+        lr_schedule: ``"constant"`` or ``"cosine"`` (cosine decay from ``lr`` to ``lr * lr_min_ratio`` over the
+            run's steps; the final low-rate phase sharpens the prior's precision).
+        lr_min_ratio: final learning rate as a fraction of ``lr`` with the cosine schedule.
         batch_size: samples per optimisation step (global: split over DDP ranks).
         epochs: passes over the training split (used when ``steps`` is 0).
         steps: total optimisation steps (takes precedence when > 0).
@@ -126,6 +129,8 @@ class TrainConfig:
     model: HSNConfig = field(default_factory=HSNConfig)
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     lr: float = 3e-4
+    lr_schedule: str = "constant"
+    lr_min_ratio: float = 0.05
     batch_size: int = 64
     epochs: int = 50
     steps: int = 0

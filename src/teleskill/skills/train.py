@@ -361,6 +361,8 @@ def _train(
     if total <= 0:
         raise ConfigError("nothing to train: set steps > 0 or epochs > 0")
     augment = Augmenter(cfg.augment) if cfg.augment.enabled and not cache else None
+    if cfg.lr_schedule not in LR_SCHEDULES:
+        raise ConfigError(f"lr_schedule={cfg.lr_schedule!r}: choose one of {LR_SCHEDULES}")
 
     if ctx.is_main:
         out.mkdir(parents=True, exist_ok=True)
@@ -400,6 +402,8 @@ def _train(
             sampler.set_epoch(epoch)
             sampler.skip = batch_i * loader.batch_size
             for batch in loader:
+                for group in opt.param_groups:
+                    group["lr"] = learning_rate(cfg, step, total)
                 kw = _inputs(batch, model, augment, ctx.device)
                 terms = ddp(**kw, sample=cfg.posterior_sample)
                 opt.zero_grad(set_to_none=True)
@@ -442,6 +446,18 @@ def _train(
     finally:
         log.close()
     return TrainResult(checkpoint=out / "final", metrics=dict(metrics), steps=step)
+
+
+LR_SCHEDULES = ("constant", "cosine")
+
+
+def learning_rate(cfg: TrainConfig, step: int, total: int) -> float:
+    """Learning rate of optimisation step ``step`` (0-based) of ``total``: ``cfg.lr``, or with ``"cosine"``
+    ``lr_min + (lr - lr_min) * (1 + cos(pi * step / total)) / 2`` with ``lr_min = lr * lr_min_ratio``."""
+    if cfg.lr_schedule == "constant" or total <= 1:
+        return cfg.lr
+    lo = cfg.lr * cfg.lr_min_ratio
+    return lo + (cfg.lr - lo) * 0.5 * (1.0 + math.cos(math.pi * min(step, total) / total))
 
 
 def describe_checkpoint(path: str | Path) -> dict[str, Any]:
