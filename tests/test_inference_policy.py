@@ -52,6 +52,14 @@ def test_new_skill_every_h_steps_and_shapes():
     assert steps[0].timing_ms["prior"] > 0 and steps[1].timing_ms["prior"] == 0
 
 
+def test_receding_horizon_replans_after_execute_steps():
+    steps = run(ConservativeSkillPolicy(make_model(), InferenceConfig(k=16, execute_steps=2)), 2 * H + 1)
+    assert [s.new_skill for s in steps] == [True, False] * H + [True]
+    assert [s.step_in_skill for s in steps] == [0, 1] * H + [0]
+    full = run(ConservativeSkillPolicy(make_model(), InferenceConfig(k=16, execute_steps=H)), H + 1)
+    assert [s.new_skill for s in full] == [True, False, False, False, True]
+
+
 def test_csi_off_executes_decoder_actions():
     model = make_model()
     policy = ConservativeSkillPolicy(model, InferenceConfig(k=16, csi=False, eps=1e6))
@@ -193,7 +201,7 @@ def test_bad_config_is_refused():
     from teleskill.errors import ConfigError
 
     for bad in (InferenceConfig(k=1), InferenceConfig(measure="var"), InferenceConfig(z_source="x"),
-                InferenceConfig(eps=-1.0)):
+                InferenceConfig(eps=-1.0), InferenceConfig(execute_steps=-1), InferenceConfig(execute_steps=H + 1)):
         with pytest.raises(ConfigError):
             ConservativeSkillPolicy(make_model(), bad)
 

@@ -26,6 +26,8 @@ class InferenceConfig:
         help_enabled: raise help requests at all.
         mode_deadband: ``|mode_change|`` below this executes as 0 (no configuration switch).
         torch_threads: upper bound on torch intra-op threads while the policy runs.
+        execute_steps: actions of each decoded skill executed before the next skill is planned (receding
+            horizon); 0 = all H (the paper). Fewer means more frequent re-planning from fresh images.
     """
 
     k: int = 64
@@ -39,3 +41,4 @@ class InferenceConfig:
     help_enabled: bool = True
     mode_deadband: float = 0.5
     torch_threads: int = 2
+    execute_steps: int = 0

@@ -98,6 +98,8 @@ class ConservativeSkillPolicy:
             torch.set_num_threads(self.cfg.torch_threads)
         self.model = model.eval()
         self.horizon = int(model.cfg.horizon)
+        if not 0 <= self.cfg.execute_steps <= self.horizon:
+            raise ConfigError(f"execute_steps = {self.cfg.execute_steps}: must be 0 (all) .. H = {self.horizon}")
         self.nz = int(model.cfg.nz)
         self.control_hz = float(control_hz)
         self._generator = torch.Generator().manual_seed(self.cfg.seed)
@@ -214,6 +216,8 @@ class ConservativeSkillPolicy:
         raw = self._queue.popleft()
         step_in_skill = self._step_in_skill
         self._step_in_skill = (self._step_in_skill + 1) % self.horizon
+        if 0 < self.cfg.execute_steps <= step_in_skill + 1:
+            self._queue.clear()  # receding horizon: plan the next skill from a fresh image
         if self.cfg.csi:
             sf = speed_factor(self._xi_hat)
             action = scale_action(raw, sf, self.cfg.mode_deadband)
