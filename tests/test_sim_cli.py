@@ -1,4 +1,4 @@
-"""The sim CLI: headless snapshots from both cameras; the viewer refuses cleanly without a display."""
+"""The sim CLI: headless snapshots from every camera; the viewer refuses cleanly without a display."""
 
 import numpy as np
 from PIL import Image
@@ -11,7 +11,7 @@ def test_snapshot_writes_one_png_per_camera(tmp_path):
     res = CliRunner().invoke(app, ["sim", "snapshot", "--task", "pick_place", "--out", str(tmp_path), "--width", "96", "--height", "64"])
     assert res.exit_code == 0, res.output
     pngs = sorted(tmp_path.glob("*.png"))
-    assert [p.name for p in pngs] == ["pick_place_front_seed0.png", "pick_place_rear_seed0.png"]
+    assert [p.name for p in pngs] == [f"pick_place_{c}_seed0.png" for c in ("front", "rear", "wrist")]
     for p in pngs:
         img = Image.open(p)
         assert img.size == (96, 64)

@@ -39,8 +39,12 @@ class DemoConfig:
         default_demos: demonstrations of a task not named in ``demos_per_task``.
         collect_workers: parallel collection / evaluation worker processes.
         image_size: side of the recorded square camera images [px].
-        camera: the camera the policy sees. ``front`` by default: from the paper's ``rear`` view the arm hides
-            the fruit in pick-and-place (the paper reports the same occlusion); ``rear`` reproduces its choice.
+        camera: the camera the policy sees (tasks not in ``task_cameras``). ``front``: from the paper's ``rear``
+            view the arm hides the fruit in pick-and-place (the paper reports the same occlusion); ``rear``
+            reproduces its choice.
+        task_cameras: per-task policy camera. Pick-and-place watches the ``wrist`` (eye-in-hand) camera: from
+            ``front`` the 64 px policy missed the apple by 1-2 cm along x, the image's depth axis, while the
+            2F-85's pads forgive only ~1 cm there (their half-width). Demonstrations record it beside rear and front.
         max_episode_s: simulated time cap of a demonstration [s].
         trial_max_s: simulated time cap of an autonomous trial or supervised rollout [s].
         train: HSN training settings (``task`` is set per task). One torch thread: on 2 cores shared with
@@ -49,8 +53,9 @@ class DemoConfig:
         calibrate_quantile: quantile of in-distribution xi mapped to ``calibrate_level``.
         calibrate_level: xi_hat at that quantile.
         eval_trials: static evaluation trials per arm (CSI on, CSI off, after SAP).
-        sap_rollouts: supervised rollouts in the shared-autonomy round.
-        sap_finetune_steps: fine-tuning steps after the round.
+        sap_rounds: shared-autonomy rounds (Algorithm 2's L); each round's policy is the last one's fine-tuned.
+        sap_rollouts: supervised rollouts per shared-autonomy round.
+        sap_finetune_steps: fine-tuning steps after each round.
         reaction_delay_s: the simulated supervisor's reaction delay [s].
         sim: simulator overrides for every stage (``SimConfig`` dotted keys). The default narrows the
             pick-and-place start region of the apple to 10 x 8 cm and parks the distractor orange at one spot,
@@ -66,6 +71,7 @@ class DemoConfig:
     collect_workers: int = 2
     image_size: int = 64
     camera: str = "front"
+    task_cameras: dict[str, str] = field(default_factory=lambda: {"pick_place": "wrist"})
     max_episode_s: float = 20.0
     trial_max_s: float = 30.0
     train: TrainConfig = field(default_factory=lambda: dataclasses.replace(demo_config(), threads=1))
@@ -73,6 +79,7 @@ class DemoConfig:
     calibrate_quantile: float = 0.95
     calibrate_level: float = 0.5
     eval_trials: int = 10
+    sap_rounds: int = 1
     sap_rollouts: int = 4
     sap_finetune_steps: int = 300
     reaction_delay_s: float = 0.3
@@ -82,6 +89,10 @@ class DemoConfig:
     ])
     seed: int = 0
     video: bool = True
+
+    def camera_for(self, task: str) -> str:
+        """The policy camera of ``task``: ``task_cameras[task]``, else ``camera``."""
+        return self.task_cameras.get(task, self.camera)
 
 
 def paper_config() -> DemoConfig:
@@ -171,6 +182,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
                 break
             rep = collect(repo_dir, CollectConfig(task=task, episodes=wanted - have if reports else wanted,
                                                   workers=cfg.collect_workers, seed=seed, image_size=cfg.image_size,
+                                                  cameras=tuple(dict.fromkeys(("rear", "front", cfg.camera_for(task)))),
                                                   keep_failed=False, max_episode_s=cfg.max_episode_s,
                                                   sim=list(cfg.sim)))
             reports.append(rep.as_dict())
@@ -186,7 +198,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
     stages.start("train", "hierarchical skill network: " + ", ".join(f"{t} {n} steps" for t, n in steps.items()))
     ckpts: dict[str, Path] = {}
     for task in cfg.tasks:
-        tcfg = dataclasses.replace(cfg.train, task=task, seed=cfg.seed, camera=cfg.camera, steps=steps[task])
+        tcfg = dataclasses.replace(cfg.train, task=task, seed=cfg.seed, camera=cfg.camera_for(task), steps=steps[task])
         final = out / "checkpoints" / task / "final"
         if final.is_dir():
             console.print(f"{task}: reusing {final}")
@@ -201,7 +213,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
     stages.start("calibrate", "eps of xi_hat = 1 - exp(-eps xi) from demonstration frames")
     for task in cfg.tasks:
         cal, _ = calibrate_checkpoint(ckpts[task], repo_dir, quantile=cfg.calibrate_quantile,
-                                      level=cfg.calibrate_level, task=task, seed=cfg.seed, camera=cfg.camera)
+                                      level=cfg.calibrate_level, task=task, seed=cfg.seed, camera=cfg.camera_for(task))
         results["tasks"][task]["calibration"] = cal.to_dict() if hasattr(cal, "to_dict") else dataclasses.asdict(cal)
         console.print(f"{task}: eps = {cal.eps:.4g}")
 
@@ -211,7 +223,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
     for task in cfg.tasks:
         for arm, csi in (("csi_on", True), ("csi_off", False)):
             ecfg = EvalConfig(policy=str(ckpts[task]), task=task, trials=cfg.eval_trials, seed=eval_seed, csi=csi,
-                              camera=cfg.camera, sim=list(cfg.sim),
+                              camera=cfg.camera_for(task), sim=list(cfg.sim),
                               supervisor=False, help_requests=False, workers=cfg.collect_workers,
                               max_duration_s=cfg.trial_max_s, record_size=(cfg.image_size, cfg.image_size),
                               videos=["first_success"] if (cfg.video and csi) else [])
@@ -222,19 +234,20 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
 
     # 5. one shared-autonomy round on the first task
     task = cfg.tasks[0]
-    stages.start("shared autonomy", f"one round of Algorithm 2 on {task}: {cfg.sap_rollouts} supervised rollouts, "
-                 "corrections, fine-tuning")
+    stages.start("shared autonomy", f"{cfg.sap_rounds} round(s) of Algorithm 2 on {task}: {cfg.sap_rollouts} "
+                 "supervised rollouts, corrections, fine-tuning")
     sap_cfg = SapConfig(run=RunConfig(task=task, operator="expert", seed=cfg.seed + 20000, display=False,
                                       sim=list(cfg.sim)),
-                        rounds=1, rollouts=cfg.sap_rollouts, finetune_steps=cfg.sap_finetune_steps)
-    sap_cfg.run.rollout = dataclasses.replace(sap_cfg.run.rollout, max_duration_s=cfg.trial_max_s, camera=cfg.camera,
+                        rounds=cfg.sap_rounds, rollouts=cfg.sap_rollouts, finetune_steps=cfg.sap_finetune_steps)
+    sap_cfg.run.rollout = dataclasses.replace(sap_cfg.run.rollout, max_duration_s=cfg.trial_max_s, camera=cfg.camera_for(task),
                                               record_size=(cfg.image_size, cfg.image_size))
     sap_cfg.run.factors = dataclasses.replace(sap_cfg.run.factors, reaction_delay_s=cfg.reaction_delay_s)
     with Repository(repo_dir) as repo:
         rounds = run_sap(sap_cfg, ckpts[task], repo, out / "sap", progress=True)
     results["sap"] = [dataclasses.asdict(r) for r in rounds]
     tuned = Path(rounds[-1].checkpoint)
-    ecfg = EvalConfig(policy=str(tuned), task=task, trials=cfg.eval_trials, seed=eval_seed, csi=True, camera=cfg.camera, sim=list(cfg.sim),
+    ecfg = EvalConfig(policy=str(tuned), task=task, trials=cfg.eval_trials, seed=eval_seed, csi=True, camera=cfg.camera_for(task),
+                      sim=list(cfg.sim),
                       supervisor=False, help_requests=False, workers=cfg.collect_workers,
                       max_duration_s=cfg.trial_max_s, record_size=(cfg.image_size, cfg.image_size))
     res = evaluate(ecfg, out / "eval" / task / "after_sap")
@@ -282,9 +295,8 @@ def _print_table(console: Any, results: dict, html: Path) -> None:
                       f"{ci[0]:.0%}-{ci[1]:.0%}", str(row["divergences"]),
                       "-" if slow is None or slow != slow else f"{slow:.0%}")
     console.print(table)
-    if results.get("sap"):
-        r = results["sap"][0]
-        console.print(f"shared-autonomy round: {r['successes']}/{r['rollouts']} supervised successes, "
+    for r in results.get("sap") or []:
+        console.print(f"shared-autonomy round {r['round']}: {r['successes']}/{r['rollouts']} supervised successes, "
                       f"{r['interventions_per_episode']:.2f} interventions/episode, {r['help_requests']} help "
                       f"requests, human-action ratio {r['human_action_ratio']:.0%}")
     console.print(f"report: {html}  (total {results['wall_s'] / 60:.1f} min)")

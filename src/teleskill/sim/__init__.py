@@ -12,7 +12,7 @@ API::
                         #   .estopped, .estop_reason (SafetyEvent | None), .set_mode(mode)
     wc.task_name        # the current episode's task (multi_skill: the drawn sub-task)
     wc.reset(seed)      # new randomised episode; robot at the mode's base pose + U(-5, 5) deg per joint
-    wc.render(camera="rear", height=128, width=128) -> uint8 (H, W, 3) RGB   # cameras "rear", "front"
+    wc.render(camera="rear", height=128, width=128) -> uint8 (H, W, 3) RGB   # cameras "rear", "front", "wrist"
     wc.evaluate() -> TaskStatus(success, failure, flags, beads_in_cup, beads_spilled, object_in_target)
     wc.object_poses() -> {name: (pos (3,), quat_xyzw (4,))}   # bottle, cup | fruit, apple, orange, basket
     wc.task_info() -> dict  # object, target, grasp_height [m] (TCP height above the table to grasp at), sizes

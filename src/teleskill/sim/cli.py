@@ -21,7 +21,7 @@ def snapshot(
     from PIL import Image
 
     from teleskill.errors import TeleskillError
-    from teleskill.sim.scene import CAMERAS
+    from teleskill.sim.scene import CAMERA_NAMES
     from teleskill.sim.workcell import make_workcell
 
     try:
@@ -31,7 +31,7 @@ def snapshot(
         raise typer.Exit(2) from None
     out.mkdir(parents=True, exist_ok=True)
     try:
-        for cam in CAMERAS:
+        for cam in CAMERA_NAMES:
             path = out / f"{wc.task_name}_{cam}_seed{seed}.png"
             Image.fromarray(wc.render(cam, height, width)).save(path)
             typer.echo(str(path))

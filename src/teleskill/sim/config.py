@@ -37,12 +37,17 @@ class GripperConfig:
         force_n: maximum squeezing force per finger [N].
         speed_m_s: opening/closing speed of the pad gap [m/s] (2F-85: 20..150 mm/s).
         friction: sliding friction coefficient of the pads.
+        pad_drop_m: the pad centres sit this far past the TCP along the approach axis [m]. 8 mm: with the TCP
+            at Table I's downward z floor (40 mm + the operator's margin, ~49 mm) the pads span 25..57 mm and
+            hold a resting apple (centre 34 mm) at its equator; with the TCP at the pad centre (0) the equator
+            met the pads' lower edge and a grasp 1.5 cm high squeezed the apple out (0/8 vs 8/8 scripted).
     """
 
     stroke_m: float = 0.085
     force_n: float = 25.0
     speed_m_s: float = 0.15
     friction: float = 1.5
+    pad_drop_m: float = 0.008
 
 
 @dataclass

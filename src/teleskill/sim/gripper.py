@@ -38,7 +38,8 @@ def gripper_xml(cfg: GripperConfig, tcp_offset_m: float) -> tuple[str, str, str,
 
     Args:
         cfg: stroke, force, friction.
-        tcp_offset_m: TCP distance from the flange along its z axis [m] (pad centre).
+        tcp_offset_m: TCP distance from the flange along its z axis [m] (the pad centres are
+            ``cfg.pad_drop_m`` further out).
 
     Returns:
         ``(flange_children, actuator_xml, equality_xml, contact_exclude_xml)``. Each actuator's control
@@ -47,7 +48,8 @@ def gripper_xml(cfg: GripperConfig, tcp_offset_m: float) -> tuple[str, str, str,
     half_stroke = cfg.stroke_m / 2
     px, py, pz = PAD_HALF
     pad_extra = f'friction="{cfg.friction:g} 0.01 0.0001" condim="4" solimp="0.95 0.99 0.001"'
-    link_len = (tcp_offset_m - pz - PALM_Z) / 2
+    pad_z = tcp_offset_m + cfg.pad_drop_m
+    link_len = (pad_z - pz - PALM_Z) / 2
     fingers = ""
     for name, joint, sign in (("left_finger", FINGER_JOINTS[0], -1), ("right_finger", FINGER_JOINTS[1], 1)):
         fingers += (
@@ -55,7 +57,7 @@ def gripper_xml(cfg: GripperConfig, tcp_offset_m: float) -> tuple[str, str, str,
             f'<joint name="{joint}" type="slide" axis="{sign} 0 0" range="0 {half_stroke:.6g}" '
             f'armature="0.2" damping="5"/>'
             + _g(f"{name}_link", "box", f"{px} {py} {link_len:.6g}", f"{sign * px} 0 {PALM_Z + link_len:.6g}", _BODY_RGBA)
-            + _g(f"{name}_pad", "box", f"{px} {py} {pz}", f"{sign * px} 0 {tcp_offset_m:.6g}", _PAD_RGBA, pad_extra)
+            + _g(f"{name}_pad", "box", f"{px} {py} {pz}", f"{sign * px} 0 {pad_z:.6g}", _PAD_RGBA, pad_extra)
             + "</body>"
         )
     children = (

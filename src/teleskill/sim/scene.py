@@ -34,6 +34,14 @@ CAMERAS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float],
     "front": ((0.95, 0.30, 0.55), (0.34, -0.02, 0.05), 42.0),
 }
 
+#: eye-in-hand camera fixed to the flange (DH frame 6): position [m], look-at point [m] and image-up reference,
+#: all in the flange frame (z = approach axis, x = finger closing axis), vertical field of view [deg]. It sits
+#: 7 cm behind the gripper body and looks past the fingertips, like a RealSense D405 on a wrist bracket.
+WRIST_CAMERA: tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float], float] = (
+    (0.0, -0.07, 0.06), (0.0, 0.05, 0.22), (0.0, 0.0, -1.0), 75.0)
+#: every camera name, fixed ones first.
+CAMERA_NAMES: tuple[str, ...] = (*CAMERAS, "wrist")
+
 #: bottle geometry [m]: outer radius, wall height (to the shoulder), neck radius, neck height.
 BOTTLE_RADIUS, BOTTLE_HEIGHT, NECK_RADIUS, NECK_HEIGHT = 0.032, 0.12, 0.019, 0.02
 #: half-angle of the conical shoulder from the bottle axis [rad].
@@ -67,10 +75,12 @@ def _f(*v: float) -> str:
     return " ".join(f"{x:.6g}" for x in v)
 
 
-def _camera_xml(name: str, pos: tuple[float, ...], target: tuple[float, ...], fovy: float) -> str:
+def _camera_xml(name: str, pos: tuple[float, ...], target: tuple[float, ...], fovy: float,
+                up: tuple[float, ...] = (0.0, 0.0, 1.0)) -> str:
+    """A fixed camera at ``pos`` looking at ``target`` with ``up`` toward the image top (parent-body frame)."""
     p, t = np.asarray(pos, float), np.asarray(target, float)
     fwd = (t - p) / np.linalg.norm(t - p)
-    x = np.cross(fwd, [0.0, 0.0, 1.0])
+    x = np.cross(fwd, np.asarray(up, float))
     x /= np.linalg.norm(x)
     y = np.cross(x, fwd)
     return f'<camera name="{name}" mode="fixed" pos="{_f(*p)}" xyaxes="{_f(*x, *y)}" fovy="{fovy:g}"/>'
@@ -241,6 +251,8 @@ def build_scene_xml(cfg: SimConfig, objects: ObjectSet) -> str:
     n_sub = max(1, round(cfg.control_period_s / cfg.timestep_s))
     dt = cfg.control_period_s / n_sub
     grip_children, grip_act, grip_eq, grip_excl = gripper_xml(cfg.gripper, cfg.tcp_offset_m)
+    w_pos, w_target, w_up, w_fovy = WRIST_CAMERA
+    grip_children += _camera_xml("wrist", w_pos, w_target, w_fovy, w_up)
     arm_world, arm_act = arm_xml(UR_PARAMS["ur3"], cfg.arm, grip_children)
     objs, welded = "", []
     if objects.pouring:

@@ -24,7 +24,7 @@ from teleskill.sim.config import SimConfig
 from teleskill.sim.disturbance import Disturbance
 from teleskill.sim.robot import SimRobot
 from teleskill.sim.safety import SafetyEvent
-from teleskill.sim.scene import CAMERAS, build_scene_xml
+from teleskill.sim.scene import CAMERA_NAMES, build_scene_xml
 from teleskill.sim.tasks.base import Task, TaskStatus, base_joints
 from teleskill.sim.tasks.multi_skill import choose_episode
 from teleskill.sim.tasks.registry import TASKS, check_task_name, make_task
@@ -179,13 +179,14 @@ class SimWorkcell:
 
     # -- cameras --------------------------------------------------------------------------------------
     def render(self, camera: str = "rear", height: int | None = None, width: int | None = None) -> np.ndarray:
-        """Render ``camera`` (``"rear"``: the policy's view, ``"front"``: evaluation view).
+        """Render ``camera`` (``"rear"``: the paper's policy view, ``"front"``: evaluation view, ``"wrist"``:
+        eye-in-hand on the flange).
 
         Returns:
             RGB image, uint8, shape (height, width, 3).
         """
-        if camera not in CAMERAS:
-            raise ConfigError(f"unknown camera {camera!r}; choose one of {', '.join(CAMERAS)}")
+        if camera not in CAMERA_NAMES:
+            raise ConfigError(f"unknown camera {camera!r}; choose one of {', '.join(CAMERA_NAMES)}")
         h = int(height or self.config.camera.height)
         w = int(width or self.config.camera.width)
         r = self._scene.renderer(h, w)
