@@ -295,6 +295,8 @@ def _print_table(console: Any, results: dict, html: Path) -> None:
                       f"{ci[0]:.0%}-{ci[1]:.0%}", str(row["divergences"]),
                       "-" if slow is None or slow != slow else f"{slow:.0%}")
     console.print(table)
+    console.print("median slow-down: 1 - median TCP speed at the arm's top-20 % xi_hat ticks / at the others "
+                  "(negative: faster at those ticks)")
     for r in results.get("sap") or []:
         console.print(f"shared-autonomy round {r['round']}: {r['successes']}/{r['rollouts']} supervised successes, "
                       f"{r['interventions_per_episode']:.2f} interventions/episode, {r['help_requests']} help "
