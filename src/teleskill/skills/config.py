@@ -102,7 +102,7 @@ class TrainConfig:
         augment: training-time image augmentation.
         lr: RAdam learning rate (the peak one with a schedule).
         lr_schedule: ``"constant"`` or ``"cosine"`` (cosine decay from ``lr`` to ``lr * lr_min_ratio`` over the
-            run's steps; the final low-rate phase sharpens the prior's precision).
+            run's steps, by step number, so a resumed run continues the same curve).
         lr_min_ratio: final learning rate as a fraction of ``lr`` with the cosine schedule.
         batch_size: samples per optimisation step (global: split over DDP ranks).
         epochs: passes over the training split (used when ``steps`` is 0).

@@ -303,6 +303,8 @@ def train(
     """
     if init is not None and resume is not None:
         raise ConfigError("give either --init (fine-tune) or --resume (continue a run), not both")
+    if cfg.lr_schedule not in LR_SCHEDULES:
+        raise ConfigError(f"lr_schedule={cfg.lr_schedule!r}: choose one of {LR_SCHEDULES}")
     ctx = D.init_distributed(cfg.device)
     try:
         return _train(cfg, dataset_or_repo, Path(out_dir), init and Path(init), resume and Path(resume), progress, ctx)
@@ -361,8 +363,6 @@ def _train(
     if total <= 0:
         raise ConfigError("nothing to train: set steps > 0 or epochs > 0")
     augment = Augmenter(cfg.augment) if cfg.augment.enabled and not cache else None
-    if cfg.lr_schedule not in LR_SCHEDULES:
-        raise ConfigError(f"lr_schedule={cfg.lr_schedule!r}: choose one of {LR_SCHEDULES}")
 
     if ctx.is_main:
         out.mkdir(parents=True, exist_ok=True)
