@@ -141,3 +141,14 @@ def test_cli_demo_runs_and_stops():
     assert "console: http://127.0.0.1:" in r.output and "StandInWorkcell" in r.output
     ticks = int(r.output.split("stopped after ")[1].split()[0])
     assert 15 <= ticks <= 45  # realtime at 30 Hz for about 1 s
+
+
+def test_static_path_with_a_nul_byte_is_a_404_not_a_500(served):
+    """Issue 19 item 8: ``/static/%00`` made ``os.stat`` raise ValueError (500 and a traceback)."""
+    _, server = served
+    base = server.url.split("?")[0]
+    query = server.url[len(base):]
+    for bad in ("static/%00", "static/console.js%00", "static/%00/x"):
+        res = httpx.get(base + bad + query)
+        assert res.status_code == 404, (bad, res.status_code)
+    assert httpx.get(base + "static/console.js" + query).status_code == 200

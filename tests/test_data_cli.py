@@ -68,3 +68,38 @@ def test_export_and_import(tmp_path):
     assert res.exit_code == 0 and (tmp_path / "rm.hdf5").exists()
     res = _run("import", str(tmp_path / "missing"), "--repo", str(tmp_path / "new"))
     assert res.exit_code == 1 and "no .h5 files" in res.output and "does not exist" in res.output
+
+
+def test_reindex_rebuilds_a_deleted_catalog(tmp_path):
+    """Issue 19 item 3: ``data check --reindex`` exited 2 with an API hint ("pass create=True")."""
+    repo, ids = _repo(tmp_path)
+    root = repo.root
+    repo.close()
+    for p in root.glob("catalog.sqlite*"):
+        p.unlink()
+    res = _run("check", "--repo", str(root))
+    assert res.exit_code == 2 and "create=True" not in res.output
+    assert "teleskill data check --reindex" in res.output
+    res = _run("check", "--repo", str(root), "--reindex")
+    assert res.exit_code == 0, res.output
+    assert "rebuilding it from the episode files" in res.output
+    with Repository(root, create=False) as again:
+        assert [r.id for r in again.episodes()] == ids
+
+
+def test_problem_count_matches_the_lines_listed(tmp_path):
+    """Issue 19 item 9: after --reindex the summary said "1 problem(s)" under five listed problems."""
+    repo, ids = _repo(tmp_path, n_eps=4)
+    root = str(repo.root)
+    for i in ids[:3]:  # three files gone: three catalogued-but-missing problems, all fixed by reindex
+        repo.path_of(i).unlink()
+    with open(repo.path_of(ids[3]), "r+b") as f:  # one truncated: unreadable, not fixable
+        f.truncate(1000)
+    res = _run("check", "--repo", root)
+    listed = [ln for ln in res.output.splitlines() if ln.startswith(("missing", "size", "unreadable", "checksum"))]
+    assert res.exit_code == 1 and f"{len(listed)} problem(s)" in res.output
+    res = _run("check", "--repo", root, "--reindex")
+    found = [ln for ln in res.output.splitlines() if ln.startswith(("missing", "size", "unreadable", "checksum"))]
+    still = [ln for ln in res.output.splitlines() if ln.startswith("still: ")]
+    assert res.exit_code == 1
+    assert f"{len(found)} problem(s) found before --reindex, {len(still)} left" in res.output, res.output

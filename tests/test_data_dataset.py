@@ -91,3 +91,53 @@ def test_split_and_stats(tmp_path):
     np.testing.assert_allclose(st.mean, acts.mean(0), atol=1e-6)
     np.testing.assert_allclose(st.std, acts.std(0), atol=1e-6)
     assert st.count == 20 and state_stats(ds).mean.shape == (16,)
+
+
+def _flip_action_bytes(path):
+    """Flip bytes inside the stored ``action`` array: same size, readable, different numbers."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        offset = f["action"].id.get_offset()
+    assert offset is not None, "action must be stored contiguously for this test"
+    with open(path, "r+b") as fh:
+        fh.seek(offset + 8)
+        good = fh.read(16)
+        fh.seek(offset + 8)
+        fh.write(bytes(b ^ 0x5A for b in good))
+    return good
+
+
+def test_corrupt_episode_is_refused_or_skipped_by_name_and_never_cached(tmp_path):
+    """Issue 19 item 2: a same-size file with flipped bytes was trained on, and its frames stayed cached."""
+    repo, ids = _repo(tmp_path)
+    path = repo.path_of(ids[0])
+    pristine = path.read_bytes()
+    size = path.stat().st_size
+    _flip_action_bytes(path)
+    assert path.stat().st_size == size
+    cache = tmp_path / "cache"
+    with pytest.raises(DataError, match=rf"episode {ids[0]} .*checksum mismatch.*on_corrupt=skip"):
+        SkillDataset(repo, image_size=(16, 16), cache_dir=cache)
+    skipping = SkillDataset(repo, image_size=(16, 16), cache_dir=cache, on_corrupt="skip")
+    assert [r.id for r in skipping.rows] == [ids[1]] and [i for i, _ in skipping.skipped] == [ids[0]]
+    assert len(skipping) == 6
+    path.write_bytes(pristine)  # the good file is back: training must see its frames, not cached corrupt ones
+    restored = SkillDataset(repo, image_size=(16, 16), cache_dir=cache)
+    fresh = SkillDataset(repo, image_size=(16, 16))
+    assert len(restored) == len(fresh) == 20
+    for i in range(len(fresh)):
+        assert torch.equal(restored[i]["actions"], fresh[i]["actions"])
+
+
+def test_cache_entry_from_an_unverified_build_is_rebuilt(tmp_path):
+    """A cache entry without the verified checksum (written before verification) is not trusted."""
+    repo, _ = _repo(tmp_path)
+    cache = tmp_path / "cache"
+    SkillDataset(repo, image_size=(16, 16), cache_dir=cache)
+    for p in cache.glob("*.npz"):
+        with np.load(p) as z:
+            data = {k: z[k] for k in z.files if k != "verified_sha256"}
+        np.savez(p, **data)
+    again = SkillDataset(repo, image_size=(16, 16), cache_dir=cache)
+    assert (again.cache_hits, again.cache_misses) == (0, 2)

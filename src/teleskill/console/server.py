@@ -24,6 +24,7 @@ import io
 import ipaddress
 import json
 import logging
+import os
 import secrets
 import socket
 import threading
@@ -125,6 +126,16 @@ def _sse(channel: str, payload: dict) -> str:
     return f"event: {channel}\ndata: {json.dumps(payload, separators=(',', ':'))}\n\n"
 
 
+class _StaticFiles(StaticFiles):
+    """The package's static files; a path no file can have (a NUL byte, e.g. ``/static/%00``) is a 404,
+    not an exception (``os.stat`` raises ValueError on it)."""
+
+    def lookup_path(self, path: str) -> tuple[str, os.stat_result | None]:
+        if "\x00" in path:
+            return "", None
+        return super().lookup_path(path)
+
+
 def build_app(
     hub: ConsoleHub,
     token: str | None = None,
@@ -202,7 +213,7 @@ def build_app(
         Route("/api/stream", stream),
         Route("/api/pause", pause, methods=["POST"]),
         Route("/api/resume", resume, methods=["POST"]),
-        Mount("/static", app=StaticFiles(directory=str(static_dir)), name="static"),
+        Mount("/static", app=_StaticFiles(directory=str(static_dir)), name="static"),
     ]
     return _Guard(Starlette(routes=routes), token=token, loopback_only=loopback_only)
 

@@ -103,29 +103,40 @@ def register(app: typer.Typer) -> None:
     @data.command("check")
     def check(
         repo: Path = _REPO,
-        reindex: bool = typer.Option(False, "--reindex", help="Rebuild the catalog from the files afterwards."),
+        reindex: bool = typer.Option(False, "--reindex", help="Rebuild the catalog from the files afterwards "
+                                     "(also when catalog.sqlite is gone)."),
     ) -> None:
         """Check catalog vs files (existence, sizes, SHA-256, readability); exit 1 when problems remain."""
-        r = _open(repo)
+        rebuild = reindex and (repo / "episodes").is_dir() and not (repo / "catalog.sqlite").exists()
+        if rebuild:
+            typer.echo(f"{repo}: no catalog.sqlite; rebuilding it from the episode files")
+        r = _open(repo, create=rebuild)
         rep = r.check()
-        for line in rep.lines():
+        found = rep.lines()
+        for line in found:
             typer.secho(line, fg="red")
         for p in rep.active_partials:
             typer.echo(f"recording in progress: {p}")
-        if reindex:
-            fixed = r.reindex()
-            for p in fixed.recovered_partials:
-                typer.echo(f"recovered complete recording: {p}")
-            for p in fixed.removed_partials:
-                typer.echo(f"removed incomplete recording: {p}")
-            for p in fixed.added:
-                typer.echo(f"catalogued: {p}")
-            for p in fixed.dropped_rows:
-                typer.echo(f"dropped catalog row of missing file: {p}")
-            rep = r.check()
-            for line in rep.lines():
-                typer.secho(f"still: {line}", fg="red")
-        typer.echo(f"{rep.n_episodes} episode(s); " + ("OK" if rep.ok else f"{len(rep.lines())} problem(s)"))
+        if not reindex:
+            typer.echo(f"{rep.n_episodes} episode(s); " + ("OK" if rep.ok else f"{len(found)} problem(s)"))
+            if not rep.ok:
+                raise typer.Exit(1)
+            return
+        fixed = r.reindex()
+        for p in fixed.recovered_partials:
+            typer.echo(f"recovered complete recording: {p}")
+        for p in fixed.removed_partials:
+            typer.echo(f"removed incomplete recording: {p}")
+        for p in fixed.added:
+            typer.echo(f"catalogued: {p}")
+        for p in fixed.dropped_rows:
+            typer.echo(f"dropped catalog row of missing file: {p}")
+        rep = r.check()
+        left = rep.lines()
+        for line in left:
+            typer.secho(f"still: {line}", fg="red")
+        typer.echo(f"{rep.n_episodes} episode(s); {len(found)} problem(s) found before --reindex, "
+                   + ("none left" if rep.ok else f"{len(left)} left (the 'still:' lines)"))
         if not rep.ok:
             raise typer.Exit(1)
 

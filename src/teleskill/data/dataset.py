@@ -14,10 +14,14 @@ Item ``i`` is step ``t`` of an episode::
 
 Preprocessed episodes (resized images, float32 arrays) are cached as one ``.npz`` per episode under
 ``cache_dir``, keyed by the file's SHA-256 and the image size, so later runs never decode HDF5 again.
+Every episode file read is first checked against its catalog SHA-256, so a cache entry holds only a
+verified file's content and its key is that content's hash; a corrupt episode is refused or, with
+``on_corrupt="skip"``, left out and listed in ``SkillDataset.skipped``.
 """
 
 from __future__ import annotations
 
+import logging
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,6 +37,8 @@ from teleskill.data.schema import ACTORS
 from teleskill.data.split import split_episodes  # noqa: F401 - part of this module's API
 from teleskill.errors import DataError
 from teleskill.spaces import ACTION_DIM, null_action
+
+_log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -81,6 +87,8 @@ class SkillDataset(Dataset):
         correction_weight: loss weight of frames whose actor is ``"correction"``.
         exclude_actors: actors whose frames get weight 0 (their windows are no training targets).
         cache_dir: folder of preprocessed ``.npz`` episodes (None = preprocess in memory each time).
+        on_corrupt: ``"refuse"`` (DataError naming the episode) or ``"skip"`` (leave it out, log a warning)
+            for an episode whose file fails its checksum or cannot be read.
     """
 
     def __init__(
@@ -96,6 +104,7 @@ class SkillDataset(Dataset):
         correction_weight: float = 1.0,
         cache_dir: str | Path | None = None,
         exclude_actors: tuple[str, ...] = (),
+        on_corrupt: str = "refuse",
     ) -> None:
         self.repo = repo if isinstance(repo, Repository) else Repository(repo, create=False)
         if horizon < 1:
@@ -116,7 +125,7 @@ class SkillDataset(Dataset):
         self.rows: list[EpisodeRow] = rows
         self.cache_hits = 0
         self.cache_misses = 0
-        self._episodes = [self._prepare(r) for r in rows]
+        self._episodes, self.rows = self._prepare_all(rows, on_corrupt)
         lengths = np.array([len(e["state"]) for e in self._episodes])
         self._starts = np.concatenate([[0], np.cumsum(lengths)])
 
@@ -126,6 +135,27 @@ class SkillDataset(Dataset):
         assert self.cache_dir is not None
         return self.cache_dir / f"{row.sha256[:24]}_{self.camera}_{h}x{w}.npz"
 
+    def _prepare_all(self, rows: list[EpisodeRow], on_corrupt: str) -> tuple[list[dict], list[EpisodeRow]]:
+        if on_corrupt not in ("refuse", "skip"):
+            raise DataError(f"on_corrupt must be 'refuse' or 'skip', got {on_corrupt!r}")
+        #: (episode id, reason) of the corrupt episodes left out (``on_corrupt="skip"``).
+        self.skipped: list[tuple[int, str]] = []
+        episodes, kept = [], []
+        for row in rows:
+            try:
+                episodes.append(self._prepare(row))
+            except DataError as e:
+                if on_corrupt == "refuse":
+                    raise DataError(f"episode {row.id} ({row.path}) is corrupt, training refused: {e}. Restore or "
+                                    "delete it, or train without it with `--set on_corrupt=skip`") from e
+                _log.warning("skipping corrupt episode %d (%s): %s", row.id, row.path, e)
+                self.skipped.append((row.id, str(e)))
+                continue
+            kept.append(row)
+        if not kept:
+            raise DataError(f"every selected episode of {self.repo.root} is corrupt: {self.skipped[:5]}")
+        return episodes, kept
+
     def _prepare(self, row: EpisodeRow) -> dict[str, np.ndarray]:
         if self.cache_dir is not None:
             path = self._cache_path(row)
@@ -133,13 +163,14 @@ class SkillDataset(Dataset):
                 try:
                     with np.load(path) as z:
                         data = {k: z[k] for k in z.files}
-                    if "actor" in data:  # entries written before per-step actors were cached are rebuilt
+                    # entries written before per-step actors, or before the file was verified, are rebuilt
+                    if "actor" in data and str(data.pop("verified_sha256", "")) == row.sha256:
                         self.cache_hits += 1
                         return data
                 except (OSError, ValueError, KeyError):
                     path.unlink(missing_ok=True)  # a damaged cache entry is rebuilt from the episode file
         self.cache_misses += 1
-        ep = self.repo.load(row.id, cameras=[self.camera])
+        ep = self.repo.load(row.id, cameras=[self.camera], verify=True)
         data = {
             "images": resize_frames(ep.images[self.camera], self.image_size),
             "state": ep.state.astype(np.float32),
@@ -151,7 +182,7 @@ class SkillDataset(Dataset):
             self.cache_dir.mkdir(parents=True, exist_ok=True)
             tmp = self._cache_path(row).with_suffix(f".tmp{os.getpid()}")
             with open(tmp, "wb") as f:
-                np.savez(f, **data)
+                np.savez(f, **data, verified_sha256=np.array(row.sha256))
             os.replace(tmp, self._cache_path(row))
         return data
 

@@ -123,8 +123,10 @@ class Repository:
         self.root = Path(root)
         db = self.root / "catalog.sqlite"
         if not db.exists() and not create:
-            raise DataError(f"{self.root} is not a teleskill repository (no catalog.sqlite); "
-                            "pass create=True or check the --repo path")
+            if (self.root / "episodes").is_dir():
+                raise DataError(f"{self.root} has episode files but no catalog.sqlite; rebuild the catalog with "
+                                f"`teleskill data check --reindex --repo {self.root}`")
+            raise DataError(f"{self.root} is not a teleskill repository (no catalog.sqlite): check the --repo path")
         (self.root / "episodes").mkdir(parents=True, exist_ok=True)
         self.gzip_level = gzip_level
         self.recorder = recorder or RecorderConfig()
@@ -173,13 +175,19 @@ class Repository:
         """Absolute path of an episode's file."""
         return self.root / self.catalog.get(episode_id).path
 
-    def load(self, episode_id: int, cameras: list[str] | None = None) -> Episode:
-        """Load an episode (images of ``cameras``, all when None); DataError naming the file if damaged."""
+    def load(self, episode_id: int, cameras: list[str] | None = None, verify: bool = False) -> Episode:
+        """Load an episode (images of ``cameras``, all when None); DataError naming the file if damaged.
+
+        With ``verify`` the file's SHA-256 must equal the catalog's (a same-size file with flipped bytes
+        is refused, not read)."""
         row = self.catalog.get(episode_id)
         path = self.root / row.path
         if path.exists() and path.stat().st_size != row.file_size:
             raise DataError(f"{path}: size {path.stat().st_size} B differs from the catalog's {row.file_size} B; "
                             "the file was changed or truncated, run `teleskill data check`")
+        if verify and path.exists() and sha256_file(path) != row.sha256:
+            raise DataError(f"{path}: checksum mismatch (its SHA-256 differs from the catalog's): the file was "
+                            "changed or corrupted since it was recorded; run `teleskill data check`")
         ep = read_episode(path, cameras)
         ep.info.success = row.success
         return ep

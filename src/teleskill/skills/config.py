@@ -8,6 +8,7 @@ every checkpoint. :class:`TrainConfig` drives :func:`teleskill.skills.train.trai
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 
 @dataclass
@@ -118,6 +119,8 @@ class TrainConfig:
         exclude_actors: actors whose frames get weight 0 (HG-DAgger: learn from human labels only).
         camera: which recorded camera the model sees.
         dataset_cache: folder of the dataset's preprocessed episodes ("" = ``<repo>/cache``).
+        on_corrupt: an episode whose file fails its catalog checksum (or cannot be read): ``"refuse"`` stops
+            with its name, ``"skip"`` trains without it and names it in a warning.
         device: ``"cpu"``, ``"cuda"`` or ``"auto"`` (cuda when available).
         log_every: log training terms every this many steps.
         ckpt_every: write a checkpoint every this many steps (0 = only the final one).
@@ -145,6 +148,7 @@ class TrainConfig:
     exclude_actors: list[str] = field(default_factory=lambda: ["robot"])
     camera: str = "rear"
     dataset_cache: str = ""
+    on_corrupt: Literal["refuse", "skip"] = "refuse"
     device: str = "auto"
     log_every: int = 20
     ckpt_every: int = 0

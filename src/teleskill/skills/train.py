@@ -125,7 +125,8 @@ def _open_dataset(data: Dataset | str | Path, cfg: TrainConfig, model: HSN) -> D
     if not (root / "catalog.sqlite").exists():
         raise DataError(
             f"repository {root} does not exist or has no catalog.sqlite; record demonstrations first "
-            "(e.g. `teleskill collect`), or run `teleskill data reindex` on a folder of episode files"
+            f"(e.g. `teleskill collect`), or rebuild the catalog of a folder of episode files with "
+            f"`teleskill data check --reindex --repo {root}`"
         )
     from teleskill.data.dataset import SkillDataset
 
@@ -140,6 +141,7 @@ def _open_dataset(data: Dataset | str | Path, cfg: TrainConfig, model: HSN) -> D
         correction_weight=cfg.correction_weight,
         cache_dir=Path(cfg.dataset_cache) if cfg.dataset_cache else root / "cache",
         exclude_actors=tuple(cfg.exclude_actors),
+        on_corrupt=cfg.on_corrupt,
     )
 
 

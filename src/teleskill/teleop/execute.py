@@ -186,7 +186,7 @@ class ActionExecutor:
             return self._hold("non_finite", gripper, mode_request)
         na = math.sqrt(ax * ax + ay * ay + az * az + aw * aw)
         nt = math.sqrt(t[0] * t[0] + t[1] * t[1] + t[2] * t[2] + t[3] * t[3])
-        if na < 1e-6 or nt < 1e-6:
+        if not (1e-6 <= na < math.inf and 1e-6 <= nt < math.inf):  # zero, or so huge its norm overflows
             return self._hold("bad_quaternion", gripper, mode_request)
         ax, ay, az, aw = ax / na, ay / na, az / na, aw / na
         tx, ty, tz, tw = t[0] / nt, t[1] / nt, t[2] / nt, t[3] / nt
