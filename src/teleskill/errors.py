@@ -23,3 +23,7 @@ class DataError(TeleskillError):
 
 class CheckpointError(TeleskillError):
     """A checkpoint does not exist, does not match its config, or has been tampered with."""
+
+
+class WorkerLostError(TeleskillError):
+    """A parallel worker process (or its node) died more often than an item may be retried."""

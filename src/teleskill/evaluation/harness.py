@@ -10,11 +10,8 @@ the calling process with the front camera rendered (:mod:`teleskill.evaluation.v
 from __future__ import annotations
 
 import dataclasses
-import multiprocessing as mp
-import os
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -63,6 +60,9 @@ class EvalConfig:
     help_requests: bool = True
     reaction_delay_s: float = 0.15
     workers: int = 2
+    backend: str = "local"
+    ray_address: str = ""
+    checkpoint_via: str = "object_store"
     inference: list[str] = field(default_factory=list)
     max_duration_s: float = 25.0
     camera: str = "rear"
@@ -180,60 +180,51 @@ class TrialRunner:
         self.workcell.close()
 
 
-_RUNNER: TrialRunner | None = None
+class EvalWorker:
+    """A :class:`TrialRunner` with one torch thread (restored by :meth:`close`), the parallel worker of ``eval``.
+
+    Args:
+        config: the arm.
+        policy: where this worker reads the checkpoint (the driver's ``config.policy``, or its copy).
+    """
+
+    def __init__(self, config: EvalConfig, policy: str) -> None:
+        import torch
+
+        self._threads = torch.get_num_threads()
+        torch.set_num_threads(1)  # the same arithmetic in every process, so outcomes match across backends
+        self.runner = TrialRunner(replace(config, policy=policy))
+
+    def run(self, index: int) -> TrialResult:
+        return self.runner.run(index)
+
+    def close(self) -> None:
+        import torch
+
+        self.runner.close()
+        torch.set_num_threads(self._threads)
 
 
-def _worker_init(config: EvalConfig) -> None:
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    import torch
+def run_arm(config: EvalConfig, indices: list[int] | None = None, backend: Any = None) -> Any:
+    """Run the trials of one arm on ``config.backend`` (or ``backend``, a :class:`teleskill.parallel.Backend`).
 
-    torch.set_num_threads(1)
-    global _RUNNER
-    _RUNNER = TrialRunner(config)
+    Returns:
+        A :class:`teleskill.parallel.TrialRun` whose results are the trial records ordered by index.
+    """
+    from teleskill.parallel import WorkerSpec, make_backend, run_trials
 
-
-def _worker_run(index: int) -> TrialResult:
-    if _RUNNER is None:
-        raise RuntimeError("evaluation worker not initialised")
-    return _RUNNER.run(index)
+    idx = list(range(config.trials)) if indices is None else list(indices)
+    if backend is None:
+        backend = make_backend(config.backend, config.workers, config.ray_address, config.checkpoint_via)
+    desc = f"eval {config.task}{' dyn' if config.dynamic else ''} csi={'on' if config.csi else 'off'}"
+    return run_trials(idx, WorkerSpec(EvalWorker, (config,), {"policy": config.policy}), backend, desc=desc,
+                      unit="trial", progress=config.progress,
+                      postfix=lambda out: {"success": f"{sum(t.success for t in out)}/{len(out)}"})
 
 
 def run_trials(config: EvalConfig, indices: list[int] | None = None) -> list[TrialResult]:
-    """Run the trials of one arm (in ``config.workers`` spawned processes when more than one).
-
-    Returns:
-        The trial records ordered by index.
-    """
-    from tqdm import tqdm
-
-    idx = list(range(config.trials)) if indices is None else list(indices)
-    out: list[TrialResult] = []
-    desc = f"eval {config.task}{' dyn' if config.dynamic else ''} csi={'on' if config.csi else 'off'}"
-    bar = tqdm(total=len(idx), desc=desc, unit="trial", disable=not config.progress)
-    if config.workers <= 1 or len(idx) <= 1:
-        import torch
-
-        threads = torch.get_num_threads()
-        torch.set_num_threads(1)  # the same arithmetic as in a worker, so outcomes match across modes
-        runner = TrialRunner(config)
-        try:
-            for i in idx:
-                out.append(runner.run(i))
-                bar.update(1)
-        finally:
-            runner.close()
-            torch.set_num_threads(threads)
-    else:
-        ctx = mp.get_context("spawn")
-        with ProcessPoolExecutor(min(config.workers, len(idx)), mp_context=ctx, initializer=_worker_init,
-                                 initargs=(config,)) as pool:
-            futures = [pool.submit(_worker_run, i) for i in idx]
-            for fut in as_completed(futures):
-                out.append(fut.result())
-                bar.set_postfix(success=f"{sum(t.success for t in out)}/{len(out)}")
-                bar.update(1)
-    bar.close()
-    return sorted(out, key=lambda t: t.index)
+    """The trial records of one arm ordered by index (see :func:`run_arm`)."""
+    return run_arm(config, indices).results
 
 
 def evaluate(config: EvalConfig, out_dir: str | Path | None = None) -> EvalResult:
@@ -246,13 +237,24 @@ def evaluate(config: EvalConfig, out_dir: str | Path | None = None) -> EvalResul
     Returns:
         The :class:`EvalResult`.
     """
+    from teleskill.parallel import TrialsInterrupted
+
     config.validate()
     t0 = time.perf_counter()
-    trials = run_trials(config)
+    try:
+        run = run_arm(config)
+    except TrialsInterrupted as e:  # keep the finished trials beside the (absent) results.json
+        if out_dir is not None:
+            done = sorted(e.finished.values(), key=lambda t: t.index)
+            write_json(Path(out_dir) / "results.partial.json",
+                       {"config": dataclasses.asdict(config), "interrupted": True, "retries": e.retries,
+                        "trials": [dataclasses.asdict(t) for t in done]})
+        raise
+    trials = run.results
     wall = time.perf_counter() - t0
     summary = summarise(trials, config.high_xi_hat_threshold, config.high_quantile)
     result = EvalResult(config=dataclasses.asdict(config), software=software_info(), trials=trials, summary=summary,
-                        wall_s=wall, trials_per_minute=60.0 * len(trials) / max(wall, 1e-9))
+                        wall_s=wall, trials_per_minute=60.0 * len(trials) / max(wall, 1e-9), retries=run.retries)
     if out_dir is not None and config.videos:
         from teleskill.evaluation.video import film_trials
 

@@ -51,6 +51,8 @@ class TrialResult:
         tcp_speed: TCP speed resulting from each tick's command [m/s], (steps - 1,).
         actor: ``robot`` / ``correction`` per tick, (steps,).
         wall_s: wall-clock time of the trial [s].
+        onsets: the task evaluator's failure events -> simulation time [s] each first latched.
+        decisions: per skill decision: ``time`` [s], ``xi_hat``, ``score`` and every uncertainty measure.
     """
 
     index: int
@@ -80,6 +82,8 @@ class TrialResult:
     tcp_speed: list[float]
     actor: list[str]
     wall_s: float = 0.0
+    onsets: dict[str, float] = field(default_factory=dict)
+    decisions: list[dict] = field(default_factory=list)
 
     def outcome(self) -> tuple:
         """The seed-determined outcome (no wall time): equal for two runs of the same seed."""
@@ -148,6 +152,7 @@ class EvalResult:
         wall_s: wall-clock time of all trials [s].
         trials_per_minute: trials / wall minutes.
         videos: written video files (name -> path) and whether the re-run reproduced the trial.
+        retries: trials re-run because their worker process (or cluster node) died.
     """
 
     config: dict[str, Any]
@@ -157,6 +162,7 @@ class EvalResult:
     wall_s: float
     trials_per_minute: float
     videos: dict[str, Any] = field(default_factory=dict)
+    retries: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -169,6 +175,7 @@ class EvalResult:
             t = dict(t)
             for k in ("tick_time", "xi", "xi_hat", "speed_factor", "tcp_speed"):
                 t[k] = [math.nan if v is None else float(v) for v in t[k]]
+            t["decisions"] = [{k: math.nan if v is None else v for k, v in dec.items()} for dec in t.get("decisions", [])]
             trials.append(TrialResult(**t))
         s = dict(d["summary"])
         for k in ("success_ci95", "transition_ci95"):
@@ -177,7 +184,8 @@ class EvalResult:
                   "median_duration_s"):
             s[k] = math.nan if s[k] is None else float(s[k])
         return cls(config=d["config"], software=d["software"], trials=trials, summary=ArmSummary(**s),
-                   wall_s=d["wall_s"], trials_per_minute=d["trials_per_minute"], videos=d.get("videos", {}))
+                   wall_s=d["wall_s"], trials_per_minute=d["trials_per_minute"], videos=d.get("videos", {}),
+                   retries=int(d.get("retries", 0)))
 
 
 def software_info() -> dict[str, str]:

@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import multiprocessing as mp
+import shutil
+import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -43,6 +43,8 @@ class CollectConfig:
     task: str = "pouring"
     episodes: int = 10
     workers: int = 2
+    backend: str = "local"
+    ray_address: str = ""
     seed: int = 0
     dynamic: bool = False
     image_size: int = 96
@@ -89,6 +91,7 @@ class CollectReport:
     episodes: list[EpisodeSummary]
     skipped_seeds: list[int]
     wall_s: float
+    retries: int = 0
 
     def success_rate(self) -> float:
         return sum(e.success for e in self.episodes) / max(len(self.episodes), 1)
@@ -108,6 +111,7 @@ class CollectReport:
             "episodes_per_minute": self.episodes_per_minute(),
             "mean_sim_time_s": sum(e.sim_time_s for e in self.episodes) / max(len(self.episodes), 1),
             "wall_s": self.wall_s,
+            "retries": self.retries,
         }
 
 
@@ -183,24 +187,55 @@ class EpisodeRunner:
         )
 
 
-_RUNNER: EpisodeRunner | None = None
+@dataclass
+class CollectedEpisode:
+    """What a collection worker sends back: the summary and, when recorded, the finished episode file.
+
+    Attributes:
+        summary: the episode's :class:`EpisodeSummary` (``episode_id`` None until the driver records it).
+        file: the episode file's bytes, or None when nothing was saved.
+        success: the file's success label.
+    """
+
+    summary: EpisodeSummary
+    file: bytes | None = None
+    success: bool | None = None
 
 
-def _worker_init(config: CollectConfig, root: str | None) -> None:
-    import os
+class CollectWorker:
+    """An :class:`EpisodeRunner` recording into a private scratch repository (the parallel worker of ``collect``).
 
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    global _RUNNER
-    from teleskill.data.repository import Repository
+    Args:
+        config: what to collect.
+        record: record episodes (False: run them only, nothing is sent back but the summary).
+    """
 
-    _RUNNER = EpisodeRunner(config, Repository(root) if root is not None else None)
+    def __init__(self, config: CollectConfig, record: bool) -> None:
+        from teleskill.data.repository import Repository
 
+        self._tmp = tempfile.mkdtemp(prefix="teleskill-collect-") if record else None
+        self.scratch = Repository(self._tmp) if self._tmp is not None else None
+        self.runner = EpisodeRunner(config, self.scratch)
 
-def _worker_run(seed: int) -> EpisodeSummary:
-    if _RUNNER is None:
-        raise RuntimeError("collect worker not initialised")
-    return _RUNNER.run(seed)
+    def run(self, seed: int) -> CollectedEpisode:
+        from teleskill.data.episode_file import labels_path, read_labels
+
+        summary = self.runner.run(seed)
+        if self.scratch is None or summary.episode_id is None:
+            return CollectedEpisode(summary)
+        path = self.scratch.path_of(summary.episode_id)
+        out = CollectedEpisode(summary, path.read_bytes(), read_labels(path).get("success"))
+        path.unlink()
+        labels_path(path).unlink(missing_ok=True)
+        self.scratch.catalog.remove(summary.episode_id)
+        summary.episode_id = None
+        return out
+
+    def close(self) -> None:
+        self.runner.workcell.close()
+        if self.scratch is not None:
+            self.scratch.close()
+            shutil.rmtree(self._tmp, ignore_errors=True)
 
 
 def existing_seeds(repository: Any, task: str) -> set[int]:
@@ -208,48 +243,46 @@ def existing_seeds(repository: Any, task: str) -> set[int]:
     return {r.seed for r in repository.episodes(task=task, source="scripted") if r.seed is not None}
 
 
-def collect(root: str | Path | None, config: CollectConfig, progress: bool = True) -> CollectReport:
+def collect(root: str | Path | None, config: CollectConfig, progress: bool = True, backend: Any = None) -> CollectReport:
     """Collect ``config.episodes`` seeded scripted episodes into the repository at ``root``.
 
     Args:
         root: repository folder (created if missing), or None to run without recording (evaluation).
         config: :class:`CollectConfig`.
         progress: show a tqdm progress bar on stderr.
+        backend: a :class:`teleskill.parallel.Backend` instead of ``config.backend``.
 
     Returns:
         A :class:`CollectReport` of the episodes run now (seeds already present are skipped).
     """
-    from tqdm import tqdm
+    from teleskill.parallel import WorkerSpec, make_backend, run_trials
 
     config.factors.validate()
     seeds = list(range(config.seed, config.seed + config.episodes))
     skipped: list[int] = []
+    repo = None
     if root is not None:
+        from teleskill.data.adopt import adopt_episode
         from teleskill.data.repository import Repository
 
-        with Repository(root) as repo:
+        repo = Repository(root)  # this process is the repository's only writer; workers use scratch ones
+    try:
+        if repo is not None:
             have = existing_seeds(repo, config.task)
-        skipped = [s for s in seeds if s in have]
-        seeds = [s for s in seeds if s not in have]
-    t0 = time.perf_counter()
-    results: list[EpisodeSummary] = []
-    bar = tqdm(total=len(seeds), desc=f"collect {config.task}", disable=not progress, unit="ep")
-    root_s = str(root) if root is not None else None
-    if config.workers <= 1 or len(seeds) <= 1:
-        _worker_init(config, root_s)
-        for s in seeds:
-            results.append(_worker_run(s))
-            bar.update(1)
-    else:
-        ctx = mp.get_context("spawn")
-        with ProcessPoolExecutor(config.workers, mp_context=ctx, initializer=_worker_init,
-                                 initargs=(config, root_s)) as pool:
-            futures = [pool.submit(_worker_run, s) for s in seeds]
-            for fut in as_completed(futures):
-                results.append(fut.result())
-                ok = sum(r.success for r in results)
-                bar.set_postfix(success=f"{ok}/{len(results)}")
-                bar.update(1)
-    bar.close()
-    results.sort(key=lambda r: r.seed)
-    return CollectReport(results, skipped, time.perf_counter() - t0)
+            skipped = [s for s in seeds if s in have]
+            seeds = [s for s in seeds if s not in have]
+
+        def keep(seed: int, got: CollectedEpisode) -> EpisodeSummary:
+            if got.file is not None:
+                got.summary.episode_id = adopt_episode(repo, got.file, got.success)
+            return got.summary
+
+        if backend is None:
+            backend = make_backend(config.backend, config.workers, config.ray_address)
+        run = run_trials(seeds, WorkerSpec(CollectWorker, (config, repo is not None)), backend,
+                         desc=f"collect {config.task}", unit="ep", progress=progress, on_result=keep,
+                         postfix=lambda out: {"success": f"{sum(r.success for r in out)}/{len(out)}"})
+    finally:
+        if repo is not None:
+            repo.close()
+    return CollectReport(run.results, skipped, run.wall_s, run.retries)
