@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from fakes import rtde_control, rtde_receive, rtde_world  # noqa: E402
+from fakes import rtde_control, rtde_receive, rtde_world, ur_server  # noqa: E402
 from teleskill.errors import ConnectionLostError  # noqa: E402
 from teleskill.robots.ur_rtde_robot import UR3Robot  # noqa: E402
 from teleskill.workcell_config import GripperConfig, RobotConfig  # noqa: E402
@@ -42,10 +42,11 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--rate", type=float, default=500.0)
     args = ap.parse_args()
-    cfg = RobotConfig(host="127.0.0.1", rtde_frequency_hz=args.rate)
-    stale, drop, refused, rates = [], [], [], []
+    cfg = RobotConfig(host=rtde_world.HOST, rtde_frequency_hz=args.rate)
+    stale, drop, refused, silent, rates = [], [], [], [], []
+    mute = ur_server.serve_on_free_host(ur_server.silent)  # accepts on 30004, never answers RTDE
     for _ in range(args.trials):
-        world = rtde_world.add("127.0.0.1")
+        world = rtde_world.add(rtde_world.HOST)
         robot = UR3Robot(cfg, GripperConfig(enabled=False))
         robot.connect()
         robot.speed_j(np.full(6, 0.01))
@@ -66,6 +67,12 @@ def main() -> None:
             UR3Robot(RobotConfig(host="127.0.0.3"), GripperConfig(enabled=False)).connect()
         except ConnectionLostError:
             refused.append(time.monotonic() - t0)
+        t0 = time.monotonic()
+        try:
+            UR3Robot(RobotConfig(host=mute.host), GripperConfig(enabled=False)).connect()
+        except ConnectionLostError:
+            silent.append(time.monotonic() - t0)
+    mute.close()
     res = {
         "control_rate_hz": float(np.median(rates)),
         "stale_to_stop_ms_p50": 1e3 * float(np.median(stale)),
@@ -73,6 +80,8 @@ def main() -> None:
         "drop_to_fault_ms_p50": 1e3 * float(np.median(drop)),
         "drop_to_fault_ms_max": 1e3 * float(np.max(drop)),
         "refused_ms_max": 1e3 * float(np.max(refused)),
+        "silent_peer_to_error_ms_max": 1e3 * float(np.max(silent)),
+        "silent_peer_errors": len(silent),
         "trials": args.trials,
     }
     print(f"control thread {res['control_rate_hz']:.0f} Hz (asked {args.rate:.0f})")
@@ -80,6 +89,8 @@ def main() -> None:
           " (timeout 100 ms)")  # fmt: skip
     print(f"dropped connection -> fault: p50 {res['drop_to_fault_ms_p50']:.1f} ms, max {res['drop_to_fault_ms_max']:.1f} ms")
     print(f"refused connection -> error: max {res['refused_ms_max']:.2f} ms")
+    print(f"peer accepting but silent on RTDE -> error: max {res['silent_peer_to_error_ms_max']:.0f} ms "
+          f"({len(silent)}/{args.trials}; robot.connect_timeout_s = 1 s)")
     print(json.dumps(res))
 
 

@@ -23,7 +23,7 @@ from teleskill.sim import make_workcell
 from teleskill.teleop.session import CameraImageSource, SessionConfig, TeleopSession
 from teleskill.workcell_config import GripperConfig, RobotConfig
 
-HOST = "127.0.0.1"
+HOST = rtde_world.HOST
 #: a fast controller loop for the fake arm: 0.02 rad per 0.02 s tick = 1 rad/s (the default speed clamp)
 FAST_ARM = {"host": HOST, "rtde_frequency_hz": 250.0, "control_period_s": 0.02}
 

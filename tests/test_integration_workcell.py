@@ -21,7 +21,7 @@ from teleskill.teleop.from_workcell import executor_config, teleop_config
 from teleskill.teleop.step import TeleopConfig, TeleopStep
 from teleskill.workcell_config import load_workcell
 
-HOST = "127.0.0.1"
+HOST = rtde_world.HOST
 WORKCELL = f"""
 [robot]
 host = "{HOST}"

@@ -5,13 +5,13 @@ import time
 import numpy as np
 import pytest
 
-from fakes import rtde_control, rtde_receive, rtde_world
+from fakes import rtde_control, rtde_receive, rtde_world, ur_server
 from fakes.robotiq_server import FakeRobotiqServer
 from teleskill.errors import ConnectionLostError, SafetyStop
 from teleskill.robots.ur_rtde_robot import UR3Robot
 from teleskill.workcell_config import GripperConfig, RobotConfig
 
-HOST = "127.0.0.1"
+HOST = rtde_world.HOST
 
 
 @pytest.fixture
@@ -165,7 +165,7 @@ def test_sync_paces_the_callers_loop(robot):
 
 
 def test_gripper_through_urcap(fake_ur):
-    srv = FakeRobotiqServer()
+    srv = FakeRobotiqServer(host=HOST)
     try:
         r = UR3Robot(RobotConfig(host=HOST, gripper_port=srv.port), GripperConfig())
         r.connect()
@@ -178,7 +178,7 @@ def test_gripper_through_urcap(fake_ur):
 
 
 def test_gripper_failure_stops_the_arm(fake_ur):
-    srv = FakeRobotiqServer()
+    srv = FakeRobotiqServer(host=HOST)
     try:
         r = UR3Robot(RobotConfig(host=HOST, gripper_port=srv.port, rtde_frequency_hz=250.0), GripperConfig())
         r.connect()
@@ -192,3 +192,94 @@ def test_gripper_failure_stops_the_arm(fake_ur):
         r.close()
     finally:
         srv.close()
+
+
+# -- issue 19 item 1: deadlines; item 6: rtde_port -------------------------------------------------------
+
+
+@pytest.fixture
+def silent_controller(fake_ur):
+    """A loopback address whose RTDE port accepts and never answers (a wrong device, a half-booted box)."""
+    with ur_server.serve_on_free_host(ur_server.silent) as srv:
+        yield srv
+
+
+def test_connect_to_a_silent_rtde_port_fails_within_the_deadline(silent_controller):
+    """ur_rtde's constructors wait forever on such a peer (the fake waits HANG_S = 5 s): connect must not."""
+    r = UR3Robot(RobotConfig(host=silent_controller.host, connect_timeout_s=0.5), GripperConfig(enabled=False))
+    t0 = time.monotonic()
+    with pytest.raises(ConnectionLostError, match=rf"{silent_controller.host}:30004.*protocol-version request"):
+        r.connect()
+    assert time.monotonic() - t0 < 1.5
+    assert not r.is_connected and silent_controller.connections == 1
+
+
+def test_ctrl_c_during_connect_releases_and_leaves_nothing_running(silent_controller):
+    import os
+    import signal
+
+    r = UR3Robot(RobotConfig(host=silent_controller.host, connect_timeout_s=5.0), GripperConfig(enabled=False))
+    timer = threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT))
+    timer.start()
+    t0 = time.monotonic()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            r.connect()
+    finally:
+        timer.cancel()
+    assert time.monotonic() - t0 < 2.0
+    assert not r.is_connected
+    assert not any(t.name == "ur-rtde-control" and t.is_alive() for t in threading.enumerate())
+
+
+def test_garbage_on_the_rtde_port_is_named(fake_ur):
+    with ur_server.serve_on_free_host(ur_server.garbage) as srv:
+        r = UR3Robot(RobotConfig(host=srv.host), GripperConfig(enabled=False))
+        with pytest.raises(ConnectionLostError, match="RTDE"):
+            r.connect()
+
+
+def test_a_gripper_trickling_bytes_without_a_line_end_hits_the_request_deadline(fake_ur):
+    """One byte every 0.2 s never trips a per-recv timeout of 0.5 s; the request's own deadline must."""
+    import socket as socket_mod
+
+    srv = socket_mod.socket()
+    srv.bind((HOST, 0))
+    srv.listen(1)
+    stop = threading.Event()
+
+    def trickle():
+        conn, _ = srv.accept()
+        with conn:
+            t_end = time.monotonic() + 3.0  # bounded: a driver without a request deadline gets a reset at 3 s
+            while not stop.is_set() and time.monotonic() < t_end:
+                try:
+                    conn.sendall(b"x")
+                except OSError:
+                    return
+                time.sleep(0.2)
+
+    th = threading.Thread(target=trickle, daemon=True)
+    th.start()
+    from teleskill.robots.robotiq import RobotiqGripper
+
+    g = RobotiqGripper(HOST, srv.getsockname()[1], timeout_s=0.5)
+    g.connect()
+    t0 = time.monotonic()
+    try:
+        with pytest.raises(ConnectionLostError, match="did not answer"):
+            g.opening()
+        assert time.monotonic() - t0 < 1.2
+    finally:
+        stop.set()
+        g.close()
+        srv.close()
+        th.join(timeout=1.0)
+
+
+def test_rtde_port_other_than_30004_is_refused_not_ignored():
+    """ur_rtde's interfaces take no port: robot.rtde_port = 40004 used to be ignored (it connected to 30004)."""
+    from teleskill.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"rtde_port = 40004.*30004 only"):
+        RobotConfig(host=HOST, rtde_port=40004)

@@ -1,8 +1,12 @@
 """``teleskill doctor``: check this machine and the workcell before a session, and say what to fix.
 
-Checks (each prints one line, ``OK`` or what to do next): the robot controller's ports (RTDE 30004,
-dashboard 29999, Robotiq URCap 63352; TCP connect with a 1 s timeout, only when ``robot.host`` is
-set), ur_rtde importable, the OpenVR runtime with a tracked controller, pyrealsense2 with the
+The workcell file is loaded with :func:`teleskill.workcell_config.load_workcell`, the same validation
+``teleskill teleop`` and ``teleskill run`` use (ranges, NaN, rotation-matrix calibration, RTDE port), so
+doctor refuses what teleop refuses. Checks (each prints one line, ``OK`` or what to do next): the robot
+controller's ports, each spoken to in its own protocol within ``robot.connect_timeout_s`` so that an
+endpoint that merely accepts does not pass (:mod:`teleskill.robots.ur_probe`: the RTDE protocol-version
+request on 30004, the dashboard server's greeting on 29999, the Robotiq URCap's reply to ``GET ACT`` on
+63352; only when ``robot.host`` is set), ur_rtde importable, the OpenVR runtime with a tracked controller, pyrealsense2 with the
 configured camera, and MuJoCo offscreen rendering (one tiny frame in a subprocess with a timeout).
 ``--sim-only`` checks just what the simulator needs. The exit code is 1 when a check fails.
 """
@@ -11,7 +15,6 @@ from __future__ import annotations
 
 import importlib
 import os
-import socket
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -20,6 +23,7 @@ from pathlib import Path
 import typer
 
 from teleskill.errors import TeleskillError
+from teleskill.robots import ur_probe
 from teleskill.workcell_config import WorkcellConfig, load_workcell
 
 _RENDER_SCRIPT = """
@@ -58,28 +62,26 @@ class Check:
         return f"[{' OK ' if self.ok else 'FAIL'}] {self.name}: {self.detail}"
 
 
-def check_port(host: str, port: int, name: str, timeout_s: float = 1.0) -> Check:
-    """TCP connect to ``host:port`` within ``timeout_s`` [s]."""
+def check_port(probe, host: str, port: int, name: str, timeout_s: float = 1.0) -> Check:
+    """Run ``probe(host, port, timeout_s)`` (one of :mod:`teleskill.robots.ur_probe`); its answer or error."""
     try:
-        with socket.create_connection((host, port), timeout=timeout_s):
-            return Check(name, True, f"{host}:{port} reachable")
-    except OSError as e:
-        return Check(
-            name, False, f"{host}:{port} not reachable ({e}); check the robot is on, the network cable, and "
-            "robot.host / the port in your workcell file"
-        )
+        return Check(name, True, f"{host}:{port} answers: {probe(host, port, timeout_s)}")
+    except TeleskillError as e:
+        return Check(name, False, str(e))
 
 
-def check_robot_ports(cfg: WorkcellConfig, timeout_s: float = 1.0) -> list[Check]:
-    """The controller's RTDE, dashboard and (when a gripper is enabled) URCap gripper ports."""
+def check_robot_ports(cfg: WorkcellConfig) -> list[Check]:
+    """The controller's RTDE, dashboard and (when a gripper is enabled) URCap gripper ports, each in its
+    protocol within ``robot.connect_timeout_s``."""
     r = cfg.robot
     if not r.host:
         return [Check("robot", False, "no robot host configured: set robot.host in your workcell file "
                       "(see configs/workcell.example.toml) or pass --set robot.host=ADDRESS")]
-    ports = [("RTDE", r.rtde_port), ("dashboard", r.dashboard_port)]
+    ports = [("RTDE", ur_probe.rtde_handshake, r.rtde_port), ("dashboard", ur_probe.dashboard_greeting,
+                                                             r.dashboard_port)]
     if cfg.gripper.enabled:
-        ports.append(("Robotiq gripper (URCap)", r.gripper_port))
-    return [check_port(r.host, port, f"robot {label} port", timeout_s) for label, port in ports]
+        ports.append(("Robotiq gripper (URCap)", ur_probe.robotiq_reply, r.gripper_port))
+    return [check_port(probe, r.host, port, f"robot {label} port", r.connect_timeout_s) for label, probe, port in ports]
 
 
 def check_ur_rtde() -> Check:

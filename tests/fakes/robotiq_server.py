@@ -8,16 +8,17 @@ import threading
 
 class FakeRobotiqServer:
     """Answers ``SET``/``GET`` like the URCap. ``mode``: ``"ok"``, ``"malformed"`` (garbage replies to
-    GET POS), ``"silent"`` (never answers) or ``"nak"`` (answers SET with ``?``)."""
+    GET POS), ``"silent"`` (never answers), ``"nak"`` (answers SET with ``?``) or ``"garbage"`` (answers
+    every request with bytes of no protocol and no line end). ``mode`` may be changed while serving."""
 
-    def __init__(self, mode: str = "ok", activation_polls: int = 2) -> None:
+    def __init__(self, mode: str = "ok", activation_polls: int = 2, host: str = "127.0.0.1") -> None:
         self.mode = mode
         self.vars = {"ACT": 0, "GTO": 0, "POS": 3, "SPE": 0, "FOR": 0, "STA": 0}
         self.activation_polls = activation_polls
         self.requests: list[str] = []
         self._srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self._srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self._srv.bind(("127.0.0.1", 0))
+        self._srv.bind((host, 0))
         self._srv.listen(4)
         self._srv.settimeout(0.1)
         self.port = self._srv.getsockname()[1]
@@ -30,6 +31,8 @@ class FakeRobotiqServer:
         parts = line.split()
         if self.mode == "silent":
             return None
+        if self.mode == "garbage":
+            return "\x00\xff" * 200
         if len(parts) == 3 and parts[0] == "SET":
             if self.mode == "nak":
                 return "?"
@@ -73,7 +76,8 @@ class FakeRobotiqServer:
                     reply = self._reply(line.decode().strip())
                     if reply is not None:
                         try:
-                            conn.sendall(reply.encode() + b"\n")
+                            end = b"" if self.mode == "garbage" else b"\n"
+                            conn.sendall(reply.encode("latin-1") + end)
                         except OSError:
                             return
 

@@ -21,6 +21,8 @@ RAW_OPEN = 3
 RAW_CLOSED = 227
 #: stroke of the 2F-85 [m].
 STROKE_M = 0.085
+#: longest reply line accepted [bytes]; the URCap's are a few bytes.
+_MAX_REPLY = 256
 
 
 def opening_to_raw(opening: float) -> int:
@@ -105,9 +107,21 @@ class RobotiqGripper:
         if self._sock is None:
             raise ConnectionLostError(f"Robotiq gripper at {self.where} is not connected: call connect() first")
         with self._lock:
+            deadline = time.monotonic() + self.timeout_s  # one deadline for the whole request
             try:
+                self._sock.settimeout(self.timeout_s)
                 self._sock.sendall(line.encode("ascii") + b"\n")
                 while b"\n" not in self._buf:
+                    if len(self._buf) > _MAX_REPLY:
+                        self.close()
+                        raise ConnectionLostError(
+                            f"Robotiq gripper at {self.where} sent {len(self._buf)} bytes without a line end in "
+                            f"reply to {line!r} ({self._buf[:40]!r}...); is something else listening on that port?"
+                        )
+                    left = deadline - time.monotonic()
+                    if left <= 0:
+                        raise TimeoutError
+                    self._sock.settimeout(left)
                     chunk = self._sock.recv(1024)
                     if not chunk:
                         raise ConnectionResetError("the gripper closed the connection")

@@ -15,6 +15,14 @@ Fail-safe rules:
   :class:`teleskill.errors.ConnectionLostError` until :meth:`UR3Robot.reconnect` is called explicitly;
 * a command that would leave the controller's joint safety limits stops the arm and raises
   :class:`teleskill.errors.SafetyStop`.
+
+Deadlines: ur_rtde's interface constructors wait for the controller without a deadline and hold the
+GIL meanwhile (no thread and no Ctrl-C can interrupt them), so :meth:`UR3Robot.connect` first runs the
+RTDE handshake of :func:`teleskill.robots.ur_probe.rtde_handshake` within ``connect_timeout_s``: an
+address that accepts TCP but never answers RTDE (another device, a half-booted controller) is a
+:class:`teleskill.errors.ConnectionLostError` within that time, never a hang. The gripper's requests
+each have one deadline (``gripper.timeout_s``); ``move_j`` and ``sync`` poll with deadlines; Ctrl-C
+anywhere in ``connect`` releases what was opened (nothing moves) and re-raises.
 """
 
 from __future__ import annotations
@@ -31,6 +39,7 @@ from scipy.spatial.transform import Rotation
 from teleskill.errors import ConnectionLostError, SafetyStop, TeleskillError
 from teleskill.robots.base import Robot, RobotState
 from teleskill.robots.robotiq import RobotiqGripper
+from teleskill.robots.ur_probe import rtde_handshake
 from teleskill.workcell_config import GripperConfig, RobotConfig
 
 _INSTALL_HINT = "pip install 'teleskill[ur]' (it provides ur_rtde's rtde_control and rtde_receive)"
@@ -75,6 +84,8 @@ class UR3Robot(Robot):
         self.overruns = 0
         #: number of times a stale command was replaced by zero velocity.
         self.stale_stops = 0
+        #: the controller's version from the RTDE handshake of the last ``connect``.
+        self.controller_version = ""
 
     # -- lifecycle ---------------------------------------------------------------------------------
     @property
@@ -87,7 +98,8 @@ class UR3Robot(Robot):
 
     def connect(self) -> None:
         """Connect RTDE (control + receive), set the TCP and watchdog, activate the gripper, start the
-        control thread. Idempotent. Raises ConnectionLostError within about a second when unreachable."""
+        control thread. Idempotent. Raises ConnectionLostError within about ``connect_timeout_s`` (1 s)
+        when the controller is unreachable or does not speak RTDE; Ctrl-C releases everything and re-raises."""
         if self._ctrl is not None:
             if self._fault is not None:
                 raise self._fault
@@ -96,6 +108,13 @@ class UR3Robot(Robot):
             raise ConnectionLostError("no robot host configured: set robot.host in your workcell file")
         rtde_control, rtde_receive = _import_rtde()
         cfg = self.config
+        # bounded first: ur_rtde's constructors below would wait forever on a silent peer
+        try:
+            self.controller_version = rtde_handshake(cfg.host, cfg.rtde_port, cfg.connect_timeout_s)
+        except ConnectionLostError as e:
+            raise ConnectionLostError(
+                f"no UR controller at {self.where}: {e}. Check the robot is powered on and in remote control mode"
+            ) from e
         try:
             self._recv = rtde_receive.RTDEReceiveInterface(cfg.host, cfg.rtde_frequency_hz)
             self._ctrl = rtde_control.RTDEControlInterface(cfg.host, cfg.rtde_frequency_hz)
@@ -108,6 +127,9 @@ class UR3Robot(Robot):
                 f"cannot reach the UR controller at {self.where} ({e}); check the robot is powered on, in "
                 "remote control mode, and that robot.host / robot.rtde_port in your workcell file are right"
             ) from e
+        except BaseException:  # Ctrl-C included: nothing was commanded, release what was opened
+            self._release()
+            raise
         if self.gripper_config.enabled:
             g = self.gripper_config
             self._gripper = RobotiqGripper(
@@ -115,7 +137,7 @@ class UR3Robot(Robot):
             )
             try:
                 self._gripper.activate()
-            except (ConnectionLostError, ValueError):
+            except BaseException:  # a gripper fault or Ctrl-C: the arm was never commanded
                 self._release()
                 raise
         self._fault = None
