@@ -238,3 +238,30 @@ def test_complete_partial_is_recovered_by_reindex(tmp_path):
 def test_open_requires_existing_repo_when_not_creating(tmp_path):
     with pytest.raises(DataError, match="not a teleskill repository"):
         Repository(tmp_path / "nope", create=False)
+
+
+def test_a_second_collection_into_one_repository_is_refused_by_name(tmp_path):
+    """Issue 19 item 7: two collections with overlapping seeds recorded each seed twice. The repository
+    now has one claimed writer: a collection started while another process holds it is refused."""
+    from teleskill.operator.collect import CollectConfig, collect
+
+    root = tmp_path / "repo"
+    Repository(root).close()
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time; from teleskill.data.repository import Repository; "
+         "r = Repository(sys.argv[1]); r.claim_writer('teleskill collect pouring'); print('held', flush=True); "
+         "time.sleep(60)", str(root)], stdout=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(DataError, match=rf"being written by pid {holder.pid} \(teleskill collect pouring"):
+            collect(root, CollectConfig(task="pouring", episodes=2, workers=1, image_size=16), progress=False)
+    finally:
+        holder.kill()
+        holder.wait(timeout=10)
+    with Repository(root) as repo:
+        assert repo.episodes() == []  # refused before recording anything
+        repo.claim_writer("after the holder died")  # kill -9 released the flock
+        with Repository(root) as other, pytest.raises(DataError, match="after the holder died"):
+            other.claim_writer("a second writer in this process")
+    with Repository(root) as repo:
+        repo.claim_writer("after close")  # close() released it

@@ -6,6 +6,14 @@ Layout::
     ROOT/episodes/<task>/ep_000123.h5         one immutable file per episode
     ROOT/episodes/<task>/ep_000123.labels.json  success label (sidecar, written atomically)
     ROOT/trash/                               deleted episodes (moved, not erased)
+    ROOT/writer.lock                          held (flock) by the process that claimed the repository
+
+Concurrent writers: the catalog itself is safe with several writer processes (SQLite WAL, ids reserved
+in transactions), but two *collections* into one repository would each skip only the seeds present
+when they started and record the others twice. A collection therefore claims the repository
+(:meth:`Repository.claim_writer`); a second claim, from any process, is refused with a DataError that
+names the holder. The claim is an ``flock``: it ends with :meth:`Repository.close` or the process, even
+after ``kill -9``.
 """
 
 from __future__ import annotations
@@ -15,6 +23,7 @@ import json
 import logging
 import os
 import re
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -131,6 +140,7 @@ class Repository:
         self.gzip_level = gzip_level
         self.recorder = recorder or RecorderConfig()
         self.catalog = Catalog(db, busy_timeout_s)
+        self._writer_fd: int | None = None
         self.open_report = self._scan(checksums=False)
         if not self.open_report.ok:
             log.warning("repository %s: %d problem(s): %s; run `teleskill data check`", self.root,
@@ -321,7 +331,33 @@ class Repository:
         rep.catalogued = len(self.catalog.query())
         return rep
 
+    def claim_writer(self, purpose: str) -> None:
+        """Claim this repository for ``purpose`` (e.g. ``"teleskill collect pouring"``) until :meth:`close`.
+
+        Raises:
+            DataError: another process (or another claim in this one) holds it; the message names it.
+        """
+        if self._writer_fd is not None:
+            return
+        path = self.root / "writer.lock"
+        fd = os.open(path, os.O_CREAT | os.O_RDWR, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 512, 0).decode("utf-8", "replace").strip() or "another process"
+            os.close(fd)
+            raise DataError(
+                f"{self.root} is being written by {holder}; two collections into one repository would record "
+                "the same seeds twice. Wait for it to finish (or stop it), or collect into another --repo"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"pid {os.getpid()} ({purpose}, since {time.strftime('%Y-%m-%d %H:%M:%S')})".encode(), 0)
+        self._writer_fd = fd
+
     def close(self) -> None:
+        if self._writer_fd is not None:
+            os.close(self._writer_fd)  # releases the flock
+            self._writer_fd = None
         self.catalog.close()
 
     def __enter__(self) -> Repository:

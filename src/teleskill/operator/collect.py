@@ -268,6 +268,7 @@ def collect(root: str | Path | None, config: CollectConfig, progress: bool = Tru
         repo = Repository(root)  # this process is the repository's only writer; workers use scratch ones
     try:
         if repo is not None:
+            repo.claim_writer(f"teleskill collect {config.task}")  # a second collection here is refused
             have = existing_seeds(repo, config.task)
             skipped = [s for s in seeds if s in have]
             seeds = [s for s in seeds if s not in have]
