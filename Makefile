@@ -17,7 +17,8 @@ $(STAMP): pyproject.toml
 	@# CPU build of torch first (this machine serves it from local disk); the project's torch range
 	@# is satisfied by it, so the next line never pulls a multi-GB CUDA build.
 	$(PY) -m pip install -q "torch==2.13.0"
-	$(PY) -m pip install -q -e ".[dev]"
+	@# cluster: Ray, for `--backend ray` and its tests (a local Ray runtime of 2 CPUs)
+	$(PY) -m pip install -q -e ".[dev,cluster]"
 	@touch $(STAMP)
 
 venv: system-deps $(STAMP)

@@ -38,6 +38,8 @@ class DemoConfig:
             missing here gets ``default_demos``.
         default_demos: demonstrations of a task not named in ``demos_per_task``.
         collect_workers: parallel collection / evaluation worker processes.
+        backend: where those workers run: ``local`` or ``ray`` (:mod:`teleskill.parallel`).
+        ray_address: ``ray`` only: ``auto`` joins a running cluster; empty starts a local Ray runtime.
         image_size: side of the recorded square camera images [px].
         camera: the camera the policy sees (tasks not in ``task_cameras``). ``front``: from the paper's ``rear``
             view the arm hides the fruit in pick-and-place (the paper reports the same occlusion); ``rear``
@@ -69,6 +71,8 @@ class DemoConfig:
     demos_per_task: dict[str, int] = field(default_factory=lambda: {"pick_place": 80, "pouring": 20})
     default_demos: int = 30
     collect_workers: int = 2
+    backend: str = "local"
+    ray_address: str = ""
     image_size: int = 64
     camera: str = "front"
     task_cameras: dict[str, str] = field(default_factory=lambda: {"pick_place": "wrist"})
@@ -181,7 +185,8 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
             if have >= wanted:
                 break
             rep = collect(repo_dir, CollectConfig(task=task, episodes=wanted - have if reports else wanted,
-                                                  workers=cfg.collect_workers, seed=seed, image_size=cfg.image_size,
+                                                  workers=cfg.collect_workers, backend=cfg.backend,
+                                                  ray_address=cfg.ray_address, seed=seed, image_size=cfg.image_size,
                                                   cameras=tuple(dict.fromkeys(("rear", "front", cfg.camera_for(task)))),
                                                   keep_failed=False, max_episode_s=cfg.max_episode_s,
                                                   sim=list(cfg.sim)))
@@ -225,6 +230,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
             ecfg = EvalConfig(policy=str(ckpts[task]), task=task, trials=cfg.eval_trials, seed=eval_seed, csi=csi,
                               camera=cfg.camera_for(task), sim=list(cfg.sim),
                               supervisor=False, help_requests=False, workers=cfg.collect_workers,
+                              backend=cfg.backend, ray_address=cfg.ray_address,
                               max_duration_s=cfg.trial_max_s, record_size=(cfg.image_size, cfg.image_size),
                               videos=["first_success"] if (cfg.video and csi) else [])
             res = evaluate(ecfg, out / "eval" / task / arm)
@@ -249,6 +255,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
     ecfg = EvalConfig(policy=str(tuned), task=task, trials=cfg.eval_trials, seed=eval_seed, csi=True, camera=cfg.camera_for(task),
                       sim=list(cfg.sim),
                       supervisor=False, help_requests=False, workers=cfg.collect_workers,
+                      backend=cfg.backend, ray_address=cfg.ray_address,
                       max_duration_s=cfg.trial_max_s, record_size=(cfg.image_size, cfg.image_size))
     res = evaluate(ecfg, out / "eval" / task / "after_sap")
     results["tasks"][task]["after_sap"] = {"summary": _arm(res),

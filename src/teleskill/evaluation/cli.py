@@ -7,6 +7,8 @@ from pathlib import Path
 
 import typer
 
+from teleskill.parallel.backend import BACKEND_HELP, RAY_ADDRESS_HELP
+
 
 def _on_off(value: str, name: str) -> bool:
     if value not in ("on", "off"):
@@ -28,6 +30,11 @@ def register(app: typer.Typer) -> None:
         help_requests: str = typer.Option("on", "--help-requests", help="Policy may request help: on or off."),
         out: Path = typer.Option(..., "--out", help="Output folder: results.json, report.md/html, videos/."),
         workers: int = typer.Option(2, help="Parallel worker processes."),
+        backend: str = typer.Option("local", help=BACKEND_HELP),
+        ray_address: str = typer.Option("", "--ray-address", help=RAY_ADDRESS_HELP),
+        checkpoint_via: str = typer.Option("object_store", "--checkpoint-via",
+                                           help="With --backend ray: object_store ships the checkpoint to every "
+                                                "worker; shared passes its path (it must exist on every node)."),
         seed: int = typer.Option(0, help="Seed of trial 0."),
         videos: str = typer.Option("", help="Trials to film: first_success,first_failure (comma separated)."),
         set_: list[str] = typer.Option([], "--set", help="Override an EvalConfig field, e.g. max_duration_s=10 "
@@ -43,15 +50,21 @@ def register(app: typer.Typer) -> None:
         from teleskill.errors import TeleskillError
         from teleskill.evaluation.harness import EvalConfig, evaluate
         from teleskill.evaluation.report import write_report
+        from teleskill.parallel import TrialsInterrupted
 
         try:
             cfg = EvalConfig(policy=str(policy), task=task, trials=trials, dynamic=dynamic, csi=_on_off(csi, "--csi"),
                              supervisor=_on_off(supervisor, "--supervisor"),
-                             help_requests=_on_off(help_requests, "--help-requests"), workers=workers, seed=seed,
+                             help_requests=_on_off(help_requests, "--help-requests"), workers=workers, backend=backend,
+                             ray_address=ray_address, checkpoint_via=checkpoint_via, seed=seed,
                              videos=[v.strip() for v in videos.split(",") if v.strip()])
             cfg = apply_overrides(cfg, set_)
             res = evaluate(cfg, out)
             md, html = write_report(res.to_dict(), out)
+        except TrialsInterrupted as e:
+            typer.echo(f"eval: interrupted; {len(e.finished)} finished trial(s) kept in {out / 'results.partial.json'}",
+                       err=True)
+            raise typer.Exit(130) from e
         except TeleskillError as e:
             typer.echo(f"eval: {e}", err=True)
             raise typer.Exit(1) from e
@@ -61,6 +74,7 @@ def register(app: typer.Typer) -> None:
                                "success_rate": s.success_rate, "success_ci95": s.success_ci95,
                                "divergences": s.divergences, "slowdown": s.slowdown,
                                "failure_taxonomy": s.failure_taxonomy, "trials_per_minute": res.trials_per_minute,
+                               "retries": res.retries,
                                "videos": {k: v["path"] for k, v in res.videos.items()},
                                "high_uncertainty": asdict(s)["high_uncertainty"]["rule"]},
                               default=str))
@@ -75,6 +89,8 @@ def register(app: typer.Typer) -> None:
         set_: list[str] = typer.Option([], "--set", help="Override a setting, e.g. table2.trials=10."),
         only: str = typer.Option("", help="Parts to run, comma separated: table2,csi,delay,uncertainty,sap,rotation."),
         force: bool = typer.Option(False, "--force", help="Re-run parts already in results.json."),
+        backend: str = typer.Option("", help=BACKEND_HELP + " Default: the config's eval.backend."),
+        ray_address: str = typer.Option("", "--ray-address", help=RAY_ADDRESS_HELP),
     ) -> None:
         """Collect, train, calibrate, then run Table II, the CSI study, the delay sweep, uncertainty AUROC,
         shared-autonomy rounds and the rotation validation; writes results.json, report.md and report.html."""
@@ -86,9 +102,15 @@ def register(app: typer.Typer) -> None:
 
         logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
         try:
-            cfg = load_config(PaperExperimentConfig, config, set_)
+            runs_on = [f"eval.backend={backend}"] if backend else []
+            runs_on += [f"eval.ray_address={ray_address}"] if ray_address else []
+            cfg = load_config(PaperExperimentConfig, config, [*set_, *runs_on])
             parts = [p.strip() for p in only.split(",") if p.strip()]
             res = PaperExperiment(cfg, out, parts, force).run()
+        except KeyboardInterrupt as e:
+            typer.echo(f"experiment paper: interrupted; finished arms and parts are kept in {out}; "
+                       "the same command resumes", err=True)
+            raise typer.Exit(130) from e
         except TeleskillError as e:
             typer.echo(f"experiment paper: {e}", err=True)
             raise typer.Exit(1) from e

@@ -94,7 +94,10 @@ class EvalSection:
 
     Attributes:
         seed: seed of trial 0 of every arm (trial i: ``seed + i``, the same in every arm).
-        workers: parallel worker processes.
+        workers: parallel worker processes (Ray: actors of one CPU), for collection and every arm.
+        backend: ``local`` or ``ray`` (:mod:`teleskill.parallel`), for collection and every arm.
+        ray_address: ``ray`` only: ``auto`` joins a running cluster; empty starts a local Ray runtime.
+        checkpoint_via: ``ray`` only: ``object_store`` ships checkpoints to the workers; ``shared`` passes paths.
         inference: :class:`InferenceConfig` overrides (``k=64`` ...).
         max_duration_s: episode time cap [s].
         record_size: policy camera render size [px].
@@ -107,6 +110,9 @@ class EvalSection:
 
     seed: int = 0
     workers: int = 2
+    backend: str = "local"
+    ray_address: str = ""
+    checkpoint_via: str = "object_store"
     inference: list[str] = field(default_factory=list)
     max_duration_s: float = 25.0
     record_size: tuple[int, int] = (96, 96)
@@ -228,6 +234,7 @@ class PaperExperiment:
 
         c = self.cfg.collect
         cc = CollectConfig(task=task, episodes=c.episodes, workers=self.cfg.eval.workers,
+                           backend=self.cfg.eval.backend, ray_address=self.cfg.eval.ray_address,
                            seed=c.seed + 10000 * TASKS.index(task), image_size=c.image_size,
                            max_episode_s=c.max_episode_s, sim=list(self.cfg.scene.sim))
         t0 = time.perf_counter()
@@ -285,7 +292,8 @@ class PaperExperiment:
         if path.exists():
             return EvalResult.from_dict(read_json(path))
         e = self.cfg.eval
-        cfg = EvalConfig(policy=self.policy(task), task=task, seed=e.seed, workers=e.workers,
+        cfg = EvalConfig(policy=self.policy(task), task=task, seed=e.seed, workers=e.workers, backend=e.backend,
+                         ray_address=e.ray_address, checkpoint_via=e.checkpoint_via,
                          inference=list(e.inference), max_duration_s=e.max_duration_s,
                          record_size=tuple(e.record_size), high_xi_hat_threshold=e.high_xi_hat_threshold,
                          high_quantile=e.high_quantile, help_requests=e.help_requests,
@@ -297,7 +305,8 @@ class PaperExperiment:
         from dataclasses import asdict
 
         return {"summary": asdict(res.summary), "result_file": f"arms/{name}/results.json",
-                "trials_per_minute": res.trials_per_minute, "wall_s": res.wall_s, "videos": res.videos}
+                "trials_per_minute": res.trials_per_minute, "wall_s": res.wall_s, "videos": res.videos,
+                "retries": res.retries}
 
     # -- parts ----------------------------------------------------------------------------------------
     def part_table2(self) -> dict:

@@ -144,7 +144,8 @@ def _part_eval(doc: _Doc, part: dict, base: Path, fig_dir: Path) -> None:
             hu = r.summary.high_uncertainty
             doc.p(f"{n}: high uncertainty = {hu.get('rule')} (threshold {_fmt(hu.get('threshold'))}, "
                   f"{hu.get('high_ticks')} of {hu.get('robot_ticks')} robot ticks); "
-                  f"{r.trials_per_minute:.2f} trials/min with {r.config.get('workers')} workers.")
+                  f"{r.trials_per_minute:.2f} trials/min with {r.config.get('workers')} "
+                  f"{r.config.get('backend', 'local')} workers; {r.retries} trial(s) re-run after a worker died.")
             _traces(doc, r, fig_dir, n)
     present = {n: r.trials for n, r in loaded.items() if r is not None}
     if present:

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import typer
 
+from teleskill.parallel.backend import BACKEND_HELP, RAY_ADDRESS_HELP
+
 
 def register(app: typer.Typer) -> None:
     """Add the ``collect`` verb."""
@@ -16,6 +18,8 @@ def register(app: typer.Typer) -> None:
         task: str = typer.Option("pouring", help="Task: pouring, pick_place or multi_skill."),
         episodes: int = typer.Option(10, help="Episodes wanted: seeds SEED .. SEED+N-1 (present ones are skipped)."),
         workers: int = typer.Option(2, help="Parallel worker processes."),
+        backend: str = typer.Option("local", help=BACKEND_HELP),
+        ray_address: str = typer.Option("", "--ray-address", help=RAY_ADDRESS_HELP),
         repo: Path = typer.Option(..., "--repo", help="Repository folder (created if missing)."),
         seed: int = typer.Option(0, help="Base seed; episode i uses seed + i."),
         dynamic: bool = typer.Option(False, "--dynamic", help="Moving-object disturbances."),
@@ -34,13 +38,19 @@ def register(app: typer.Typer) -> None:
         from teleskill.operator.collect import CollectConfig
         from teleskill.operator.collect import collect as run_collect
         from teleskill.operator.human_factors import HumanFactors
+        from teleskill.parallel import TrialsInterrupted
 
         try:
-            cfg = CollectConfig(task=task, episodes=episodes, workers=workers, seed=seed, dynamic=dynamic,
+            cfg = CollectConfig(task=task, episodes=episodes, workers=workers, backend=backend,
+                                ray_address=ray_address, seed=seed, dynamic=dynamic,
                                 image_size=image_size, keep_failed=not skip_failed, max_episode_s=max_episode_s,
                                 factors=HumanFactors(mistake_rate=mistakes))
             cfg = apply_overrides(cfg, set_)
             report = run_collect(repo, cfg)
+        except TrialsInterrupted as e:
+            typer.echo(f"collect: interrupted; {len(e.finished)} finished episode(s) are in {repo}; "
+                       "the same command continues with the missing seeds", err=True)
+            raise typer.Exit(130) from e
         except TeleskillError as e:
             typer.echo(f"collect: {e}", err=True)
             raise typer.Exit(1) from e

@@ -12,6 +12,9 @@ from teleskill.parallel.spec import WorkerSpec
 BACKENDS = ("local", "ray")
 #: how a Ray backend makes ``WorkerSpec.dirs`` visible to the workers.
 DIRS_VIA = ("object_store", "shared")
+#: ``--backend`` / ``--ray-address`` help texts, the same on every verb that fans out rollouts.
+BACKEND_HELP = "Where workers run: local (processes on this machine) or ray (a Ray runtime or cluster; pip install -e '.[cluster]')."
+RAY_ADDRESS_HELP = "With --backend ray: 'auto' joins a running cluster (ray start / Slurm / KubeRay); empty starts a local Ray runtime."
 
 
 class Backend(Protocol):

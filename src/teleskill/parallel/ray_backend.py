@@ -47,16 +47,18 @@ class TrialActor:
 
     Args:
         spec: the worker to build (``spec.dirs`` is ignored: ``shipped`` replaces it).
-        shipped: keyword -> a :func:`pack_dir` archive (object-store transfer) or a path (shared storage).
+        shipped: keyword -> the object-store reference of a :func:`pack_dir` archive, or a path (shared storage).
     """
 
-    def __init__(self, spec: WorkerSpec, shipped: dict[str, bytes | str]) -> None:
+    def __init__(self, spec: WorkerSpec, shipped: dict[str, Any]) -> None:
+        import ray
+
         prepare_process()
         self._tmp = tempfile.mkdtemp(prefix="teleskill-worker-")
         self._worker: Any = None
         self._error: Exception | None = None
         try:
-            dirs = {k: str(unpack_dir(v, Path(self._tmp) / k)) if isinstance(v, bytes) else self._visible(k, v)
+            dirs = {k: self._visible(k, v) if isinstance(v, str) else str(unpack_dir(ray.get(v), Path(self._tmp) / k))
                     for k, v in shipped.items()}
             self._worker = spec.build(*spec.args, **dirs)
         except Exception as e:  # noqa: BLE001 - raised by run(), so the driver sees the real error, not a death

@@ -1,0 +1,112 @@
+"""teleskill.parallel without Ray: the local backend's order, retries after a killed worker, Ctrl-C, and
+that the local path never imports ray."""
+
+import multiprocessing as mp
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from teleskill.errors import ConfigError, WorkerLostError
+from teleskill.parallel import LocalBackend, TrialsInterrupted, WorkerSpec, make_backend, run_trials
+from teleskill.parallel.transfer import pack_dir, unpack_dir
+
+
+class Square:
+    """A worker: item -> (item, item**2, pid); on ``kill`` items it SIGKILLs its own process the first time."""
+
+    def __init__(self, marker_dir: str = "", kill: tuple = ()) -> None:
+        self.marker_dir, self.kill = marker_dir, kill
+
+    def run(self, item: int) -> tuple:
+        marker = Path(self.marker_dir) / f"killed_{item}"
+        if item in self.kill and not marker.exists():
+            marker.touch()
+            os.kill(os.getpid(), signal.SIGKILL)
+        return item, item * item, os.getpid()
+
+
+def test_local_pool_returns_every_item_once_in_order():
+    run = run_trials([3, 1, 2, 5], WorkerSpec(Square), LocalBackend(2), progress=False)
+    assert [r[:2] for r in run.results] == [(3, 9), (1, 1), (2, 4), (5, 25)]
+    assert run.retries == 0 and run.backend == "local" and run.workers == 2
+    assert len({r[2] for r in run.results} - {os.getpid()}) >= 1  # ran in worker processes
+
+
+def test_one_worker_runs_in_process():
+    run = run_trials([1, 2], WorkerSpec(Square), make_backend("local", 1), progress=False)
+    assert {r[2] for r in run.results} == {os.getpid()}
+
+
+def test_killed_local_worker_has_its_item_rerun_once(tmp_path):
+    items = list(range(6))
+    run = run_trials(items, WorkerSpec(Square, (str(tmp_path), (2,))), LocalBackend(2), progress=False)
+    assert [r[0] for r in run.results] == items  # each item exactly once, in order
+    assert (tmp_path / "killed_2").exists() and run.retries >= 1  # the pool's other in-flight item re-runs too
+    # an item whose worker always dies is given up with a clear error after max_retries
+    class_always = WorkerSpec(Square, (str(tmp_path / "never"), (1,)), max_retries=0)
+    (tmp_path / "never").mkdir()
+    with pytest.raises(WorkerLostError, match="died"):
+        run_trials([0, 1], class_always, LocalBackend(2), progress=False)
+
+
+def test_ctrl_c_stops_the_workers_and_keeps_what_finished():
+    def interrupt_after_two(item, result):
+        if item == 1:
+            raise KeyboardInterrupt
+        return result
+
+    with pytest.raises(TrialsInterrupted) as e:
+        run_trials([0, 1, 2, 3, 4, 5], WorkerSpec(Square), LocalBackend(2), progress=False,
+                   on_result=interrupt_after_two)
+    assert isinstance(e.value, KeyboardInterrupt)
+    assert 1 not in e.value.finished and all(v[0] == k for k, v in e.value.finished.items())
+    assert mp.active_children() == []  # no worker process left running
+
+
+def test_make_backend_refuses_bad_choices():
+    with pytest.raises(ConfigError, match="local, ray"):
+        make_backend("dask")
+    with pytest.raises(ConfigError, match="needs backend 'ray'"):
+        make_backend("local", 2, ray_address="auto")
+    with pytest.raises(ConfigError, match=">= 1"):
+        make_backend("local", 0)
+
+
+def test_pack_unpack_dir_round_trip(tmp_path):
+    src = tmp_path / "ckpt"
+    (src / "sub").mkdir(parents=True)
+    (src / "model.safetensors").write_bytes(os.urandom(1000))
+    (src / "sub" / "config.json").write_text("{}")
+    out = unpack_dir(pack_dir(src), tmp_path / "copy")
+    assert (out / "model.safetensors").read_bytes() == (src / "model.safetensors").read_bytes()
+    assert (out / "sub" / "config.json").read_text() == "{}"
+    with pytest.raises(ConfigError, match="not a directory"):
+        pack_dir(tmp_path / "missing")
+
+
+def test_local_path_never_imports_ray(tmp_path):
+    """Every verb registered, a local two-process fan-out run: neither the driver nor a worker imports ray."""
+    script = tmp_path / "probe.py"
+    script.write_text(textwrap.dedent("""
+        import sys
+
+        class Probe:
+            def run(self, item):
+                return "ray" in sys.modules
+
+        if __name__ == "__main__":
+            import teleskill.cli  # noqa: F401  (registers every verb)
+            import teleskill.evaluation.experiments  # noqa: F401
+            import teleskill.operator.collect  # noqa: F401
+            from teleskill.parallel import WorkerSpec, make_backend, run_trials
+
+            run = run_trials([0, 1, 2], WorkerSpec(Probe), make_backend("local", 2), progress=False)
+            print("driver", "ray" in sys.modules, "workers", any(run.results))
+    """))
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.split() == ["driver", "False", "workers", "False"], out.stderr
