@@ -91,11 +91,11 @@ def sap_round() -> dict:
             w.save(success=True)
         init = save_checkpoint(root / "init", model(tiny))
         cfg = SapConfig(run=RunConfig(display=False, rollout=RolloutConfig(max_duration_s=3.0, record_size=(32, 32)),
-                                      inference=InferenceConfig(k=8, help_enabled=False)),
+                                      inference=InferenceConfig(k=8, help_enabled=False, eps=0.002)),
                         rounds=1, rollouts=1, finetune_steps=20)
         cfg = replace(cfg, train=replace(cfg.train, batch_size=16))
         t = time.perf_counter()
-        m = run_sap(cfg, init, repo, root / "out", ["eps=0.002"])[0]
+        m = run_sap(cfg, init, repo, root / "out")[0]
         wall = time.perf_counter() - t
     return {"wall_s": wall, "rollout_wall_s": m.rollout_wall_s, "finetune_wall_s": m.finetune_wall_s,
             "train_items": m.train_items, "interventions": m.interventions_per_episode}

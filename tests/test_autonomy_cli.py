@@ -2,7 +2,6 @@
 
 from typer.testing import CliRunner
 
-from teleskill.autonomy.cli import split_overrides
 from teleskill.cli import app
 from teleskill.data.repository import Repository
 from teleskill.skills.checkpoint import save_checkpoint
@@ -11,12 +10,17 @@ from test_autonomy_rollout import tiny_model
 runner = CliRunner()
 
 
-def test_split_overrides_routes_workcell_and_eps():
-    run, wc, pol = split_overrides(["robot.host=arm", "rollout.max_duration_s=2", "inference.eps=0.01", "robot=sim",
-                                    "run.inference.eps=0.02"])
-    assert wc == ["robot.host=arm"]
-    assert run == ["rollout.max_duration_s=2", "inference.eps=0.01", "robot=sim", "run.inference.eps=0.02"]
-    assert pol == ["eps=0.01", "eps=0.02"]
+def test_one_tree_takes_the_workcell_and_eps_by_name(tmp_path):
+    from teleskill.autonomy.config import RunConfig
+    from teleskill.config import load_config
+
+    wc = tmp_path / "wc.toml"
+    wc.write_text('[robot]\nhost = "arm"\n')
+    cfg = load_config(RunConfig, None, ["workcell.gripper.force=0.3", "inference.eps=0.01"],
+                      values={"robot": "sim", "episodes": None}, sections={"workcell": wc})
+    assert cfg.workcell.robot.host == "arm" and cfg.workcell.gripper.force == 0.3
+    assert cfg.inference.eps == 0.01 and RunConfig().inference.eps is None  # None: the checkpoint's calibration
+    assert cfg.episodes == 1
 
 
 def test_run_verb_records_an_autonomous_episode(tmp_path):

@@ -9,7 +9,7 @@ import torch
 
 from teleskill.autonomy.config import RolloutConfig, RunConfig, SapConfig
 from teleskill.autonomy.rollout import HelpRequest, RolloutResult
-from teleskill.autonomy.sap import check_sap_config, metrics_table, round_metrics, run_sap
+from teleskill.autonomy.sap import metrics_table, round_metrics, run_sap
 from teleskill.data.dataset import SkillDataset
 from teleskill.data.repository import Repository
 from teleskill.data.synthetic import synthetic_steps
@@ -45,9 +45,9 @@ def test_round_metrics_formulae():
 
 def test_sap_config_checks():
     with pytest.raises(ConfigError, match="supervisor"):
-        check_sap_config(SapConfig(run=RunConfig(operator="none")))
+        SapConfig(run=RunConfig(operator="none"))
     with pytest.raises(ConfigError, match="finetune_steps"):
-        check_sap_config(SapConfig(finetune_steps=0))
+        SapConfig(finetune_steps=0)
 
 
 def test_one_tiny_sap_round(tmp_path):
@@ -61,11 +61,11 @@ def test_one_tiny_sap_round(tmp_path):
     cfg = SapConfig(
         run=RunConfig(task="pouring", operator="expert", seed=0, display=False,
                       rollout=RolloutConfig(max_duration_s=3.0, record_size=(32, 32)),
-                      inference=InferenceConfig(k=4, help_enabled=False)),
+                      inference=InferenceConfig(k=4, help_enabled=False, eps=0.002)),
         rounds=1, rollouts=1, correction_weight=3.0, finetune_steps=4,
     )
     cfg = replace(cfg, train=replace(cfg.train, batch_size=8, threads=2))
-    metrics = run_sap(cfg, init, repo, tmp_path / "out", ["eps=0.002"])
+    metrics = run_sap(cfg, init, repo, tmp_path / "out")
     assert len(metrics) == 1
     m = metrics[0]
     # the rollout was corrected and recorded as a correction episode of round 0

@@ -10,6 +10,7 @@ import torch
 from teleskill.evaluation.harness import EvalConfig, evaluate, run_trials
 from teleskill.evaluation.report import write_report
 from teleskill.evaluation.results import ArmSummary, EvalResult, TrialResult
+from teleskill.inference.config import InferenceConfig
 from teleskill.skills.checkpoint import save_checkpoint
 from teleskill.skills.config import HSNConfig
 from teleskill.skills.hsn import HSN
@@ -29,7 +30,7 @@ def ckpt(tmp_path_factory):
 
 
 def config(ckpt, **kw):
-    base = EvalConfig(policy=ckpt, task="pick_place", trials=4, workers=2, max_duration_s=0.6, inference=["k=8"],
+    base = EvalConfig(policy=ckpt, task="pick_place", trials=4, workers=2, max_duration_s=0.6, inference=InferenceConfig(k=8),
                       record_size=(32, 32), supervisor=True, video_size=(64, 96), progress=False)
     return replace(base, **kw)
 
@@ -101,12 +102,12 @@ def test_eval_cli_writes_results_and_report(ckpt, tmp_path):
 
     res = CliRunner().invoke(app, ["eval", "--policy", ckpt, "--task", "pick_place", "--trials", "2", "--workers", "1",
                                    "--csi", "off", "--out", str(tmp_path), "--set", "max_duration_s=0.3",
-                                   "--set", 'inference=["k=4"]', "--set", "record_size=[32, 32]"])
+                                   "--set", "inference.k=4", "--set", "record_size=[32, 32]"])
     assert res.exit_code == 0, res.output
     last = json.loads(res.output.strip().splitlines()[-1])
     assert last["trials"] == 2 and last["csi"] is False and last["success_ci95"][1] > 0
     data = json.loads((tmp_path / "results.json").read_text())
-    assert data["config"]["csi"] is False and data["config"]["inference"] == ["k=4"]
+    assert data["config"]["csi"] is False and data["config"]["inference"]["k"] == 4
     assert (tmp_path / "report.html").exists() and (tmp_path / "figures" / "eval_success.png").exists()
     bad = CliRunner().invoke(app, ["eval", "--policy", str(tmp_path / "nope"), "--out", str(tmp_path)])
     assert bad.exit_code == 1 and "does not exist" in bad.output

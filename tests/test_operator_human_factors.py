@@ -53,7 +53,7 @@ def test_mistakes_follow_rate_and_seed():
 
 def test_validate_rejects_bad_values():
     with pytest.raises(ConfigError):
-        HumanFactors(mistake_rate=1.5).validate()
+        HumanFactors(mistake_rate=1.5)
     with pytest.raises(ConfigError):
-        HumanFactors(mistake_kinds=("sneeze",)).validate()
-    HumanFactors().validate()
+        HumanFactors(mistake_kinds=("sneeze",))
+    HumanFactors()

@@ -39,7 +39,7 @@ def test_roundtrip_through_toml(tmp_path):
     [
         ("robot.hots=x", "unknown key"),
         ("gripper.force=2.0", "gripper.force"),
-        ("robot.command_timeout_s=0", "must be > 0"),
+        ("robot.command_timeout_s=0", r"robot.command_timeout_s = 0.0: must be a finite number in \(0, 10\]"),
         ("limits.yaw=other", "not one of"),
         ("vr.calibration_a=[[1, 0], [0, 1]]", "3x3"),
         ("limits.forward={x = [0.5, 0.4]}", "lo < hi"),

@@ -6,28 +6,6 @@ from pathlib import Path
 
 import typer
 
-#: workcell TOML sections; ``--set SECTION.key=value`` with one of these goes to the workcell config.
-WORKCELL_SECTIONS = ("robot", "gripper", "camera", "vr", "limits")
-
-
-def split_overrides(items: list[str]) -> tuple[list[str], list[str], list[str]]:
-    """``--set`` items -> (run/sap config overrides, workcell overrides, policy ``eps`` overrides).
-
-    ``robot.host=...`` (a workcell section with a dot) goes to the workcell; ``inference.eps=...`` is
-    also passed to the checkpoint loader so that it wins over the checkpoint's calibration.
-    """
-    run, wc, pol = [], [], []
-    for item in items:
-        key = item.split("=", 1)[0].strip()
-        head = key.split(".", 1)[0]
-        if "." in key and head in WORKCELL_SECTIONS:
-            wc.append(item)
-            continue
-        run.append(item)
-        if key.endswith("inference.eps"):
-            pol.append("eps=" + item.split("=", 1)[1])
-    return run, wc, pol
-
 
 def _console(enabled: bool):
     if not enabled:
@@ -57,30 +35,31 @@ def register(app: typer.Typer) -> None:
         repo: Path | None = typer.Option(None, help="Record the episodes into this repository."),
         console: bool = typer.Option(False, "--console", help="Serve the live web console."),
         display: bool = typer.Option(True, "--display/--no-display", help="Terminal sparkline of xi_hat, speed."),
-        config: Path | None = typer.Option(None, "--config", help="Workcell TOML (robot host, camera, VR)."),
-        set_: list[str] = typer.Option([], "--set", help="Override, e.g. rollout.max_duration_s=10, "
-                                       "inference.help_threshold=0.6, robot.host=NAME."),
+        config: Path | None = typer.Option(None, "--config", help="RunConfig TOML (applied before --set)."),
+        workcell: Path | None = typer.Option(None, "--workcell", help="Workcell TOML (robot host, camera, VR)."),
+        allow_camera_mismatch: bool = typer.Option(False, "--allow-camera-mismatch",
+                                                   help="Run on a camera other than the checkpoint's."),
+        set_: list[str] = typer.Option([], "--set", help="Override a RunConfig field, e.g. rollout.max_duration_s=10, "
+                                       "inference.help_threshold=0.6, rollout.camera=front, workcell.robot.host=NAME."),
     ) -> None:
         """Run the policy; the operator takes over by holding the trigger and hands back by releasing it.
         The robot asks for help (stops) when its skill uncertainty stays high."""
         from teleskill.autonomy.config import RunConfig
         from teleskill.autonomy.display import LiveDisplay
         from teleskill.autonomy.run import build_session, load_policy, run_episodes
-        from teleskill.config import apply_overrides
+        from teleskill.config import load_config
         from teleskill.errors import TeleskillError
-        from teleskill.workcell_config import load_workcell
 
-        run_o, wc_o, pol_o = split_overrides(list(set_))
         session = server = live = None
         try:
             if csi not in ("on", "off"):
                 raise typer.BadParameter(f"--csi {csi!r}: use on or off")
-            base = RunConfig(task=task, robot=robot, operator=operator, episodes=episodes, seed=seed, dynamic=dynamic,
-                             display=display)
-            base.inference.csi = csi == "on"
-            cfg = apply_overrides(base, run_o)
-            wcfg = load_workcell(config, wc_o)
-            pol = load_policy(policy, cfg, pol_o)
+            options = {"task": task, "robot": robot, "operator": operator, "episodes": episodes, "seed": seed,
+                       "dynamic": dynamic, "display": display, "inference.csi": csi == "on",
+                       "rollout.allow_camera_mismatch": allow_camera_mismatch or None}
+            cfg = load_config(RunConfig, config, set_, values=options, sections={"workcell": workcell})
+            cfg = cfg.for_checkpoint(policy)
+            pol = load_policy(policy, cfg)
             repository = None
             if repo is not None:
                 from teleskill.data.repository import Repository
@@ -88,7 +67,7 @@ def register(app: typer.Typer) -> None:
                 repository = Repository(repo)
             hub, server = _console(console)
             live = LiveDisplay() if cfg.display else None
-            session = build_session(cfg, pol, repository, hub, live, wcfg)
+            session = build_session(cfg, pol, repository, hub, live, cfg.workcell)
 
             def report(i, res):
                 if live is not None:
@@ -124,30 +103,34 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(Path("runs/sap"), "--out", help="Round checkpoints and sap_metrics.jsonl."),
         seed: int = typer.Option(0, help="Seed of the first rollout."),
         console: bool = typer.Option(False, "--console", help="Serve the live web console."),
-        set_: list[str] = typer.Option([], "--set", help="Override, e.g. run.rollout.max_duration_s=10, "
-                                       "train.lr=1e-4, run.inference.k=32."),
+        config: Path | None = typer.Option(None, "--config", help="SapConfig TOML (applied before --set)."),
+        workcell: Path | None = typer.Option(None, "--workcell", help="Workcell TOML (robot host, camera, VR)."),
+        allow_camera_mismatch: bool = typer.Option(False, "--allow-camera-mismatch",
+                                                   help="Run on a camera other than the checkpoint's."),
+        set_: list[str] = typer.Option([], "--set", help="Override a SapConfig field, e.g. "
+                                       "run.rollout.max_duration_s=10, train.lr=1e-4, run.inference.k=32."),
     ) -> None:
         """Algorithm 2: supervised rollouts -> corrections in the repository -> fine-tune, per round."""
         from rich.console import Console
 
-        from teleskill.autonomy.config import RunConfig, SapConfig
+        from teleskill.autonomy.config import SapConfig
         from teleskill.autonomy.sap import metrics_table, run_sap
-        from teleskill.config import apply_overrides
+        from teleskill.config import load_config
         from teleskill.data.repository import Repository
         from teleskill.errors import TeleskillError
 
-        run_o, _, pol_o = split_overrides(list(set_))
         server = None
         try:
             if csi not in ("on", "off"):
                 raise typer.BadParameter(f"--csi {csi!r}: use on or off")
-            base = SapConfig(run=RunConfig(task=task, operator=operator, seed=seed, display=False), rounds=rounds,
-                             rollouts=rollouts, correction_weight=correction_weight, finetune_steps=finetune_steps)
-            base.run.inference.csi = csi == "on"
-            cfg = apply_overrides(base, run_o)
+            options = {"run.task": task, "run.operator": operator, "run.seed": seed, "run.display": False,
+                       "rounds": rounds, "rollouts": rollouts, "correction_weight": correction_weight,
+                       "finetune_steps": finetune_steps, "run.inference.csi": csi == "on",
+                       "run.rollout.allow_camera_mismatch": allow_camera_mismatch or None}
+            cfg = load_config(SapConfig, config, set_, values=options, sections={"run.workcell": workcell})
             hub, server = _console(console)
             rich = Console()
-            metrics = run_sap(cfg, policy, Repository(repo), out, pol_o, hub=hub, progress=True,
+            metrics = run_sap(cfg, policy, Repository(repo), out, hub=hub, progress=True,
                               on_round=lambda m: rich.print(m.to_json()))
             rich.print(metrics_table(metrics))
         except KeyboardInterrupt:

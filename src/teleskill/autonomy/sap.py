@@ -26,7 +26,6 @@ from pathlib import Path
 from typing import Any
 
 from teleskill.autonomy.config import SapConfig
-from teleskill.errors import ConfigError
 
 
 @dataclass
@@ -96,19 +95,6 @@ def round_metrics(results: list, round: int, policy: str) -> RoundMetrics:
     )
 
 
-def check_sap_config(cfg: SapConfig) -> None:
-    """Raise ConfigError for settings Algorithm 2 cannot run with."""
-    if cfg.rounds < 1 or cfg.rollouts < 1:
-        raise ConfigError(f"rounds ({cfg.rounds}) and rollouts ({cfg.rollouts}) must be at least 1")
-    if cfg.finetune_steps < 1:
-        raise ConfigError(f"finetune_steps must be at least 1, got {cfg.finetune_steps}")
-    if cfg.correction_weight < 0:
-        raise ConfigError(f"correction_weight must be >= 0, got {cfg.correction_weight}")
-    if cfg.run.operator not in ("expert", "vive", "keyboard"):
-        raise ConfigError(f"sap needs a supervisor: --operator expert (simulated) or vive/keyboard, not "
-                          f"{cfg.run.operator!r}")
-
-
 def finetune(cfg: SapConfig, repository: Any, init: str | Path, out_dir: Path, image_size: tuple[int, int],
              horizon: int, model_cfg: Any, progress: bool = False) -> tuple[Path, int]:
     """Fine-tune ``init`` on the demonstrations + corrections of ``repository``; returns (checkpoint, items)."""
@@ -128,7 +114,7 @@ def finetune(cfg: SapConfig, repository: Any, init: str | Path, out_dir: Path, i
 
 
 def run_sap(cfg: SapConfig, policy: str | Path, repository: Any, out_dir: str | Path,
-            policy_overrides: list[str] | None = None, hub: Any = None, display: Any = None,
+            hub: Any = None, display: Any = None,
             progress: bool = False, on_round: Any = None) -> list[RoundMetrics]:
     """Run Algorithm 2 (see the module docstring) and return one :class:`RoundMetrics` per round.
 
@@ -138,7 +124,6 @@ def run_sap(cfg: SapConfig, policy: str | Path, repository: Any, out_dir: str | 
         repository: a :class:`teleskill.data.repository.Repository` holding the demonstrations; the
             rollouts are recorded into it.
         out_dir: where each round's checkpoint (``round_NN/final``) and ``sap_metrics.jsonl`` go.
-        policy_overrides: :class:`InferenceConfig` overrides for the initial policy (e.g. ``["eps=0.002"]``).
         hub: a console hub fed by the rollouts, or None.
         display: a live display, or None.
         progress: show the fine-tuning progress bar.
@@ -146,13 +131,13 @@ def run_sap(cfg: SapConfig, policy: str | Path, repository: Any, out_dir: str | 
     """
     from teleskill.autonomy.run import build_session, load_policy, run_episodes
 
-    check_sap_config(cfg)
+    cfg = replace(cfg, run=cfg.run.for_checkpoint(policy))  # the policy camera: the checkpoint's unless told
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     log_path = out / "sap_metrics.jsonl"
     run_cfg = replace(cfg.run, episodes=cfg.rollouts)
     current = Path(policy)
-    pol = load_policy(current, run_cfg, policy_overrides or [])
+    pol = load_policy(current, run_cfg)
     run_cfg = replace(run_cfg, inference=replace(run_cfg.inference, eps=pol.cfg.eps))  # keep eps every round
     metrics: list[RoundMetrics] = []
     for r in range(cfg.rounds):
@@ -161,7 +146,7 @@ def run_sap(cfg: SapConfig, policy: str | Path, repository: Any, out_dir: str | 
         session = build_session(replace(run_cfg, seed=cfg.run.seed + r * cfg.rollouts), pol, repository, hub, display)
         t0 = time.perf_counter()
         try:
-            results = run_episodes(session, round=r)
+            results = run_episodes(session, round_index=r)
         finally:
             session.close()
         m = round_metrics(results, r, str(current))

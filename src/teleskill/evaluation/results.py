@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from teleskill.errors import DataError
+from teleskill.jsonio import json_safe
 
 
 @dataclass
@@ -203,27 +204,13 @@ def software_info() -> dict[str, str]:
     return out
 
 
-def _clean(v: Any) -> Any:
-    if isinstance(v, float):
-        return v if math.isfinite(v) else None
-    if isinstance(v, dict):
-        return {str(k): _clean(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [_clean(x) for x in v]
-    if hasattr(v, "item") and callable(v.item):  # numpy scalar
-        return _clean(v.item())
-    if isinstance(v, Path):
-        return str(v)
-    return v
-
-
 def write_json(path: str | Path, data: Any) -> Path:
     """Write ``data`` as JSON atomically (temporary file, then rename); NaN/inf become null."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
     with os.fdopen(fd, "w") as f:
-        json.dump(_clean(data), f, indent=1, allow_nan=False)
+        json.dump(json_safe(data), f, indent=1, allow_nan=False)
     os.replace(tmp, p)
     return p
 

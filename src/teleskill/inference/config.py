@@ -5,17 +5,24 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+from teleskill.config import Config, num
+
+#: the paper's ``eps``, used when neither the config nor a calibration file gives one.
+DEFAULT_EPS = 2e-3
+
 
 @dataclass
-class InferenceConfig:
+class InferenceConfig(Config):
     """Settings of :class:`teleskill.inference.policy.ConservativeSkillPolicy`.
 
     Attributes:
         k: number of MC-dropout passes of the skill prior per skill decision (paper 64).
         eps: normalisation scale of ``xi_hat = 1 - exp(-eps * xi)`` (paper 2e-3, authors' code 5e-3);
-            ``from_checkpoint`` replaces it with the value in ``calibration.json`` unless overridden.
-        measure: ``"det_std"`` = std of the K covariance determinants (the paper) or ``"logdet_std"`` =
-            std of the K log-determinants.
+            None (the default) = the checkpoint's ``calibration.json`` when it has one, else :data:`DEFAULT_EPS`.
+            A number given here wins over the calibration.
+        measure: the uncertainty that drives blending, slow-down and help requests, one of
+            :data:`teleskill.inference.measures.MEASURES` (``"det_std"`` = the paper's std of the K covariance
+            determinants; ``"rnd"`` needs ``teleskill novelty``). Every measure is logged per decision anyway.
         csi: conservative skill inference on (blend towards the previous skill, slow down). Off: the
             executed actions equal the decoder's; ``xi`` is still computed and reported.
         z_source: ``"sample_mean"`` = mean of the K samples ``mu_k + sigma_k * noise`` (the authors'
@@ -28,17 +35,20 @@ class InferenceConfig:
         torch_threads: upper bound on torch intra-op threads while the policy runs.
         execute_steps: actions of each decoded skill executed before the next skill is planned (receding
             horizon); 0 = all H (the paper). Fewer means more frequent re-planning from fresh images.
+        score_window_s: the running score a conformal help request thresholds is the mean of the decision
+            scores of the last ``score_window_s`` seconds [s] (``teleskill calibrate --alpha``).
     """
 
-    k: int = 64
-    eps: float = 2e-3
-    measure: Literal["det_std", "logdet_std"] = "det_std"
+    k: int = num(64, ge=2, le=4096)
+    eps: float | None = num(None, ge=0.0, le=1e6)
+    measure: Literal["det_std", "logdet_std", "mean_spread", "mixture_mi", "tcp_spread", "chunk_shift", "rnd"] = "det_std"
     csi: bool = True
     z_source: Literal["sample_mean", "mu_mean"] = "sample_mean"
-    seed: int = 0
-    help_threshold: float = 0.5
-    help_dwell_s: float = 1.0
+    seed: int = num(0, ge=0)
+    help_threshold: float = num(0.5, ge=0.0, le=1.0)
+    help_dwell_s: float = num(1.0, ge=0.0, le=3600.0)
     help_enabled: bool = True
-    mode_deadband: float = 0.5
-    torch_threads: int = 2
-    execute_steps: int = 0
+    mode_deadband: float = num(0.5, ge=0.0, le=1.0)
+    torch_threads: int = num(2, ge=1, le=1024)
+    execute_steps: int = num(0, ge=0, le=1000)
+    score_window_s: float = num(1.0, ge=0.0, le=3600.0)

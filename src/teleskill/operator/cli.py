@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import typer
@@ -33,6 +32,7 @@ def register(app: typer.Typer) -> None:
 
         Prints a summary; the last line is one JSON object (success rate, episodes per minute, ...).
         """
+        from teleskill import jsonio
         from teleskill.config import apply_overrides
         from teleskill.errors import TeleskillError
         from teleskill.operator.collect import CollectConfig
@@ -58,4 +58,4 @@ def register(app: typer.Typer) -> None:
             if not e.success:
                 typer.echo(f"seed {e.seed}: failed ({e.reason}; {', '.join(e.failure) or 'no flag'}; "
                            f"mistake {e.mistake}; {e.safety_events} safety events)")
-        typer.echo(json.dumps({"task": task, "dynamic": dynamic, **report.as_dict()}))
+        typer.echo(jsonio.dumps({"task": task, "dynamic": dynamic, **report.as_dict()}))

@@ -102,7 +102,6 @@ class ScriptedOperator(Device):
         self.workcell = workcell
         self.task = task
         self.factors = factors or HumanFactors()
-        self.factors.validate()
         self.calibration = calibration or VRCalibration()
         self.hand = hand or HandConfig()
         self.planner = TaskPlanner(task, planner_config)

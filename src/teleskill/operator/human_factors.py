@@ -14,11 +14,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from teleskill.config import Config, num
+from teleskill.errors import ConfigError
+
 MISTAKE_KINDS: tuple[str, ...] = ("overshoot", "poor_approach")
 
 
 @dataclass
-class HumanFactors:
+class HumanFactors(Config):
     """How the simulated operator deviates from an ideal one.
 
     Attributes:
@@ -35,26 +38,19 @@ class HumanFactors:
         poor_approach_m: lateral grasp offset of a poor approach [m].
     """
 
-    reaction_delay_s: float = 0.15
-    speed_scale: float = 1.0
-    max_speed_mps: float = 0.18
-    max_accel_mps2: float = 0.6
-    tremor_linear_mps: float = 0.002
-    tremor_angular_rad: float = 0.004
-    tremor_bandwidth_hz: float = 1.5
-    mistake_rate: float = 0.0
+    reaction_delay_s: float = num(0.15, ge=0.0, le=60.0)
+    speed_scale: float = num(1.0, gt=0.0, le=100.0)
+    max_speed_mps: float = num(0.18, gt=0.0, le=10.0)
+    max_accel_mps2: float = num(0.6, gt=0.0, le=100.0)
+    tremor_linear_mps: float = num(0.002, ge=0.0, le=1.0)
+    tremor_angular_rad: float = num(0.004, ge=0.0, le=1.0)
+    tremor_bandwidth_hz: float = num(1.5, gt=0.0, le=1000.0)
+    mistake_rate: float = num(0.0, ge=0.0, le=1.0)
     mistake_kinds: tuple[str, ...] = MISTAKE_KINDS
-    overshoot_m: float = 0.06
-    poor_approach_m: float = 0.035
+    overshoot_m: float = num(0.06, ge=0.0, le=1.0)
+    poor_approach_m: float = num(0.035, ge=0.0, le=1.0)
 
-    def validate(self) -> None:
-        """Raise ConfigError when a value is out of its range."""
-        from teleskill.errors import ConfigError
-
-        if not 0.0 <= self.mistake_rate <= 1.0:
-            raise ConfigError(f"mistake_rate must be in [0, 1], got {self.mistake_rate}")
-        if self.reaction_delay_s < 0 or self.speed_scale <= 0 or self.max_speed_mps <= 0:
-            raise ConfigError("reaction_delay_s must be >= 0, speed_scale and max_speed_mps > 0")
+    def check(self) -> None:
         unknown = set(self.mistake_kinds) - set(MISTAKE_KINDS)
         if unknown:
             raise ConfigError(f"unknown mistake kind(s) {sorted(unknown)}; valid: {list(MISTAKE_KINDS)}")

@@ -3,10 +3,19 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
+
+from teleskill.config import Config, num
+from teleskill.errors import ConfigError
+
+
+def _ordered(name: str, rng: tuple[float, ...]) -> None:
+    if len(rng) != 2 or not rng[0] <= rng[1]:
+        raise ConfigError(f"{name} = {list(rng)}: must be [lo, hi] with lo <= hi")
 
 
 @dataclass
-class ArmConfig:
+class ArmConfig(Config):
     """Joint servo of the simulated UR3.
 
     The servo law per joint is ``tau = kp (q_ref - q) + kv (qd_ref - qd) + gravity compensation``, with
@@ -21,15 +30,15 @@ class ArmConfig:
         command_timeout_s: a ``speed_j`` command older than this (simulation time) decays to zero [s].
     """
 
-    kp: float = 4000.0
-    kv: float = 150.0
-    armature: float = 0.2
-    max_tracking_error_rad: float = 0.05
-    command_timeout_s: float = 0.5
+    kp: float = num(4000.0, ge=0.0, le=1e7)
+    kv: float = num(150.0, ge=0.0, le=1e6)
+    armature: float = num(0.2, ge=0.0, le=100.0)
+    max_tracking_error_rad: float = num(0.05, gt=0.0, le=3.2)
+    command_timeout_s: float = num(0.5, gt=0.0, le=60.0)
 
 
 @dataclass
-class GripperConfig:
+class GripperConfig(Config):
     """Two-finger parallel gripper with the Robotiq 2F-85 stroke.
 
     Attributes:
@@ -43,15 +52,15 @@ class GripperConfig:
             met the pads' lower edge and a grasp 1.5 cm high squeezed the apple out (0/8 vs 8/8 scripted).
     """
 
-    stroke_m: float = 0.085
-    force_n: float = 25.0
-    speed_m_s: float = 0.15
-    friction: float = 1.5
-    pad_drop_m: float = 0.008
+    stroke_m: float = num(0.085, gt=0.0, le=0.5)
+    force_n: float = num(25.0, ge=0.0, le=1000.0)
+    speed_m_s: float = num(0.15, gt=0.0, le=10.0)
+    friction: float = num(1.5, ge=0.0, le=100.0)
+    pad_drop_m: float = num(0.008, ge=-0.1, le=0.1)
 
 
 @dataclass
-class PouringConfig:
+class PouringConfig(Config):
     """Pouring task: a bottle of beads on the table and a cup beside it (forward configuration).
 
     Attributes:
@@ -65,20 +74,24 @@ class PouringConfig:
         settle_s: physics time run at reset so the beads come to rest [s].
     """
 
-    n_beads: int = 80
-    bead_radius_m: float = 0.005
-    bead_mass_kg: float = 0.001
-    success_fraction: float = 0.8
-    spill_fraction: float = 0.1
-    bottle_x: tuple[float, float] = (0.45, 0.49)
-    bottle_y: tuple[float, float] = (-0.14, -0.08)
-    cup_x: tuple[float, float] = (0.45, 0.50)
-    cup_y: tuple[float, float] = (0.01, 0.05)
-    settle_s: float = 0.3
+    n_beads: int = num(80, ge=0, le=2000)
+    bead_radius_m: float = num(0.005, gt=0.0, le=0.05)
+    bead_mass_kg: float = num(0.001, gt=0.0, le=1.0)
+    success_fraction: float = num(0.8, ge=0.0, le=1.0)
+    spill_fraction: float = num(0.1, ge=0.0, le=1.0)
+    bottle_x: tuple[float, float] = num((0.45, 0.49), ge=-1.0, le=1.0)
+    bottle_y: tuple[float, float] = num((-0.14, -0.08), ge=-1.0, le=1.0)
+    cup_x: tuple[float, float] = num((0.45, 0.50), ge=-1.0, le=1.0)
+    cup_y: tuple[float, float] = num((0.01, 0.05), ge=-1.0, le=1.0)
+    settle_s: float = num(0.3, ge=0.0, le=60.0)
+
+    def check(self) -> None:
+        for name in ("bottle_x", "bottle_y", "cup_x", "cup_y"):
+            _ordered(name, getattr(self, name))
 
 
 @dataclass
-class PickPlaceConfig:
+class PickPlaceConfig(Config):
     """Pick-and-place task: toy fruits on the table and a basket (downward configuration).
 
     Attributes:
@@ -92,17 +105,23 @@ class PickPlaceConfig:
             ``min_separation_m`` away from it.
     """
 
-    fruit_x: tuple[float, float] = (0.25, 0.40)
-    fruit_y: tuple[float, float] = (-0.18, -0.02)
-    basket_x: tuple[float, float] = (0.28, 0.38)
-    basket_y: tuple[float, float] = (0.10, 0.15)
-    min_separation_m: float = 0.10
-    target: str = "apple"
-    distractor_xy: tuple[float, ...] = ()
+    fruit_x: tuple[float, float] = num((0.25, 0.40), ge=-1.0, le=1.0)
+    fruit_y: tuple[float, float] = num((-0.18, -0.02), ge=-1.0, le=1.0)
+    basket_x: tuple[float, float] = num((0.28, 0.38), ge=-1.0, le=1.0)
+    basket_y: tuple[float, float] = num((0.10, 0.15), ge=-1.0, le=1.0)
+    min_separation_m: float = num(0.10, ge=0.0, le=1.0)
+    target: Literal["apple", "orange", "random"] = "apple"
+    distractor_xy: tuple[float, ...] = num((), ge=-1.0, le=1.0)
+
+    def check(self) -> None:
+        for name in ("fruit_x", "fruit_y", "basket_x", "basket_y"):
+            _ordered(name, getattr(self, name))
+        if len(self.distractor_xy) not in (0, 2):
+            raise ConfigError(f"distractor_xy = {list(self.distractor_xy)}: must be [] or [x, y] [m]")
 
 
 @dataclass
-class DisturbanceConfig:
+class DisturbanceConfig(Config):
     """A scripted "hand" that moves an object continuously during the episode (dynamic scenes).
 
     Attributes:
@@ -114,14 +133,18 @@ class DisturbanceConfig:
     """
 
     enabled: bool = False
-    start_time_s: tuple[float, float] = (1.0, 4.0)
-    distance_m: tuple[float, float] = (0.04, 0.08)
-    speed_m_s: float = 0.03
-    target: str = "target"
+    start_time_s: tuple[float, float] = num((1.0, 4.0), ge=0.0, le=3600.0)
+    distance_m: tuple[float, float] = num((0.04, 0.08), ge=0.0, le=1.0)
+    speed_m_s: float = num(0.03, gt=0.0, le=10.0)
+    target: Literal["target", "object"] = "target"
+
+    def check(self) -> None:
+        for name in ("start_time_s", "distance_m"):
+            _ordered(name, getattr(self, name))
 
 
 @dataclass
-class SafetyConfig:
+class SafetyConfig(Config):
     """Safety monitor thresholds.
 
     Attributes:
@@ -131,13 +154,13 @@ class SafetyConfig:
             (it is always recorded as an ``object_collision`` event).
     """
 
-    joint_limit_margin_rad: float = 0.01
-    over_speed_factor: float = 1.2
+    joint_limit_margin_rad: float = num(0.01, ge=0.0, le=1.0)
+    over_speed_factor: float = num(1.2, gt=0.0, le=100.0)
     estop_on_object_collision: bool = False
 
 
 @dataclass
-class CameraConfig:
+class CameraConfig(Config):
     """Default render settings.
 
     Attributes:
@@ -147,15 +170,15 @@ class CameraConfig:
         mesh_slices: tessellation of spheres, capsules and cylinders (MuJoCo ``numslices``).
     """
 
-    width: int = 128
-    height: int = 128
+    width: int = num(128, ge=1, le=8192)
+    height: int = num(128, ge=1, le=8192)
     shadows: bool = False
-    msaa_samples: int = 0
-    mesh_slices: int = 12
+    msaa_samples: int = num(0, ge=0, le=64)
+    mesh_slices: int = num(12, ge=3, le=256)
 
 
 @dataclass
-class SimConfig:
+class SimConfig(Config):
     """Everything the simulated workcell needs; all fields have working defaults.
 
     Attributes:
@@ -169,13 +192,13 @@ class SimConfig:
         joint_noise_deg: uniform noise added per joint to the mode's base pose at reset [deg].
     """
 
-    control_period_s: float = 1.0 / 30.0
-    timestep_s: float = 1.0 / 240.0
-    solver: str = "CG"
-    solver_iterations: int = 20
-    solver_tolerance: float = 1e-5
-    tcp_offset_m: float = 0.127
-    joint_noise_deg: float = 5.0
+    control_period_s: float = num(1.0 / 30.0, gt=0.0, le=1.0)
+    timestep_s: float = num(1.0 / 240.0, gt=0.0, le=1.0)
+    solver: Literal["CG", "Newton", "PGS"] = "CG"
+    solver_iterations: int = num(20, ge=1, le=10000)
+    solver_tolerance: float = num(1e-5, ge=0.0, le=1.0)
+    tcp_offset_m: float = num(0.127, ge=0.0, le=1.0)
+    joint_noise_deg: float = num(5.0, ge=0.0, le=180.0)
     arm: ArmConfig = field(default_factory=ArmConfig)
     gripper: GripperConfig = field(default_factory=GripperConfig)
     pouring: PouringConfig = field(default_factory=PouringConfig)
@@ -187,7 +210,8 @@ class SimConfig:
 
 def sim_config(overrides: list[str] | tuple[str, ...] = ()) -> SimConfig | None:
     """A :class:`SimConfig` with dotted overrides (e.g. ``["pick_place.fruit_x=[0.3, 0.34]"]``), or None
-    (the defaults) when there are none. Lists of strings travel to worker processes; configs are built there."""
+    (the defaults) when there are none. For callers that still carry overrides as strings; the config
+    tree itself holds a typed :class:`SimConfig` (``EvalConfig.sim``, ``CollectConfig.sim``, ...)."""
     if not overrides:
         return None
     from teleskill.config import apply_overrides

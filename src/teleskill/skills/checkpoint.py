@@ -1,7 +1,8 @@
 """HSN checkpoints: ``model.safetensors`` + ``config.json``; never pickle.
 
 ``config.json`` holds the :class:`HSNConfig`, the normaliser statistics, the sha256 of
-``model.safetensors``, the software version and caller ``extra`` data. Loading refuses (CheckpointError)
+``model.safetensors``, the software version, the observation the model was trained on (``observation``:
+camera, image size, state layout, task; see :func:`observation_camera`) and caller ``extra`` data. Loading refuses (CheckpointError)
 a weights file whose sha256 differs, or whose tensors do not match the model the config describes.
 
 Training state for ``--resume`` is stored beside it: ``optimizer.safetensors`` (tensors) and
@@ -47,13 +48,23 @@ def _atomic_write_text(path: Path, text: str) -> None:
     tmp.replace(path)
 
 
-def save_checkpoint(path_dir: str | Path, model: HSN, extra: dict[str, Any] | None = None) -> Path:
+def observation_record(camera: str, task: str, cfg: HSNConfig) -> dict[str, Any]:
+    """What a model sees: ``camera`` (recorded camera name), ``image_size`` (h, w) [px] its encoder gets,
+    ``state_layout`` (:data:`teleskill.spaces.STATE_NAMES`) and the ``task`` filter it was trained on."""
+    from teleskill.spaces import STATE_NAMES
+
+    return {"camera": camera, "image_size": list(cfg.image_size), "state_layout": list(STATE_NAMES), "task": task}
+
+
+def save_checkpoint(path_dir: str | Path, model: HSN, extra: dict[str, Any] | None = None,
+                    observation: dict[str, Any] | None = None) -> Path:
     """Write ``model`` to directory ``path_dir`` (created) and return it.
 
     Args:
         path_dir: checkpoint directory.
         model: the HSN (a DDP wrapper's ``.module``).
         extra: JSON-serialisable data stored under ``"extra"`` (e.g. training step, metrics).
+        observation: :func:`observation_record` of the training data (stored under ``"observation"``).
     """
     from safetensors.torch import save_file
 
@@ -70,10 +81,37 @@ def save_checkpoint(path_dir: str | Path, model: HSN, extra: dict[str, Any] | No
         "hsn_config": to_dict(model.cfg),
         "normalizer": model.normalizer.stats(),
         "sha256": sha256_file(d / WEIGHTS),
+        "observation": observation or {},
         "extra": extra or {},
     }
     _atomic_write_text(d / CONFIG, json.dumps(meta, indent=2))
     return d
+
+
+def observation_camera(path_dir: str | Path, camera: str = "", allow_mismatch: bool = False) -> str:
+    """The camera a policy should see: the checkpoint's own, or ``camera`` when it agrees.
+
+    Args:
+        path_dir: checkpoint directory.
+        camera: the camera asked for; empty = the checkpoint's.
+        allow_mismatch: accept a ``camera`` other than the checkpoint's (e.g. to measure the effect).
+
+    Returns:
+        The camera name. A checkpoint without an observation record (written before teleskill recorded it)
+        gives its training config's camera, else ``camera`` or ``rear``.
+
+    Raises:
+        ConfigError: ``camera`` differs from the checkpoint's and ``allow_mismatch`` is False.
+    """
+    meta = read_meta(path_dir)
+    trained = str(meta.get("observation", {}).get("camera")
+                  or meta.get("extra", {}).get("train_config", {}).get("camera") or "")
+    if not camera:
+        return trained or "rear"
+    if trained and camera != trained and not allow_mismatch:
+        raise ConfigError(f"{path_dir} was trained on the {trained!r} camera, not {camera!r}: leave the camera "
+                          f"unset to use {trained!r}, or allow the mismatch explicitly (--allow-camera-mismatch)")
+    return camera
 
 
 def read_meta(path_dir: str | Path) -> dict[str, Any]:

@@ -29,9 +29,9 @@ def register(app: typer.Typer) -> None:
         quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
     ) -> None:
         """Train the HSN on a repository; writes OUT/final (safetensors + JSON) and prints the figures."""
-        import json
 
-        from teleskill.config import apply_overrides, from_dict, to_dict
+        from teleskill import jsonio
+        from teleskill.config import load_config
         from teleskill.errors import ConfigError, TeleskillError
         from teleskill.skills.config import PRESETS
 
@@ -40,25 +40,11 @@ def register(app: typer.Typer) -> None:
                 raise ConfigError(f"--task {task!r}: choose one of {TASKS}")
             if preset not in PRESETS:
                 raise ConfigError(f"--preset {preset!r}: choose one of {sorted(PRESETS)}")
-            cfg = PRESETS[preset]()
-            if config is not None:
-                import tomllib
-
-                if not config.exists():
-                    raise ConfigError(f"config file {config} does not exist")
-                try:
-                    data = tomllib.loads(config.read_text())
-                except tomllib.TOMLDecodeError as e:
-                    raise ConfigError(f"config file {config} is not valid TOML: {e}") from e
-                base = to_dict(cfg)
-                for k, v in data.items():
-                    base[k] = {**base[k], **v} if isinstance(v, dict) and isinstance(base.get(k), dict) else v
-                cfg = from_dict(type(cfg), base)
-            cfg = apply_overrides(cfg, [f"task={json.dumps(task)}", *set_])
+            cfg = load_config(PRESETS[preset](), config, set_, values={"task": task})
             from teleskill.skills.train import train
 
             result = train(cfg, repo, out, init=init, resume=resume, progress=not quiet)
         except TeleskillError as e:
             typer.echo(f"error: {e}", err=True)
             raise typer.Exit(2) from e
-        typer.echo(json.dumps({"checkpoint": str(result.checkpoint), "steps": result.steps, **result.metrics}))
+        typer.echo(jsonio.dumps({"checkpoint": str(result.checkpoint), "steps": result.steps, **result.metrics}))
