@@ -1,9 +1,15 @@
-"""Evaluation throughput: trials per minute of `teleskill eval` with parallel workers at demo size.
+"""Evaluation throughput: trials per minute of `teleskill eval` on the local and the Ray backend, same work.
 
 Demo size = the ``demo`` training preset's HSN (64x64 conv encoder, 128-wide heads; untrained weights, so
 every trial runs to the time cap: the slowest case), K = 64 MC-dropout passes, 96x96 policy camera.
-Usage: ``python benchmarks/evaluation_throughput.py [--task pick_place] [--trials 4] [--workers 2]
-[--max-duration 10]``. Last line: one JSON object.
+Each backend runs the same seeded trials with the same number of workers; trials per minute count the
+workers' start (spawned processes or Ray actors building workcell + policy) but not the start of the Ray
+runtime itself (on a cluster it is already running; its start is printed separately). The local backend
+runs first, before Ray starts, so Ray's idle daemons do not slow it down.
+
+Usage: ``python benchmarks/evaluation_throughput.py [--task pick_place] [--trials 8] [--workers 2]
+[--max-duration 10] [--backends local,ray]``. Last line: one JSON object (``ray_overhead`` = 1 - ray / local
+trials per minute; target <= 0.15 at 2 workers).
 """
 
 from __future__ import annotations
@@ -20,10 +26,11 @@ import numpy as np
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--task", default="pick_place")
-    ap.add_argument("--trials", type=int, default=4)
+    ap.add_argument("--trials", type=int, default=8)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--max-duration", type=float, default=10.0)
     ap.add_argument("--supervisor", action="store_true")
+    ap.add_argument("--backends", default="local,ray", help="comma separated: local, ray")
     args = ap.parse_args()
 
     import torch
@@ -33,6 +40,9 @@ def main() -> None:
     from teleskill.skills.config import demo_config
     from teleskill.skills.hsn import HSN
 
+    backends = [b.strip() for b in args.backends.split(",") if b.strip()]
+    out: dict = {"task": args.task, "trials": args.trials, "workers": args.workers,
+                 "max_duration_s": args.max_duration, "supervisor": args.supervisor}
     with tempfile.TemporaryDirectory() as tmp:
         torch.manual_seed(0)
         model = HSN(demo_config().model)
@@ -40,19 +50,33 @@ def main() -> None:
         std[:3] = 0.05
         model.normalizer.set_stats(np.zeros(16), np.ones(16), np.zeros(9), std)
         ckpt = save_checkpoint(Path(tmp) / "demo", model.eval())
-        cfg = EvalConfig(policy=str(ckpt), task=args.task, trials=args.trials, workers=args.workers,
-                         max_duration_s=args.max_duration, inference=["k=64"], supervisor=args.supervisor,
-                         progress=False)
-        t0 = time.perf_counter()
-        res = evaluate(cfg, None)
-        wall = time.perf_counter() - t0
-    sim_s = sum(t.duration_s for t in res.trials)
-    out = {"task": args.task, "trials": args.trials, "workers": args.workers, "max_duration_s": args.max_duration,
-           "supervisor": args.supervisor, "trials_per_minute": res.trials_per_minute,
-           "wall_s_including_worker_start": wall, "sim_s_per_wall_s": sim_s / res.wall_s,
-           "mean_trial_wall_s": float(np.mean([t.wall_s for t in res.trials]))}
-    print(f"{args.trials} {args.task} trials of {args.max_duration:g} s with {args.workers} workers: "
-          f"{res.trials_per_minute:.2f} trials/min, {out['sim_s_per_wall_s']:.2f} sim s per wall s")
+        outcomes = {}
+        for backend in backends:
+            if backend == "ray":
+                import ray
+
+                t0 = time.perf_counter()
+                ray.init(num_cpus=args.workers, include_dashboard=False, logging_level="ERROR")
+                out["ray_runtime_start_s"] = time.perf_counter() - t0
+            cfg = EvalConfig(policy=str(ckpt), task=args.task, trials=args.trials, workers=args.workers,
+                             backend=backend, max_duration_s=args.max_duration, inference=["k=64"],
+                             supervisor=args.supervisor, progress=False)
+            res = evaluate(cfg, None)
+            sim_s = sum(t.duration_s for t in res.trials)
+            trial_wall = float(np.mean([t.wall_s for t in res.trials]))
+            out[backend] = {"trials_per_minute": res.trials_per_minute, "wall_s": res.wall_s,
+                            "mean_trial_wall_s": trial_wall, "sim_s_per_wall_s": sim_s / res.wall_s,
+                            "worker_start_s": res.wall_s - trial_wall * len(res.trials) / args.workers,
+                            "retries": res.retries}
+            outcomes[backend] = [t.outcome() for t in res.trials]
+            print(f"{backend}: {args.trials} {args.task} trials of {args.max_duration:g} s with {args.workers} "
+                  f"workers: {res.trials_per_minute:.2f} trials/min, {trial_wall:.1f} s per trial")
+    if "local" in out and "ray" in out:
+        out["ray_overhead"] = 1.0 - out["ray"]["trials_per_minute"] / out["local"]["trials_per_minute"]
+        out["same_outcomes"] = outcomes["local"] == outcomes["ray"]
+        print(f"ray overhead: {100 * out['ray_overhead']:.1f} % of local trials/min (target <= 15 %); "
+              f"Ray runtime start {out['ray_runtime_start_s']:.1f} s (not counted); same outcomes: "
+              f"{out['same_outcomes']}")
     print(json.dumps(out))
 
 
