@@ -158,6 +158,7 @@ def _parse_literal(text: str) -> Any:
         return text
 
 
+@functools.cache
 def _field_types(cls: type) -> dict[str, Any]:
     hints = typing.get_type_hints(cls)
     return {f.name: hints[f.name] for f in dataclasses.fields(cls)}

@@ -15,11 +15,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from teleskill.config import Config, num
+
 ANGLES = ("alpha", "beta", "gamma")
 
 
 @dataclass
-class RotationSweepConfig:
+class RotationSweepConfig(Config):
     """The synthetic operator motion.
 
     Attributes:
@@ -28,9 +30,9 @@ class RotationSweepConfig:
         rate_hz: samples per second [Hz].
     """
 
-    amplitude_deg: float = 150.0
-    segment_s: float = 4.0
-    rate_hz: float = 30.0
+    amplitude_deg: float = num(150.0, ge=0.0, le=360.0)
+    segment_s: float = num(4.0, gt=0.0, le=3600.0)
+    rate_hz: float = num(30.0, gt=0.0, le=1000.0)
 
 
 def nominal_orientation(mode: str) -> np.ndarray:

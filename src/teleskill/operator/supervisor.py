@@ -27,13 +27,14 @@ from typing import Any
 
 import numpy as np
 
+from teleskill.config import Config, num
 from teleskill.operator.demonstrator import ScriptedOperator
 from teleskill.operator.human_factors import HumanFactors
 from teleskill.operator.planner import PlannerConfig, recognise_task
 
 
 @dataclass
-class SupervisorConfig:
+class SupervisorConfig(Config):
     """Thresholds of the supervisor's predictions.
 
     Attributes:
@@ -68,30 +69,30 @@ class SupervisorConfig:
         min_control_s: shortest correction [s].
     """
 
-    lookahead_s: float = 0.5
-    floor_margin_m: float = 0.005
-    joint_margin_rad: float = 0.05
-    tilt_hazard_rad: float = math.radians(30.0)
-    cup_radius_m: float = 0.04
-    mouth_offset_m: float = 0.155
-    cup_rim_m: float = 0.095
-    cup_clear_radius_m: float = 0.10
-    hold_radius_m: float = 0.09
-    empty_grip: float = 0.04
-    knock_speed_mps: float = 0.15
-    no_progress_s: float = 4.0
-    no_progress_m: float = 0.01
-    approach_offset_m: float = 0.015
-    approach_back_m: float = 0.08
-    approach_speed_mps: float = 0.01
-    approach_level_m: float = 0.035
-    finger_reach_m: float = 0.08
-    approach_lookahead_s: float = 0.25
-    approach_past_m: float = 0.005
-    poor_grasp_m: float = 0.01
-    low_m: float = 0.03
+    lookahead_s: float = num(0.5, ge=0.0, le=3600.0)
+    floor_margin_m: float = num(0.005, ge=0.0, le=10.0)
+    joint_margin_rad: float = num(0.05, ge=0.0, le=10.0)
+    tilt_hazard_rad: float = num(math.radians(30.0), ge=0.0, le=3.2)
+    cup_radius_m: float = num(0.04, ge=0.0, le=10.0)
+    mouth_offset_m: float = num(0.155, ge=0.0, le=10.0)
+    cup_rim_m: float = num(0.095, ge=0.0, le=10.0)
+    cup_clear_radius_m: float = num(0.10, ge=0.0, le=10.0)
+    hold_radius_m: float = num(0.09, ge=0.0, le=10.0)
+    empty_grip: float = num(0.04, ge=0.0, le=1.0)
+    knock_speed_mps: float = num(0.15, ge=0.0, le=10.0)
+    no_progress_s: float = num(4.0, ge=0.0, le=3600.0)
+    no_progress_m: float = num(0.01, ge=0.0, le=10.0)
+    approach_offset_m: float = num(0.015, ge=-1.0, le=1.0)
+    approach_back_m: float = num(0.08, ge=0.0, le=10.0)
+    approach_speed_mps: float = num(0.01, ge=0.0, le=10.0)
+    approach_level_m: float = num(0.035, ge=0.0, le=10.0)
+    finger_reach_m: float = num(0.08, ge=0.0, le=10.0)
+    approach_lookahead_s: float = num(0.25, ge=0.0, le=3600.0)
+    approach_past_m: float = num(0.005, ge=-1.0, le=1.0)
+    poor_grasp_m: float = num(0.01, ge=0.0, le=10.0)
+    low_m: float = num(0.03, ge=0.0, le=10.0)
     handback_phase: str = "carry"
-    min_control_s: float = 1.0
+    min_control_s: float = num(1.0, ge=0.0, le=3600.0)
 
 
 @dataclass
@@ -129,6 +130,9 @@ class Supervisor:
         planner_config: the demonstrator's task geometry.
         seed: seeds the corrector's tremor.
     """
+
+    #: the simulated expert never ends an episode with the menu button (the Supervisor protocol's field).
+    episode_event: str | None = None
 
     def __init__(self, workcell: Any, factors: HumanFactors | None = None, lookahead_s: float | None = None,
                  task: str = "multi_skill", config: SupervisorConfig | None = None,

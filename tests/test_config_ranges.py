@@ -1,0 +1,181 @@
+"""Every numeric field of every config tree a CLI verb builds has a declared range, and a hostile value set
+through the verb's loader (``--set``) is either a valid config or a one-line ConfigError, never a traceback.
+
+The sweep validates through :func:`teleskill.config.load_config` (what the verbs call); a handful of real
+CLI invocations (issue 19 item 4) check that the verbs stop with that one line before doing any work.
+"""
+
+import dataclasses
+import json
+import math
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from typer.testing import CliRunner
+
+from teleskill import jsonio
+from teleskill.autonomy.config import RunConfig, SapConfig
+from teleskill.cli import app
+from teleskill.config import Config, ConfigError, field_range, load_config
+from teleskill.demo import DemoConfig
+from teleskill.evaluation.experiments import PaperExperimentConfig
+from teleskill.evaluation.harness import EvalConfig
+from teleskill.operator.collect import CollectConfig
+from teleskill.skills.config import TrainConfig
+from teleskill.workcell_config import WorkcellConfig
+
+#: the config trees behind --config/--set of train, collect, eval, run, sap, demo, experiment paper, teleop/doctor
+TREES = (TrainConfig, CollectConfig, EvalConfig, RunConfig, SapConfig, DemoConfig, PaperExperimentConfig,
+         WorkcellConfig)
+HOSTILE = (math.nan, math.inf, -math.inf, -1, 0, 1e300, 10**18)
+
+
+def _is_number(v):
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _numeric_leaves(v):
+    """True when ``v`` is a number or a (nested) container whose leaves include a number."""
+    if _is_number(v):
+        return True
+    if isinstance(v, list | tuple):
+        return any(_numeric_leaves(x) for x in v)
+    if isinstance(v, dict):
+        return any(_numeric_leaves(x) for x in v.values())
+    return False
+
+
+def classes(cls):
+    """``cls`` and every config dataclass nested in it (each once)."""
+    out = [cls]
+    for f in dataclasses.fields(cls()):
+        v = getattr(cls(), f.name)
+        if dataclasses.is_dataclass(v):
+            out += [c for c in classes(type(v)) if c not in out]
+    return out
+
+
+CLASSES = list(dict.fromkeys(c for t in TREES for c in classes(t)))
+
+
+def numeric_fields(cls):
+    """(name, field, default value) of every numeric field of config dataclass ``cls`` (not of its sub-configs)."""
+    inst = cls()
+    for f in dataclasses.fields(inst):
+        v = getattr(inst, f.name)
+        if not dataclasses.is_dataclass(v) and (_numeric_leaves(v) or field_range(f) is not None):
+            yield f.name, f, v
+
+
+def _like(default, x):
+    """A TOML literal of ``x`` shaped like ``default`` (a number, or the same container with ``x`` everywhere)."""
+    def lit(y):
+        if isinstance(y, float) and math.isnan(y):
+            return "nan"
+        if isinstance(y, float) and math.isinf(y):
+            return "inf" if y > 0 else "-inf"
+        return repr(y)
+
+    if isinstance(default, list | tuple):
+        return "[" + ", ".join(_like(d, x) for d in (default or [0.0])) + "]"
+    if isinstance(default, dict):
+        return "{" + ", ".join(f"{k} = {_like(d, x)}" for k, d in (default or {"a": 0.0}).items()) + "}"
+    return lit(x)
+
+
+ALL = [(cls, name, f, d) for cls in CLASSES for name, f, d in numeric_fields(cls)]
+
+
+def _check(cls, name, f, default, x):
+    try:
+        cfg = load_config(cls, None, [f"{name}={_like(default, x)}"])
+    except ConfigError as e:
+        msg = str(e)
+        assert "\n" not in msg and name.split("_")[0] in msg, msg  # one line that names the field
+        return
+    value = cfg
+    for p in name.split("."):
+        value = getattr(value, p)
+    rng = field_range(f)
+    leaves = value if isinstance(value, list | tuple) else list(value.values()) if isinstance(value, dict) else [value]
+    for leaf in leaves:
+        flat = leaf if isinstance(leaf, list | tuple) else [leaf]
+        for y in flat:
+            assert rng.ok(float(y)), f"{name} = {value!r} accepted outside {rng}"
+
+
+def test_every_numeric_field_of_every_tree_declares_a_range():
+    missing = [f"{cls.__name__}.{name}" for cls, name, f, _ in ALL if field_range(f) is None]
+    assert not missing, f"numeric config fields without num(..., ge/gt/le/lt): {missing}"
+
+
+def test_every_config_in_the_trees_is_validated_on_construction():
+    plain = sorted(c.__name__ for c in CLASSES if not issubclass(c, Config))
+    assert not plain, f"config dataclasses that do not derive from teleskill.config.Config: {plain}"
+
+
+@pytest.mark.parametrize("x", HOSTILE, ids=repr)
+def test_hostile_values_give_a_valid_config_or_one_line(x):
+    for cls, name, f, default in ALL:
+        _check(cls, name, f, default, x)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.sampled_from(ALL), st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers()))
+def test_random_values_give_a_valid_config_or_one_line(field, x):
+    _check(*field, x)
+
+
+runner = CliRunner()
+
+
+def one_line_error(res, code):
+    assert res.exit_code == code, res.output
+    assert "Traceback" not in res.output and len(res.output.strip().splitlines()) == 1, res.output
+
+
+@pytest.mark.parametrize("override, field", [
+    ("lr=nan", "lr = nan"), ("lr=-1", "lr = -1.0"), ("batch_size=0", "batch_size = 0"),
+    ("model.prior_dropout=1.5", "model.prior_dropout = 1.5"), ("num_workers=-1", "num_workers = -1"),
+])
+def test_train_refuses_out_of_range_numbers_in_one_line(tmp_path, override, field):
+    res = runner.invoke(app, ["train", "--repo", str(tmp_path / "repo"), "--out", str(tmp_path / "o"), "--set", override])
+    one_line_error(res, 2)
+    assert field in res.output and "must be" in res.output
+
+
+@pytest.mark.parametrize("args, field", [
+    (["--episodes", "-3"], "episodes = -3"), (["--workers", "0"], "workers = 0"),
+    (["--max-episode-s", "nan"], "max_episode_s = nan"), (["--max-episode-s", "-1"], "max_episode_s = -1.0"),
+    (["--image-size", "0"], "image_size = 0"),
+])
+def test_collect_refuses_out_of_range_options_in_one_line(tmp_path, args, field):
+    res = runner.invoke(app, ["collect", "--repo", str(tmp_path / "repo"), *args])
+    one_line_error(res, 1)
+    assert field in res.output
+    assert not (tmp_path / "repo").exists()  # refused before anything was created
+
+
+@pytest.mark.parametrize("value", ["nan", "-5"])
+def test_eval_refuses_a_bad_time_cap_in_one_line(tmp_path, value):
+    res = runner.invoke(app, ["eval", "--policy", str(tmp_path), "--out", str(tmp_path / "o"),
+                              "--set", f"max_duration_s={value}"])
+    one_line_error(res, 1)
+    assert "max_duration_s = " in res.output and "must be" in res.output
+
+
+def test_json_output_never_holds_nan_or_infinity():
+    text = jsonio.dumps({"slowdown": math.nan, "rate": [math.inf, 0.5], "ok": 1})
+    assert json.loads(text) == {"slowdown": None, "rate": [None, 0.5], "ok": 1}
+    assert "NaN" not in text and "Infinity" not in text
+
+
+def test_demo_toml_with_negative_counts_or_nan_is_refused(tmp_path):
+    for body, field in (("eval_trials = -2\n", "eval_trials = -2"), ("trial_max_s = nan\n", "trial_max_s = nan"),
+                        ("demos_per_task = {pick_place = -5}\n", "demos_per_task.pick_place = -5")):
+        p = tmp_path / "bad.toml"
+        p.write_text(body)
+        res = runner.invoke(app, ["demo", "--config", str(p), "--out", str(tmp_path / "run")])
+        one_line_error(res, 2)
+        assert field in res.output
