@@ -78,3 +78,121 @@ def shift_auroc(static: list[TrialResult], dynamic: list[TrialResult]) -> dict:
     labels = np.concatenate([np.zeros(a.size, dtype=bool), np.ones(b.size, dtype=bool)])
     return {"auroc": auroc(scores, labels) if scores.size else math.nan, "positives": int(b.size),
             "negatives": int(a.size), "label": "dynamic (disturbed) vs static tick"}
+
+
+# -- every measure, per skill decision (issue 16) ------------------------------------------------------
+
+
+def decision_scores(trial: TrialResult, measure: str, window_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """``(times [s], scores)`` of a trial's skill decisions under ``measure`` (running mean over ``window_s``
+    when > 0; see :func:`teleskill.inference.measures.running_score`)."""
+    from teleskill.inference.measures import running_score
+
+    t = np.array([float(d["time"]) for d in trial.decisions], dtype=float)
+    s = np.array([float(d.get(measure, math.nan)) for d in trial.decisions], dtype=float)
+    return t, running_score(t, s, window_s) if window_s > 0 else s
+
+
+def decision_labels(trial: TrialResult, measure: str, kind: str, horizon_s: float,
+                    window_s: float = 0.0) -> tuple[np.ndarray, np.ndarray] | None:
+    """Scores and labels of a trial's decisions for "``kind`` within ``horizon_s``", or None when the trial
+    does not take part.
+
+    ``failure``: positive when the trial's onset (:func:`teleskill.evaluation.onsets.trial_onset`) falls in
+    ``(t, t + horizon_s]``; decisions after the onset are left out; ``timeout_no_event`` trials (no onset)
+    are left out. ``takeover``: positive when a takeover falls in ``(t, t + horizon_s]``; only trials with
+    a supervisor's takeover or without failure take part (all of them: a trial without a takeover is all
+    negatives).
+    """
+    from teleskill.evaluation.onsets import takeover_times, trial_onset
+
+    t, s = decision_scores(trial, measure, window_s)
+    if kind == "failure":
+        on = trial_onset(trial)
+        if on.label == "timeout_no_event":
+            return None
+        if on.time_s is None:
+            return s, np.zeros(s.shape, dtype=bool)
+        keep = t < on.time_s
+        return s[keep], (on.time_s <= t[keep] + horizon_s)
+    if kind == "takeover":
+        lab = np.zeros(t.shape, dtype=bool)
+        for te in takeover_times(trial):
+            lab |= (te > t) & (te <= t + horizon_s)
+        return s, lab
+    raise ValueError(f"unknown label kind {kind!r}; use 'failure' or 'takeover'")
+
+
+def measure_auroc(trials: list[TrialResult], measure: str, kind: str, horizon_s: float, n_boot: int = 1000,
+                  seed: int = 0) -> dict:
+    """Pooled per-decision AUROC of ``measure`` for "``kind`` within ``horizon_s``" with a 95 % episode-bootstrap
+    interval: ``{"auroc", "ci95", "positives", "negatives", "episodes"}``."""
+    from teleskill.evaluation.roc import bootstrap_auroc
+
+    groups = [g for g in (decision_labels(tr, measure, kind, horizon_s) for tr in trials) if g is not None and g[0].size]
+    a, lo, hi = bootstrap_auroc(groups, n_boot, seed)
+    pos = int(sum(g[1].sum() for g in groups))
+    neg = int(sum((~g[1]).sum() for g in groups))
+    return {"auroc": a, "ci95": (lo, hi), "positives": pos, "negatives": neg, "episodes": len(groups)}
+
+
+def eventual_failure_auroc(trials: list[TrialResult], measure: str, first_s: float = 3.0, n_boot: int = 1000,
+                           seed: int = 0) -> dict:
+    """AUROC of the mean ``measure`` over an episode's decisions in its first ``first_s`` seconds for "the
+    episode fails" (every non-success), with a bootstrap interval over episodes."""
+    from teleskill.evaluation.roc import bootstrap_auroc
+
+    groups = []
+    for tr in trials:
+        t, s = decision_scores(tr, measure)
+        early = s[(t <= first_s) & np.isfinite(s)]
+        if early.size:
+            groups.append((np.array([early.mean()]), np.array([not tr.success])))
+    a, lo, hi = bootstrap_auroc(groups, n_boot, seed)
+    pos = int(sum(bool(g[1][0]) for g in groups))
+    return {"auroc": a, "ci95": (lo, hi), "positives": pos, "negatives": len(groups) - pos, "episodes": len(groups)}
+
+
+def first_alarm(trial: TrialResult, measure: str, threshold: float, window_s: float) -> float | None:
+    """Time [s] of the first decision whose running score exceeds ``threshold``, or None."""
+    t, r = decision_scores(trial, measure, window_s)
+    above = np.flatnonzero(r > threshold)
+    return float(t[above[0]]) if above.size else None
+
+
+def operating_point(trials: list[TrialResult], measure: str, threshold: float, window_s: float) -> dict:
+    """Help requests at a threshold on the running score, per episode.
+
+    * detection rate: failed trials with an onset whose first alarm came at or before the onset;
+    * false-alarm rate: successful trials with any alarm (Wilson 95 % interval);
+    * lead time: onset - first alarm of the detected trials [s] (median);
+    * ``timeout_no_event`` trials with an alarm are counted separately.
+    """
+    from teleskill.evaluation.onsets import trial_onset
+    from teleskill.evaluation.stats import wilson_interval
+
+    det = n_fail = fa = n_succ = nt_alarm = nt = 0
+    leads: list[float] = []
+    for tr in trials:
+        on = trial_onset(tr)
+        alarm = first_alarm(tr, measure, threshold, window_s)
+        if on.label == "success":
+            n_succ += 1
+            fa += alarm is not None
+        elif on.label == "timeout_no_event":
+            nt += 1
+            nt_alarm += alarm is not None
+        else:
+            n_fail += 1
+            if alarm is not None and on.time_s is not None and alarm <= on.time_s:
+                det += 1
+                leads.append(on.time_s - alarm)
+    return {
+        "threshold": threshold, "window_s": window_s,
+        "detected": det, "failures_with_onset": n_fail, "detection_rate": det / n_fail if n_fail else math.nan,
+        "detection_ci95": wilson_interval(det, n_fail),
+        "false_alarms": fa, "successes": n_succ, "false_alarm_rate": fa / n_succ if n_succ else math.nan,
+        "false_alarm_ci95": wilson_interval(fa, n_succ),
+        "median_lead_s": float(np.median(leads)) if leads else math.nan,
+        "timeouts_no_event": nt, "timeouts_no_event_alarmed": nt_alarm,
+    }

@@ -262,3 +262,87 @@ def calibrate_checkpoint(
     xis = measure_xis(model, images, states, k, measure, seed)
     result = summarise(xis, measure, k, quantile, level, median_max, str(meta.get("sha256", "")))
     return result, write_calibration(ckpt_dir, result)
+
+
+# -- conformal help requests from held-out successful rollouts (issue 16) -------------------------------
+
+
+def conformal_threshold(episode_scores: npt.ArrayLike, alpha: float) -> float:
+    """Split-conformal threshold: the ``ceil((n + 1)(1 - alpha))``-th smallest of n calibration episodes'
+    maximal running scores, so that a fresh successful episode exceeds it with probability <= alpha.
+
+    Raises:
+        ValueError: alpha outside (0, 1), non-finite scores, or fewer than ``ceil(1 / alpha) - 1`` episodes.
+    """
+    s = np.sort(np.asarray(episode_scores, dtype=np.float64).ravel())
+    if not 0.0 < alpha < 1.0:
+        raise ValueError(f"alpha must be in (0, 1), got {alpha}")
+    if s.size == 0 or not np.isfinite(s).all():
+        raise ValueError("need finite running scores of at least one successful calibration episode")
+    k = math.ceil((s.size + 1) * (1.0 - alpha))
+    if k > s.size:
+        raise ValueError(f"alpha = {alpha} needs at least {math.ceil(1.0 / alpha) - 1} successful calibration "
+                         f"episodes, got {s.size}; run more calibration rollouts or raise alpha")
+    return float(s[k - 1])
+
+
+def quantile_table(scores: npt.ArrayLike, knots: int = 101) -> tuple[list[float], list[float]]:
+    """Strictly increasing score quantiles and their probabilities (the empirical CDF for ``xi_hat``).
+
+    Raises:
+        ValueError: fewer than two distinct finite scores (the measure shows no spread).
+    """
+    s = np.asarray(scores, dtype=np.float64).ravel()
+    s = s[np.isfinite(s)]
+    probs = np.linspace(0.0, 1.0, knots)
+    vals = np.quantile(s, probs) if s.size else np.zeros(0)
+    uniq, last = np.unique(vals[::-1], return_index=True)  # keep the highest probability of tied values
+    if uniq.size < 2:
+        raise ValueError("the measure takes fewer than two distinct values on the calibration episodes")
+    p = probs[::-1][last]
+    return uniq.tolist(), p.tolist()
+
+
+def conformal_entry(trials: list, measure: str, alpha: float, window_s: float, floor_quantile: float = 0.5) -> dict:
+    """Calibrate ``measure`` on the successful trials among ``trials`` (``TrialResult`` with decisions).
+
+    Returns:
+        ``{"measure", "alpha", "threshold", "n_calibration_episodes", "score_window_s", "floor_quantile",
+        "values", "probs", "seeds"}``: the conformal threshold on the running score, and the quantile map of
+        the held-out per-decision scores that sets ``xi_hat`` (0 below ``floor_quantile``, rising to 1 at
+        the held-out maximum).
+    """
+    from teleskill.evaluation.uncertainty_quality import decision_scores
+
+    ok = [t for t in trials if t.success and t.decisions]
+    maxima, scores = [], []
+    for t in ok:
+        _, raw = decision_scores(t, measure)
+        _, run = decision_scores(t, measure, window_s)
+        if np.isfinite(run).any():
+            maxima.append(float(np.nanmax(run)))
+            scores.append(raw)
+    if not maxima:
+        raise ValueError(f"no successful calibration rollout logged measure {measure!r}")
+    values, probs = quantile_table(np.concatenate(scores))
+    return {"measure": measure, "alpha": alpha, "threshold": conformal_threshold(maxima, alpha),
+            "n_calibration_episodes": len(maxima), "score_window_s": window_s, "floor_quantile": floor_quantile,
+            "values": values, "probs": probs, "seeds": [int(t.seed) for t in ok]}
+
+
+def write_conformal(ckpt_dir: str | Path, entries: dict[str, dict], weights_sha256: str = "", source: str = "") -> Path:
+    """Merge conformal entries (measure -> entry) into ``ckpt_dir/calibration.json`` (atomically); an
+    existing ``eps`` calibration is kept."""
+    d = Path(ckpt_dir)
+    p = d / CALIBRATION_FILE
+    data = json.loads(p.read_text()) if p.exists() else {}
+    data.setdefault("conformal", {}).update(entries)
+    if weights_sha256:
+        data["weights_sha256"] = weights_sha256
+    if source:
+        data["conformal_source"] = source
+    fd, tmp = tempfile.mkstemp(dir=d, prefix=".calibration.", suffix=".json")
+    with os.fdopen(fd, "w") as f:
+        json.dump(data, f, indent=1)
+    os.replace(tmp, p)
+    return p
