@@ -32,7 +32,7 @@ def hub_costs() -> dict:
     n = 20_000
     t0 = time.perf_counter()
     for k in range(n):
-        hub.publish_tick(k / 30, 0.3, 0.77, "forward", 1.0, "robot", 0, 0, "pouring")
+        hub.publish_tick(k / 30, xi_hat=0.3, speed_factor=0.77, mode="forward", gripper=1.0, controller="robot", episode=0, round_index=0, task="pouring")
     tick_us = (time.perf_counter() - t0) / n * 1e6
     img = np.random.default_rng(0).integers(0, 255, (240, 320, 3), dtype=np.uint8)
     t0 = time.perf_counter()

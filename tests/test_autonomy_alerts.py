@@ -1,6 +1,6 @@
 import pytest
 
-from teleskill.console.alerts import AlertPolicy
+from teleskill.autonomy.alerts import AlertPolicy
 from teleskill.devices.base import ControllerSample, Device
 
 

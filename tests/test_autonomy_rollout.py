@@ -150,7 +150,7 @@ class ExplodingPolicy:
 
     def __init__(self, policy, n):
         self.policy, self.n, self.calls = policy, n, 0
-        self.model = policy.model
+        self.image_size = policy.image_size
 
     def reset(self, seed=None):
         self.policy.reset(seed)

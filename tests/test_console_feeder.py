@@ -3,7 +3,7 @@ import time
 import numpy as np
 import pytest
 
-from teleskill.console.alerts import AlertPolicy
+from teleskill.autonomy.alerts import AlertPolicy
 from teleskill.console.feeder import DemoFeeder, FeederConfig
 from teleskill.console.hub import ConsoleHub
 from teleskill.console.standin import StandInWorkcell

@@ -8,7 +8,7 @@ from teleskill.console.hub import ConsoleHub, Subscription
 
 
 def _tick(hub, t, xi=0.2):
-    hub.publish_tick(t, xi, 1.0 / (1.0 + xi), "forward", 1.0, "robot", 0, 0, "pouring")
+    hub.publish_tick(t, xi_hat=xi, speed_factor=1.0 / (1.0 + xi), mode="forward", gripper=1.0, controller="robot", episode=0, round_index=0, task="pouring")
 
 
 def test_ticks_and_events_reach_subscribers_in_order():
@@ -28,7 +28,7 @@ def test_ticks_and_events_reach_subscribers_in_order():
 
 def test_non_finite_values_become_none():
     hub = ConsoleHub()
-    hub.publish_tick(1.0, float("nan"), float("inf"), "forward", 0.5, "robot", 1, 2, "pouring")
+    hub.publish_tick(1.0, xi_hat=float("nan"), speed_factor=float("inf"), mode="forward", gripper=0.5, controller="robot", episode=1, round_index=2, task="pouring")
     tick = hub.ticks()[-1]
     assert tick["xi_hat"] is None and tick["speed_factor"] is None
     assert tick["gripper"] == 0.5 and tick["episode"] == 1 and tick["round"] == 2

@@ -26,7 +26,7 @@ def served():
 
 def test_page_static_and_state(served):
     hub, server = served
-    hub.publish_tick(1.5, 0.3, 0.77, "downward", 0.2, "operator", 4, 1, "pick_and_place")
+    hub.publish_tick(1.5, xi_hat=0.3, speed_factor=0.77, mode="downward", gripper=0.2, controller="operator", episode=4, round_index=1, task="pick_and_place")
     page = httpx.get(server.url)
     assert page.status_code == 200 and "PAUSE ROBOT" in page.text
     for name in ("console.js", "console.css", "plot.js"):
@@ -82,7 +82,7 @@ def test_event_stream_sends_snapshot_then_live_messages(served):
             elif line.startswith("data: "):
                 seen.append((channel, json.loads(line[6:])))
                 if channel == "hello":
-                    hub.publish_tick(0.5, 0.9, 0.53, "forward", 1.0, "robot", 0, 0, "pouring")
+                    hub.publish_tick(0.5, xi_hat=0.9, speed_factor=0.53, mode="forward", gripper=1.0, controller="robot", episode=0, round_index=0, task="pouring")
                     hub.publish_event("help_request", 0.5, {"xi_hat": 0.9})
                 if len(seen) == 3:
                     break

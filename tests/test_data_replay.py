@@ -3,8 +3,8 @@
 import numpy as np
 
 from teleskill.data import Repository, Step
-from teleskill.data.replay import replay_episode
 from teleskill.data.video import count_frames
+from teleskill.sim.replay import replay_episode
 
 
 def test_replay_reproduces_recorded_motion_and_writes_video(tmp_path):

@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 import torch
 
+from teleskill.autonomy.alerts import AlertPolicy
 from teleskill.autonomy.config import RolloutConfig, RunConfig
 from teleskill.autonomy.rollout import Rollout
 from teleskill.autonomy.takeover import OperatorTakeover, TakeoverConfig
 from teleskill.config import apply_overrides
-from teleskill.console.alerts import AlertPolicy
 from teleskill.devices.base import ControllerSample, Device
 from teleskill.errors import ConfigError
 from teleskill.inference.config import InferenceConfig

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
+from teleskill.constraints import mode_base_joints as base_joints
 from teleskill.kinematics import ur_model
 from teleskill.sim import SimConfig, make_workcell
 from teleskill.sim.cartesian import tcp_velocity_to_qd
-from teleskill.sim.tasks.base import base_joints
 
 
 @pytest.fixture(scope="module")

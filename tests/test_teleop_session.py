@@ -21,7 +21,7 @@ from teleskill.robots.base import Robot, RobotState
 from teleskill.spaces import null_action
 from teleskill.teleop.execute import ActionExecutor, ExecutorConfig
 from teleskill.teleop.session import SessionConfig, TeleopSession
-from teleskill.teleop.status import Cadence, StatusLine, clipping_axes
+from teleskill.teleop.status import LoopCadence, StatusLine, clipping_axes
 
 DT = 1.0 / 30.0
 
@@ -196,7 +196,7 @@ def test_timeout_saves_with_reason(tmp_path):
 
 def test_cadence_counts_late_ticks():
     t = [0.0]
-    cad = Cadence(0.1, clock=lambda: t[0])
+    cad = LoopCadence(0.1, clock=lambda: t[0])
     for d in (0.05, 0.2, 0.05, 0.15):
         cad.tick_start()
         t[0] += d
@@ -223,8 +223,8 @@ def test_status_line_text():
 def test_replay_device_session_in_the_simulator_reproduces_its_motion(tmp_path):
     """Acceptance: a replay-device teleop session in MuJoCo records an episode whose actions, re-run in the
     simulator from the same start (``teleskill data replay``), reproduce the recorded TCP motion."""
-    from teleskill.data.replay import replay_episode
     from teleskill.sim import make_workcell
+    from teleskill.sim.replay import replay_episode
 
     wc = make_workcell("pouring", seed=5)
     repo = Repository(tmp_path / "repo")

@@ -56,7 +56,7 @@ class HardwareCell:
 
     def render(self, camera: str = "rear", height: int | None = None, width: int | None = None) -> np.ndarray:
         """The latest frame of ``camera``, resized to (height, width) [px]; uint8 RGB (H, W, 3)."""
-        from teleskill.data.dataset import resize_frames
+        from teleskill.cameras.resize import resize_frames
 
         if camera not in self.cameras:
             raise ConfigError(f"no camera {camera!r} on this workcell; configured: {sorted(self.cameras)}")
@@ -68,3 +68,9 @@ class HardwareCell:
     def evaluate(self) -> None:
         """No task evaluator on hardware: success is unknown."""
         return None
+
+    def close(self) -> None:
+        """Release the cameras, then the robot (idempotent; closing never raises)."""
+        for cam in self.cameras.values():
+            cam.close()
+        self.robot.close()

@@ -15,7 +15,7 @@ Each control tick of :meth:`Rollout.run`:
    policy fault) the robot holds still until the supervisor takes over (without a supervisor: for
    ``help_wait_s``, then it goes on). Each request records its time, the response delay (request ->
    takeover) and its outcome;
-   with ``alerts`` on and a supervisor, :class:`teleskill.console.alerts.AlertPolicy` buzzes its
+   with ``alerts`` on and a supervisor, :class:`teleskill.autonomy.alerts.AlertPolicy` buzzes its
    device (``haptic``) when ``xi_hat`` rises past ``alert_threshold`` and plays the help pattern on a
    help request (the simulated supervisor's device ignores it; the keyboard rings the bell);
 5. wait for the next tick; end on task success, task failure, an emergency stop, the operator's menu
@@ -34,17 +34,26 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from teleskill.autonomy.alerts import AlertPolicy
 from teleskill.autonomy.config import RolloutConfig
-from teleskill.console.alerts import AlertPolicy
+from teleskill.cameras.resize import resize_frames
 from teleskill.constraints import CLIP_NAMES
-from teleskill.data.dataset import resize_frames
+from teleskill.devices.base import Device
 from teleskill.errors import ConfigError
+from teleskill.protocols import Display, Hub, SkillPolicy, Supervisor, Workcell
+from teleskill.robots.base import RobotState
 from teleskill.spaces import null_action
+from teleskill.teleop.execute import ActionExecutor, ExecutorConfig
+from teleskill.teleop.step import TeleopConfig, TeleopStep
+from teleskill.teleop.tick import StepClock, apply_command
+
+if TYPE_CHECKING:
+    from teleskill.data.repository import Repository
 
 __all__ = ["Rollout", "RolloutConfig", "RolloutResult"]
 
@@ -101,6 +110,8 @@ class RolloutResult:
         episode_id: repository id when the episode was recorded.
         source: repository source (``correction`` with a takeover, else ``autonomous``).
         task: the (sub-)task of the episode.
+        decisions: per skill decision of the policy: ``time`` [s], ``xi_hat``, running ``score`` and every
+            uncertainty measure (:mod:`teleskill.inference.measures`) by name.
     """
 
     success: bool | None
@@ -125,6 +136,7 @@ class RolloutResult:
     episode_id: Any = None
     source: str = "autonomous"
     task: str = ""
+    decisions: list[dict] = field(default_factory=list)
 
     @property
     def help_requests(self) -> int:
@@ -156,33 +168,31 @@ class Rollout:
     """Runs autonomous episodes of ``policy`` on a workcell with an optional supervisor.
 
     Args:
-        workcell: a :class:`teleskill.sim.SimWorkcell` or :class:`teleskill.autonomy.hardware.HardwareCell`
-            (``robot``, ``reset``, ``render``, ``evaluate``, ``safety_events``, ``task_name``).
-        policy: a :class:`teleskill.inference.policy.ConservativeSkillPolicy` (``reset``, ``act``,
-            ``resume``, ``acknowledge_help``).
+        workcell: a :class:`teleskill.protocols.Workcell` (the simulator's ``SimWorkcell`` or the real
+            arm's :class:`teleskill.autonomy.hardware.HardwareCell`).
+        policy: a :class:`teleskill.protocols.SkillPolicy` (``ConservativeSkillPolicy``).
         executor: :class:`teleskill.teleop.execute.ActionExecutor` (default config when None).
-        supervisor: a :class:`teleskill.operator.supervisor.Supervisor` or
-            :class:`teleskill.autonomy.takeover.OperatorTakeover` (``reset``, ``update``, ``device``,
-            ``on_help_request``, ``events``; optional ``episode_event``), or None for no human.
+        supervisor: a :class:`teleskill.protocols.Supervisor` (the simulated expert or
+            :class:`teleskill.autonomy.takeover.OperatorTakeover`), or None for no human.
         repository: a :class:`teleskill.data.repository.Repository` to record into, or None.
         config: :class:`RolloutConfig`.
-        hub: a :class:`teleskill.console.hub.ConsoleHub` (live console), or None.
+        hub: a :class:`teleskill.protocols.Hub` (the live console), or None.
         teleop_step: the step that turns the supervisor's samples into commands (default config).
-        display: a :class:`teleskill.autonomy.display.LiveDisplay` (``update``), or None.
+        display: a :class:`teleskill.protocols.Display` (``update``), or None.
     """
 
-    def __init__(self, workcell: Any, policy: Any, executor: Any = None, supervisor: Any = None,
-                 repository: Any = None, config: RolloutConfig | None = None, hub: Any = None,
-                 teleop_step: Any = None, display: Any = None):
-        from teleskill.teleop.execute import ActionExecutor, ExecutorConfig
-        from teleskill.teleop.step import TeleopConfig, TeleopStep
-
+    def __init__(self, workcell: Workcell, policy: SkillPolicy, executor: ActionExecutor | None = None,
+                 supervisor: Supervisor | None = None, repository: Repository | None = None,
+                 config: RolloutConfig | None = None, hub: Hub | None = None, teleop_step: TeleopStep | None = None,
+                 display: Display | None = None):
         self.workcell = workcell
         self.policy = policy
         self.executor = executor or ActionExecutor(ExecutorConfig())
         self.supervisor = supervisor
         self.repository = repository
         self.config = config or RolloutConfig()
+        if not self.config.camera:  # no checkpoint named it (teleskill.skills.checkpoint.observation_camera)
+            self.config = replace(self.config, camera="rear")
         self.hub = hub
         self.display = display
         self.teleop_step = teleop_step or TeleopStep(TeleopConfig())
@@ -192,8 +202,7 @@ class Rollout:
                 self.alerts = AlertPolicy(threshold=self.config.alert_threshold)
             except ValueError as e:
                 raise ConfigError(f"rollout.alert_threshold: {e}") from e
-        model_cfg = getattr(getattr(policy, "model", None), "cfg", None)
-        self.model_size: tuple[int, int] = tuple(getattr(model_cfg, "image_size", self.config.record_size))
+        self.model_size: tuple[int, int] = tuple(policy.image_size)
 
     # -- helpers ---------------------------------------------------------------------------------------
     def _images(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -206,45 +215,43 @@ class Rollout:
             img = resize_frames(img[None], self.model_size)[0]
         return img, rec
 
-    def _switch_mode(self, mode: str, mode_sequence: list[str]) -> None:
-        from teleskill.constraints import mode_base_joints
-
-        robot = self.workcell.robot
-        robot.stop()
-        robot.move_j(np.asarray(mode_base_joints(mode), dtype=float), self.config.move_speed, self.config.move_accel)
-        robot.set_mode(mode)
-        mode_sequence.append(mode)
+    def _apply(self, qd: np.ndarray, gripper: float | None, mode_request: str | None,
+               mode_sequence: list[str]) -> bool:
+        """The one control tick (:func:`teleskill.teleop.tick.apply_command`); logs a mode switch."""
+        switched = apply_command(self.workcell.robot, qd, gripper, mode_request, move_speed=self.config.move_speed,
+                                 move_accel=self.config.move_accel)
+        if switched:
+            mode_sequence.append(mode_request)
+        return switched
 
     def _safety(self) -> list[dict]:
-        out = []
-        for ev in getattr(self.workcell, "safety_events", []):
-            out.append({"kind": str(getattr(ev, "kind", ev)), "time": float(getattr(ev, "time", math.nan)),
-                        "detail": str(getattr(ev, "detail", ""))})
-        return out
+        return [{"kind": str(ev.kind), "time": float(ev.time), "detail": str(ev.detail)}
+                for ev in self.workcell.safety_events]
 
     def _resume_policy(self) -> None:
         """Hand-back: drop the queued skill so the next one is inferred from the current observation."""
         self.policy.resume()
 
-    def _publish(self, t: float, xi_hat: float | None, sf: float | None, controller: str, state: Any,
-                 episode: int, round: int, task: str, rec: dict | None = None) -> None:
+    def _publish(self, t: float, xi_hat: float | None, sf: float | None, controller: str, state: RobotState,
+                 episode: int, round_index: int, task: str, rec: dict | None = None) -> None:
         if self.display is not None:
             self.display.update(t, xi_hat, sf, controller)
         if self.hub is None:
             return
-        self.hub.publish_tick(t, xi_hat, sf, state.mode, float(state.gripper), controller, episode, round, task)
+        self.hub.publish_tick(t, xi_hat=xi_hat, speed_factor=sf, mode=state.mode, gripper=float(state.gripper),
+                              controller=controller, episode=episode, round_index=round_index, task=task)
         if rec:
             self.hub.publish_frame(rec[self.config.camera], t)
 
     # -- the episode -------------------------------------------------------------------------------------
-    def run(self, seed: int, *, task: str = "", round: int = 0, metadata: dict | None = None,
+    def run(self, seed: int, *, task: str = "", round_index: int = 0, metadata: dict | None = None,
             episode_index: int = 0) -> RolloutResult:
         """Reset the workcell with ``seed`` and run one episode; the robot is stopped on every exit path.
 
         Args:
             seed: episode seed (workcell, policy noise, supervisor).
             task: task name recorded (default: the workcell's current ``task_name``).
-            round: shared-autonomy round recorded with the episode.
+            round_index: shared-autonomy round recorded with the episode.
             metadata: extra episode metadata.
             episode_index: index shown on the console.
         """
@@ -259,8 +266,8 @@ class Rollout:
                 self.supervisor.reset(seed)
             if self.alerts is not None:
                 self.alerts.reset()
-            task = task or getattr(wc, "task_name", "")
-            ep = _Episode(self, seed, task, round, metadata or {}, episode_index)
+            task = task or wc.task_name
+            ep = _Episode(self, seed, task, round_index, metadata or {}, episode_index)
         except BaseException:
             robot.stop()
             raise
@@ -281,12 +288,12 @@ class Rollout:
 class _Episode:
     """The state of one running episode (the loop body of :meth:`Rollout.run`)."""
 
-    def __init__(self, ro: Rollout, seed: int, task: str, round: int, metadata: dict, index: int) -> None:
-        self.ro, self.task, self.round, self.index = ro, task, round, index
+    def __init__(self, ro: Rollout, seed: int, task: str, round_index: int, metadata: dict, index: int) -> None:
+        self.ro, self.task, self.round, self.index = ro, task, round_index, index
         self.robot = ro.workcell.robot
         self.writer = None
         if ro.repository is not None:
-            self.writer = ro.repository.begin_episode(task, "autonomous", round=round, seed=seed, metadata=metadata,
+            self.writer = ro.repository.begin_episode(task, "autonomous", round=round_index, seed=seed, metadata=metadata,
                                                       control_hz=1.0 / self.robot.control_period_s)
         self.xi: list[float] = []
         self.xi_hat: list[float] = []
@@ -294,6 +301,7 @@ class _Episode:
         self.speed: list[float] = []
         self.actor: list[str] = []
         self.events: list[dict] = []
+        self.decisions: list[dict] = []  # per skill decision: time [s], running score and every measure
         self.help: list[HelpRequest] = []
         self.mode_sequence = [self.robot.mode]
         self.n_robot = self.n_corr = self.n_paused = 0
@@ -304,22 +312,18 @@ class _Episode:
         self.success: bool | None = None
         self.t0 = float(self.robot.state().timestamp)
         self.prev_pos: np.ndarray | None = None
-        self.last_ts = -math.inf
+        self.stamp = StepClock(time.time)
         if ro.hub is not None:
             ro.hub.publish_event("episode_start", self.t0, {"seed": seed, "task": task, "episode": index})
 
     # -- recording ---------------------------------------------------------------------------------------
-    def record(self, state: Any, action: np.ndarray, rec: dict, **kw: Any) -> None:
+    def record(self, state: RobotState, action: np.ndarray, rec: dict, **kw: Any) -> None:
         from teleskill.data.schema import Step
 
         if self.writer is None:
             return
-        ts = time.time()
-        if ts <= self.last_ts:
-            ts = math.nextafter(self.last_ts, math.inf)
-        self.last_ts = ts
         self.writer.append(Step(images=rec, state=state.vector(), action=np.asarray(action, dtype=float),
-                                timestamp=ts, sim_time=float(state.timestamp), **kw))
+                                timestamp=self.stamp(), sim_time=float(state.timestamp), **kw))
 
     def discard(self) -> None:
         if self.writer is not None:
@@ -359,11 +363,11 @@ class _Episode:
             if self.finished(end_event):
                 return
 
-    def alert_device(self) -> Any:
+    def alert_device(self) -> Device | None:
         """The device the haptic alerts go to (the supervisor's), or None without alerts or supervisor."""
         if self.ro.alerts is None or self.ro.supervisor is None:
             return None
-        return getattr(self.ro.supervisor, "device", None)
+        return self.ro.supervisor.device
 
     def alert(self, now: float) -> None:
         """Step the haptic alerts with this tick's ``xi_hat`` (NaN when the robot did not plan)."""
@@ -371,7 +375,7 @@ class _Episode:
         if device is not None:
             self.ro.alerts.update(self.xi_hat[-1], now, device)
 
-    def control_tick(self, state: Any, now: float) -> str | None:
+    def control_tick(self, state: RobotState, now: float) -> str | None:
         """One unpaused tick; returns the operator's menu event (``save``/``discard``) or None."""
         ro = self.ro
         sup = ro.supervisor
@@ -390,7 +394,7 @@ class _Episode:
                 ro._resume_policy()
             self.in_control = takeover
             self.help_hold_until = None
-        end_event = getattr(sup, "episode_event", None)
+        end_event = sup.episode_event if sup is not None else None
         if self.in_control:
             end_event = self.operator_tick(state, now) or end_event
         elif self.help_hold_until is not None:
@@ -406,36 +410,31 @@ class _Episode:
             self.robot_tick(state, now)
         return end_event
 
-    def operator_tick(self, state: Any, now: float) -> str | None:
+    def operator_tick(self, state: RobotState, now: float) -> str | None:
         ro, robot = self.ro, self.robot
         sample = ro.supervisor.device.read(now)
         out = ro.teleop_step.step(sample, state, now)
         rec: dict = {}
         if self.writer is not None or ro.hub is not None:
             _, rec = ro._images()
-        if out.mode_request is not None and out.mode_request != robot.mode:
-            if out.action is not None:
-                self.record(state, out.action, rec, actor="correction", intervention=True,
-                            clipped=np.asarray(out.clipped, dtype=bool))
-            self._switch(out.mode_request)
-        else:
-            robot.speed_j(np.asarray(out.qd, dtype=float))
-            if out.engaged and out.action is not None:
-                self.record(state, out.action, rec, actor="correction", intervention=True,
-                            clipped=np.asarray(out.clipped, dtype=bool))
-        if out.engaged:
-            robot.set_gripper(float(out.gripper_target))
+        switching = out.mode_request is not None and out.mode_request != robot.mode
+        if out.action is not None and (switching or out.engaged):
+            self.record(state, out.action, rec, actor="correction", intervention=True,
+                        clipped=np.asarray(out.clipped, dtype=bool))
+        ro._apply(out.qd, float(out.gripper_target) if out.engaged else None, out.mode_request, self.mode_sequence)
         self.n_corr += 1
         self.trace("correction")
         ro._publish(now, None, None, "operator", state, self.index, self.round, self.task, rec)
         return out.episode_event
 
-    def robot_tick(self, state: Any, now: float) -> None:
+    def robot_tick(self, state: RobotState, now: float) -> None:
         ro, robot = self.ro, self.robot
         img, rec = ro._images()
         ps = ro.policy.act(img, state.vector())
         self.n_robot += 1
         self.trace("robot", ps.xi, ps.xi_hat, ps.speed_factor)
+        if ps.new_skill and getattr(ps, "measures", None):
+            self.decisions.append({"time": now, "xi_hat": ps.xi_hat, "score": ps.score, **ps.measures})
         if ps.help_requested:
             robot.speed_j(np.zeros(6))
             self.help.append(HelpRequest(now, float(ps.xi_hat), ps.fault))
@@ -453,24 +452,17 @@ class _Episode:
             clipped = np.array([cmd.clipped[n] for n in CLIP_NAMES], dtype=bool)
             self.record(state, ps.action, rec, actor="robot", clipped=clipped, xi=ps.xi, xi_hat=ps.xi_hat,
                         speed_factor=ps.speed_factor)
-            if cmd.mode_request is not None and cmd.mode_request != robot.mode:
-                self._switch(cmd.mode_request)
+            if ro._apply(cmd.qd, float(cmd.gripper_target), cmd.mode_request, self.mode_sequence):
                 ro._resume_policy()
-            else:
-                robot.speed_j(np.asarray(cmd.qd, dtype=float))
-            robot.set_gripper(float(cmd.gripper_target))
             self.policy_grip = float(cmd.gripper_target)
         ro._publish(now, ps.xi_hat, ps.speed_factor, "robot", state, self.index, self.round, self.task, rec)
-
-    def _switch(self, mode: str) -> None:
-        self.ro._switch_mode(mode, self.mode_sequence)
 
     def finished(self, end_event: str | None) -> bool:
         """Check the end conditions after a tick; sets success/failure."""
         robot = self.robot
-        if getattr(robot, "estopped", False):
-            reason = getattr(robot, "estop_reason", None)
-            self.success, self.failure = False, str(getattr(reason, "kind", reason) or "emergency_stop")
+        if robot.estopped:
+            reason = robot.estop_reason
+            self.success, self.failure = False, str(reason.kind if reason is not None else "emergency_stop")
             return True
         status = self.ro.workcell.evaluate()
         if status is not None and status.success:
@@ -521,5 +513,5 @@ class _Episode:
             handbacks=sum(e["kind"] == "handback" for e in self.events), help=self.help,
             mode_sequence=self.mode_sequence, events=self.events, xi=self.xi, xi_hat=self.xi_hat,
             speed_factor=self.sf, tcp_speed=self.speed, actor=self.actor, control_period_s=period,
-            episode_id=episode_id, source=source, task=self.task,
+            episode_id=episode_id, source=source, task=self.task, decisions=self.decisions,
         )

@@ -18,9 +18,6 @@ from typing import Any
 from teleskill.autonomy.config import RunConfig
 from teleskill.errors import ConfigError
 
-OPERATORS = ("expert", "vive", "keyboard", "none")
-ROBOTS = ("sim", "ur3")
-
 
 @dataclass
 class RunSession:
@@ -51,11 +48,15 @@ class RunSession:
 
 def check_run_config(cfg: RunConfig) -> None:
     """Raise ConfigError for a combination that cannot run (or cannot run safely)."""
-    if cfg.robot not in ROBOTS:
-        raise ConfigError(f"robot {cfg.robot!r}: use one of {ROBOTS}")
-    if cfg.operator not in OPERATORS:
-        raise ConfigError(f"operator {cfg.operator!r}: use one of {OPERATORS}")
-    if cfg.robot == "ur3" and cfg.operator in ("expert", "none"):
+    from teleskill.autonomy.cells import CELLS, HARDWARE
+    from teleskill.devices.factory import DEVICES
+
+    if cfg.robot not in CELLS:
+        raise ConfigError(f"robot {cfg.robot!r}: use one of {CELLS.names()}")
+    operators = ("expert", "none", *(d for d in DEVICES.names() if d != "replay"))
+    if cfg.operator not in operators:
+        raise ConfigError(f"operator {cfg.operator!r}: use one of {operators}")
+    if cfg.robot in HARDWARE and cfg.operator in ("expert", "none"):
         raise ConfigError(f"--operator {cfg.operator} cannot supervise the real arm: use --operator vive or keyboard "
                           "(holding the trigger takes over, releasing hands back)")
     if cfg.episodes < 1:
@@ -76,16 +77,6 @@ def load_policy(path: str | Path, cfg: RunConfig, policy_overrides: Sequence[str
                                                    control_hz=control_hz)
 
 
-def _device(kind: str, wcfg: Any):
-    if kind == "vive":
-        from teleskill.devices.vive import ViveDevice
-
-        return ViveDevice()
-    from teleskill.devices.keyboard import KeyboardConfig, KeyboardDevice
-
-    return KeyboardDevice(KeyboardConfig(calibration_a=wcfg.vr.calibration_a, calibration_b=wcfg.vr.calibration_b))
-
-
 def build_session(cfg: RunConfig, policy: Any, repository: Any = None, hub: Any = None, display: Any = None,
                   workcell_config: Any = None) -> RunSession:
     """Wire the rollout of ``cfg`` around ``policy`` (see the module docstring).
@@ -103,7 +94,9 @@ def build_session(cfg: RunConfig, policy: Any, repository: Any = None, hub: Any 
     Raises:
         ConfigError, ConnectionLostError: bad settings, or the robot/camera/device cannot be reached.
     """
+    from teleskill.autonomy.cells import HARDWARE, make_cell
     from teleskill.autonomy.rollout import Rollout
+    from teleskill.devices.factory import make_device
     from teleskill.teleop.execute import ActionExecutor
     from teleskill.teleop.from_workcell import teleop_config
     from teleskill.teleop.step import TeleopStep
@@ -113,35 +106,18 @@ def build_session(cfg: RunConfig, policy: Any, repository: Any = None, hub: Any 
     wcfg = workcell_config or WorkcellConfig()
     session = RunSession(rollout=None, config=cfg)
     try:
-        if cfg.robot == "sim":
-            from teleskill.sim import make_workcell
-            from teleskill.sim.config import sim_config
-
-            cell = make_workcell(cfg.task, config=sim_config(cfg.sim), seed=cfg.seed, dynamic=cfg.dynamic)
-            session.closers.append(cell.close)
-        else:
-            from teleskill.autonomy.hardware import HardwareCell
-            from teleskill.cameras.realsense import RealSenseCamera
-            from teleskill.robots.ur_rtde_robot import UR3Robot
-
-            robot = UR3Robot(wcfg.robot, wcfg.gripper)
-            robot.connect()
-            session.closers.append(robot.close)
-            cam = RealSenseCamera(wcfg.camera)
-            cam.connect()
-            session.closers.append(cam.close)
-            cell = HardwareCell(robot, {cfg.rollout.camera: cam}, cfg.task, wcfg.robot.engage_margin_rad,
-                                wcfg.robot.ramp_step_rad)
-        tcfg = teleop_config(wcfg, hardware=cfg.robot == "ur3")
+        cell = make_cell(cfg.robot, cfg, wcfg)
+        session.closers.append(cell.close)
+        tcfg = teleop_config(wcfg, hardware=cfg.robot in HARDWARE)
         supervisor = None
         if cfg.operator == "expert":
             from teleskill.operator.supervisor import Supervisor
 
             supervisor = Supervisor(cell, factors=cfg.factors, task=cfg.task, config=cfg.supervisor, seed=cfg.seed)
-        elif cfg.operator in ("vive", "keyboard"):
+        elif cfg.operator != "none":
             from teleskill.autonomy.takeover import OperatorTakeover, TakeoverConfig
 
-            dev = _device(cfg.operator, wcfg)
+            dev = make_device(cfg.operator, wcfg)
             dev.connect()
             session.closers.append(dev.close)
             # with haptic alerts on, the rollout's AlertPolicy plays the help pattern instead of one pulse
@@ -156,18 +132,18 @@ def build_session(cfg: RunConfig, policy: Any, repository: Any = None, hub: Any 
     return session
 
 
-def run_episodes(session: RunSession, round: int = 0, on_episode: Any = None) -> list:
+def run_episodes(session: RunSession, round_index: int = 0, on_episode: Any = None) -> list:
     """Run ``config.episodes`` episodes (seeds ``seed + i``); returns their :class:`RolloutResult` list.
 
     Args:
         session: from :func:`build_session`.
-        round: shared-autonomy round recorded with each episode.
+        round_index: shared-autonomy round recorded with each episode.
         on_episode: called with ``(index, result)`` after each episode (progress output).
     """
     cfg = session.config
     results = []
     for i in range(cfg.episodes):
-        res = session.rollout.run(cfg.seed + i, round=round, episode_index=i,
+        res = session.rollout.run(cfg.seed + i, round_index=round_index, episode_index=i,
                                   metadata={"csi": cfg.inference.csi, "operator": cfg.operator, "dynamic": cfg.dynamic})
         results.append(res)
         if on_episode is not None:

@@ -33,7 +33,7 @@ class TakeoverConfig:
         help_haptic_strength: haptic pulse strength on a help request (0..1).
         help_haptic_s: haptic pulse duration [s].
         help_haptic: buzz on a help request (False when another alert, e.g. the rollout's
-            :class:`teleskill.console.alerts.AlertPolicy`, plays the help pattern).
+            :class:`teleskill.autonomy.alerts.AlertPolicy`, plays the help pattern).
     """
 
     trigger_threshold: float = 0.5

@@ -1,4 +1,4 @@
-"""The operator's live console: hub (control loop side), web server, haptic alerts, demo feeder.
+"""The operator's live console: hub (control loop side), web server, demo feeder.
 
 The control loop needs only :class:`ConsoleHub` (pure Python). :func:`serve_console` (Starlette +
 uvicorn) is imported on first use, so importing this package pulls in no web libraries::
@@ -12,13 +12,11 @@ from __future__ import annotations
 
 from typing import Any
 
-from teleskill.console.alerts import AlertPolicy
 from teleskill.console.hub import CONTROLLERS, EVENT_KINDS, ConsoleHub, Frame, Subscription
 
 __all__ = [
     "CONTROLLERS",
     "EVENT_KINDS",
-    "AlertPolicy",
     "ConsoleHub",
     "ConsoleServer",
     "Frame",

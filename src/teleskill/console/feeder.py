@@ -19,13 +19,14 @@ import math
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
-from teleskill.console.alerts import AlertPolicy
+from teleskill.autonomy.alerts import AlertPolicy
 from teleskill.console.hub import ConsoleHub
 from teleskill.devices.base import Device
+from teleskill.protocols import Workcell
+from teleskill.teleop.tick import apply_command
 
 log = logging.getLogger(__name__)
 
@@ -71,13 +72,8 @@ class FeederConfig:
     round: int = 0
 
 
-def make_demo_workcell(task: str, seed: int, use_sim: bool = True) -> Any:
-    """The MuJoCo workcell when :mod:`teleskill.sim` imports, else the kinematic stand-in.
-
-    Returns:
-        an object with ``.robot`` (a :class:`teleskill.robots.base.Robot`) and
-        ``.render(camera, height, width) -> uint8 RGB``.
-    """
+def make_demo_workcell(task: str, seed: int, use_sim: bool = True) -> Workcell:
+    """The MuJoCo workcell when :mod:`teleskill.sim` imports, else the kinematic stand-in."""
     if use_sim:
         try:
             from teleskill.sim import make_workcell
@@ -103,7 +99,7 @@ class DemoFeeder:
         self,
         hub: ConsoleHub,
         config: FeederConfig | None = None,
-        workcell: Any = None,
+        workcell: Workcell | None = None,
         alerts: AlertPolicy | None = None,
         device: Device | None = None,
     ) -> None:
@@ -159,7 +155,7 @@ class DemoFeeder:
                 paused = self.hub.paused
                 operator = controller == "operator"
                 qd = np.zeros(6) if paused else self.pattern(t, operator)
-                self.robot.speed_j(qd)
+                apply_command(self.robot, qd)
                 self.commands.append((time.time(), t, qd.copy(), paused))
                 self.robot.sync()
                 t += dt
@@ -183,7 +179,8 @@ class DemoFeeder:
                 shown = "paused" if paused else controller
                 speed = None if paused or controller == "operator" else 1.0 / (1.0 + xi)
                 state = self.robot.state()
-                self.hub.publish_tick(t, xi, speed, state.mode, state.gripper, shown, episode, c.round, c.task)
+                self.hub.publish_tick(t, xi_hat=xi, speed_factor=speed, mode=state.mode, gripper=state.gripper,
+                                      controller=shown, episode=episode, round_index=c.round, task=c.task)
                 if t - last_frame_t >= c.frame_period_s - 1e-9:
                     last_frame_t = t
                     self.hub.publish_frame(self.workcell.render(c.camera, c.frame_height, c.frame_width), t)
@@ -211,7 +208,7 @@ class DemoFeeder:
             log.error("console demo loop stopped: %s (robot commanded to zero velocity)", e)
         finally:
             self.robot.stop()
-            if self._owns_workcell and hasattr(self.workcell, "close"):
+            if self._owns_workcell:
                 self.workcell.close()  # frees its renderers in the thread that made their GL context
 
     def start(self, max_ticks: int | None = None) -> DemoFeeder:

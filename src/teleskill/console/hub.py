@@ -174,13 +174,14 @@ class ConsoleHub:
     def publish_tick(
         self,
         t: float,
+        *,
         xi_hat: float | None,
         speed_factor: float | None,
         mode: str,
         gripper: float,
         controller: str,
         episode: int,
-        round: int,
+        round_index: int,
         task: str,
     ) -> None:
         """Publish one control tick.
@@ -192,7 +193,7 @@ class ConsoleHub:
             mode: configuration mode (``forward`` / ``downward``).
             gripper: opening, 0 = closed .. 1 = open.
             controller: who commands the robot: ``robot``, ``operator``, ``paused`` or ``idle``.
-            episode: episode index; round: DAgger round; task: task name.
+            episode: episode index; round_index: DAgger round; task: task name.
         """
         tick = {
             "t": float(t),
@@ -202,7 +203,7 @@ class ConsoleHub:
             "gripper": _finite_or_none(gripper),
             "controller": str(controller),
             "episode": int(episode),
-            "round": int(round),
+            "round": int(round_index),
             "task": str(task),
         }
         with self._lock:

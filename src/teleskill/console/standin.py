@@ -12,12 +12,13 @@ from __future__ import annotations
 import numpy as np
 from PIL import Image, ImageDraw
 
+from teleskill.constraints import mode_base_joints
 from teleskill.errors import ConnectionLostError
 from teleskill.kinematics.ur_params import UR_PARAMS
 from teleskill.robots.base import Robot, RobotState
 
 #: the forward configuration's base joints [rad] (the authors' ModeToJoint, forward).
-FORWARD_Q = np.deg2rad([0.0, -80.0, -115.0, -165.0, -90.0, 0.0])
+FORWARD_Q = mode_base_joints("forward")
 
 
 class StandInRobot(Robot):
@@ -89,9 +90,24 @@ class StandInWorkcell:
 
     def __init__(self, task: str = "pouring", seed: int = 0) -> None:
         self.task = task
+        self.task_name = task
         self.seed = seed
         self.robot = StandInRobot()
         self.robot.connect()
+        self.safety_events: list = []
+
+    def reset(self, seed: int | None = None) -> None:
+        """Back to the forward base pose, still (no objects to place)."""
+        self.robot.move_j(FORWARD_Q)
+        self.robot.set_mode("forward")
+
+    def evaluate(self) -> None:
+        """No task logic: success is unknown."""
+        return None
+
+    def close(self) -> None:
+        """Release the stand-in robot."""
+        self.robot.close()
 
     def render(self, camera: str = "rear", height: int = 240, width: int = 320) -> np.ndarray:
         """A side view of the arm (shoulder, elbow, wrist 1 in the arm plane) and the task objects.

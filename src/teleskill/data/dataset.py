@@ -31,6 +31,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from teleskill.cameras.resize import resize_frames
 from teleskill.data.catalog import EpisodeRow
 from teleskill.data.repository import Repository
 from teleskill.data.schema import ACTORS
@@ -60,19 +61,6 @@ class FeatureStats:
 def _stats(x: np.ndarray) -> FeatureStats:
     x = x.astype(np.float64)
     return FeatureStats(x.mean(0), x.std(0), x.min(0), x.max(0), int(len(x)))
-
-
-def resize_frames(frames: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """Resize uint8 (T, H, W, 3) frames to (T, h, w, 3) with antialiased bilinear filtering."""
-    from PIL import Image
-
-    h, w = size
-    if frames.shape[1:3] == (h, w):
-        return np.ascontiguousarray(frames)
-    out = np.empty((len(frames), h, w, 3), np.uint8)
-    for i, f in enumerate(frames):
-        out[i] = np.asarray(Image.fromarray(f).resize((w, h), Image.Resampling.BILINEAR))
-    return out
 
 
 class SkillDataset(Dataset):

@@ -82,7 +82,14 @@ class ControllerSample:
 
 
 class Device(abc.ABC):
-    """An operator input device. The teleop loop never knows which one it drives."""
+    """An operator input device. The teleop loop never knows which one it drives.
+
+    Attributes:
+        finished: True once a device with a scripted end (a replayed trace, the simulated operator) has
+            nothing more to do; a live device never finishes.
+    """
+
+    finished: bool = False
 
     @abc.abstractmethod
     def connect(self) -> None:

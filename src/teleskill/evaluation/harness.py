@@ -258,7 +258,7 @@ def evaluate(config: EvalConfig, out_dir: str | Path | None = None) -> EvalResul
     if out_dir is not None and config.videos:
         from teleskill.evaluation.video import film_trials
 
-        result.videos = film_trials(config, trials, Path(out_dir) / "videos")
+        result.videos = film_trials(config, trials, Path(out_dir) / "videos", TrialRunner)
     if out_dir is not None:
         write_json(Path(out_dir) / "results.json", result.to_dict())
     return result

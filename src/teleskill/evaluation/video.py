@@ -9,6 +9,7 @@ who is in control, and the last take-over / help-request event. One video frame 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -68,8 +69,8 @@ class VideoHub:
         if kind in ("takeover", "handback", "help_request"):
             self.events.append((t, kind.replace("_", " ")))
 
-    def publish_tick(self, t: float, xi_hat: float | None, speed_factor: float | None, mode: str, gripper: float,
-                     controller: str, episode: int = 0, round: int = 0, task: str = "") -> None:
+    def publish_tick(self, t: float, *, xi_hat: float | None, speed_factor: float | None, mode: str, gripper: float,
+                     controller: str, episode: int = 0, round_index: int = 0, task: str = "") -> None:
         note = next((k for te, k in reversed(self.events) if t - te <= EVENT_SHOW_S), "")
         img = self.workcell.render(camera=self.camera, height=self.size[0], width=self.size[1])
         self.writer.write(overlay(img, xi_hat, speed_factor, controller, t, note.upper()))
@@ -90,13 +91,15 @@ def pick_trials(trials: list[TrialResult], kinds: list[str]) -> dict[str, TrialR
     return out
 
 
-def film_trials(config: Any, trials: list[TrialResult], out_dir: Path) -> dict[str, Any]:
+def film_trials(config: Any, trials: list[TrialResult], out_dir: Path, make_runner: Callable[[Any], Any]) -> dict[str, Any]:
     """Re-run and film the trials selected by ``config.videos``.
 
     Args:
         config: the arm's :class:`teleskill.evaluation.harness.EvalConfig`.
         trials: the arm's trial records.
         out_dir: folder of the mp4 files.
+        make_runner: ``make_runner(config)`` -> the harness's ``TrialRunner`` (passed in, so this module
+            does not import the harness that calls it).
 
     Returns:
         kind -> ``{"path", "index", "seed", "frames", "reproduced"}`` (``reproduced``: the re-run's outcome
@@ -105,7 +108,6 @@ def film_trials(config: Any, trials: list[TrialResult], out_dir: Path) -> dict[s
     import torch
 
     from teleskill.data.video import Mp4Writer
-    from teleskill.evaluation.harness import TrialRunner
 
     chosen = pick_trials(trials, list(config.videos))
     if not chosen:
@@ -117,7 +119,7 @@ def film_trials(config: Any, trials: list[TrialResult], out_dir: Path) -> dict[s
     try:
         for kind, trial in chosen.items():
             path = out_dir / f"{kind}_seed{trial.seed}.mp4"
-            runner = TrialRunner(config)
+            runner = make_runner(config)
             try:
                 fps = 1.0 / runner.workcell.robot.control_period_s
                 with Mp4Writer(path, fps, h, w) as writer:

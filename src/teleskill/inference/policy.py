@@ -151,6 +151,11 @@ class ConservativeSkillPolicy:
         return cls(model, base, control_hz)
 
     # -- episode lifecycle ------------------------------------------------------------------------
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """(height, width) [px] of the images the model was trained on."""
+        return tuple(self.model.cfg.image_size)
+
     def reset(self, seed: int | None = None) -> None:
         """Start a new episode: forget the previous skill, the action queue and the help monitor.
 

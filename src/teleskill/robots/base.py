@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import abc
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -62,6 +63,10 @@ class Robot(abc.ABC):
 
     #: control period [s] of :meth:`sync` (e.g. 1/30 for the 30 Hz teleop loop).
     control_period_s: float = 1.0 / 30.0
+    #: an emergency stop is latched (the simulator's safety monitor); a robot without one never latches.
+    estopped: bool = False
+    #: the latched stop's event (``kind``, ``time`` [s], ``detail``), or None.
+    estop_reason: Any = None
 
     def __init__(self) -> None:
         self._mode = "forward"

@@ -21,6 +21,7 @@ from gymnasium import spaces
 from teleskill.errors import SafetyStop
 from teleskill.sim.config import SimConfig
 from teleskill.spaces import ACTION_DIM, STATE_DIM
+from teleskill.teleop.tick import apply_command
 
 ENV_IDS: dict[str, str] = {
     "teleskill/Pouring-v0": "pouring",
@@ -103,15 +104,8 @@ class WorkcellEnv(gym.Env):
         robot = self.workcell.robot
         cmd = self.executor.command(np.asarray(action, dtype=float), robot.state())
         try:
-            if cmd.mode_request is not None and cmd.mode_request != robot.mode:
-                from teleskill.sim.tasks.base import base_joints
-
-                robot.move_j(base_joints(cmd.mode_request))
-                robot.set_mode(cmd.mode_request)
-            else:
-                robot.speed_j(cmd.qd)
-                robot.set_gripper(cmd.gripper_target)
-                robot.sync()
+            apply_command(robot, cmd.qd, cmd.gripper_target, cmd.mode_request)
+            robot.sync()
         except SafetyStop:
             robot.stop()  # the e-stop is latched and reported in info; the episode terminates below
         self._steps += 1

@@ -2,9 +2,9 @@
 
 The workcell is reset with the episode's seed; if the recorded start joints differ from the reset pose
 the arm is first moved there (``move_j``). Each recorded action then goes through
-:class:`teleskill.teleop.execute.ActionExecutor` (constraints, IK, joint-speed clamp) to ``speed_j``,
-mode switches through the mode's base joint pose, exactly like the teleop loop. The arm is stopped on
-every exit path.
+:class:`teleskill.teleop.execute.ActionExecutor` (constraints, IK, joint-speed clamp) and the one control
+tick (:func:`teleskill.teleop.tick.apply_command`: ``speed_j``, or a mode switch through the mode's base
+joint pose), exactly like the teleop loop. The arm is stopped on every exit path.
 """
 
 from __future__ import annotations
@@ -46,10 +46,10 @@ def replay_episode(
     Args:
         video_size: (height, width) of each camera's frame in the video [px] (even numbers).
     """
-    from teleskill.constraints import mode_base_joints
     from teleskill.data.video import Mp4Writer
-    from teleskill.sim import make_workcell
+    from teleskill.sim.workcell import make_workcell
     from teleskill.teleop.execute import ActionExecutor, ExecutorConfig
+    from teleskill.teleop.tick import apply_command
 
     ep = repo.load(episode_id, cameras=[])
     wc = make_workcell(ep.info.task, seed=ep.info.seed or 0)
@@ -70,13 +70,7 @@ def replay_episode(
             if writer is not None:
                 writer.write(np.concatenate([wc.render(c, h, w) for c in cameras], axis=1))
             cmd = executor.command(action, state)
-            if cmd.mode_request is not None and cmd.mode_request != robot.mode:
-                robot.stop()
-                robot.move_j(np.asarray(mode_base_joints(cmd.mode_request), dtype=float))
-                robot.set_mode(cmd.mode_request)
-            else:
-                robot.speed_j(np.asarray(cmd.qd, dtype=float))
-            robot.set_gripper(float(cmd.gripper_target))
+            apply_command(robot, cmd.qd, cmd.gripper_target, cmd.mode_request)
             robot.sync()
     finally:
         robot.stop()

@@ -19,13 +19,14 @@ import weakref
 import mujoco
 import numpy as np
 
+from teleskill.constraints import mode_base_joints
 from teleskill.errors import ConfigError
 from teleskill.sim.config import SimConfig
 from teleskill.sim.disturbance import Disturbance
 from teleskill.sim.robot import SimRobot
 from teleskill.sim.safety import SafetyEvent
 from teleskill.sim.scene import CAMERA_NAMES, build_scene_xml
-from teleskill.sim.tasks.base import Task, TaskStatus, base_joints
+from teleskill.sim.tasks.base import Task, TaskStatus
 from teleskill.sim.tasks.multi_skill import choose_episode
 from teleskill.sim.tasks.registry import TASKS, check_task_name, make_task
 
@@ -120,7 +121,7 @@ class SimWorkcell:
         self.robot.tick_hooks.clear()
         self.robot.bind(m, d)
         noise = np.radians(self.config.joint_noise_deg)
-        q0 = base_joints(mode) + rng.uniform(-noise, noise, 6)
+        q0 = mode_base_joints(mode) + rng.uniform(-noise, noise, 6)
         self.robot.set_joints(q0, gripper=1.0)
         self.robot.set_mode(mode)
         task = scene.task

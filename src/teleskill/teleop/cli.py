@@ -9,25 +9,6 @@ import typer
 from teleskill.devices.keymap import KEY_HELP
 
 
-def _make_device(kind: str, trace: Path | None, wcfg):
-    if kind == "replay":
-        if trace is None:
-            raise typer.BadParameter("--device replay needs --trace FILE (a recorded controller trace)")
-        from teleskill.devices.replay import ReplayDevice
-
-        return ReplayDevice(trace)
-    if kind == "vive":
-        from teleskill.devices.vive import ViveDevice
-
-        return ViveDevice()
-    if kind == "keyboard":
-        from teleskill.devices.keyboard import KeyboardConfig, KeyboardDevice
-
-        typer.echo(KEY_HELP)
-        return KeyboardDevice(KeyboardConfig(calibration_a=wcfg.vr.calibration_a, calibration_b=wcfg.vr.calibration_b))
-    raise typer.BadParameter(f"--device {kind!r}: use vive, keyboard or replay")
-
-
 def register(app: typer.Typer) -> None:
     """Add the ``teleop`` verb."""
 
@@ -53,7 +34,8 @@ def register(app: typer.Typer) -> None:
 
         The workcell file (--config) sets the VR calibration, the trigger threshold, the workspace limits
         (yaw paper/code and per-mode overrides), the joint-speed clamp and, on ur3, the TCP offset."""
-        from teleskill.errors import TeleskillError
+        from teleskill.devices.factory import make_device
+        from teleskill.errors import ConfigError, TeleskillError
         from teleskill.teleop.from_workcell import teleop_config
         from teleskill.teleop.session import CameraImageSource, SessionConfig, SimImageSource, TeleopSession
         from teleskill.teleop.step import TeleopStep
@@ -65,7 +47,12 @@ def register(app: typer.Typer) -> None:
             if robot not in ("sim", "ur3"):
                 raise typer.BadParameter(f"--robot {robot!r}: use sim or ur3")
             step = TeleopStep(teleop_config(wcfg, hardware=robot == "ur3"))
-            dev = _make_device(device, trace, wcfg)
+            try:
+                dev = make_device(device, wcfg, trace=trace)
+            except ConfigError as e:
+                raise typer.BadParameter(f"--device {device!r}: {e}") from e
+            if device == "keyboard":
+                typer.echo(KEY_HELP)
             scfg = SessionConfig(max_episode_s=max_episode_s, engage_ramp=ramp,
                                  engage_margin_rad=wcfg.robot.engage_margin_rad, ramp_step_rad=wcfg.robot.ramp_step_rad)
             evaluate_fn = reset_fn = None
@@ -83,11 +70,11 @@ def register(app: typer.Typer) -> None:
                 def evaluate_fn():
                     return evaluation_info(wc)
             elif robot == "ur3":
-                from teleskill.cameras.realsense import RealSenseCamera
-                from teleskill.robots.ur_rtde_robot import UR3Robot
+                from teleskill.cameras.factory import make_camera
+                from teleskill.robots.factory import make_robot
 
-                bot = UR3Robot(wcfg.robot, wcfg.gripper)
-                images = CameraImageSource({"rear": RealSenseCamera(wcfg.camera)})
+                bot = make_robot("ur3", wcfg)
+                images = CameraImageSource({"rear": make_camera("realsense", wcfg)})
             repository = None
             if repo is not None:
                 from teleskill.data.repository import Repository

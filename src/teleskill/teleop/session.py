@@ -31,15 +31,22 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
+from teleskill.cameras.base import Camera
 from teleskill.devices.base import ControllerSample, Device
 from teleskill.errors import TeleskillError
+from teleskill.protocols import Hub, Workcell
 from teleskill.robots.base import Robot, RobotState
 from teleskill.spaces import null_action
-from teleskill.teleop.status import Cadence, CadenceReport, StatusLine
+from teleskill.teleop.status import CadenceReport, LoopCadence, StatusLine
+from teleskill.teleop.tick import StepClock, apply_command, switch_mode
+
+if TYPE_CHECKING:
+    from teleskill.data.repository import Repository
+    from teleskill.teleop.step import TeleopOutput, TeleopStep
 
 
 class ImageSource(Protocol):
@@ -52,11 +59,11 @@ class SimImageSource:
     """Images rendered from a simulated workcell.
 
     Args:
-        workcell: a :class:`teleskill.sim.SimWorkcell` (``render(camera, height, width)``).
+        workcell: a :class:`teleskill.protocols.Workcell` (``render(camera, height, width)``).
         cameras: camera name -> (height, width) in pixels.
     """
 
-    def __init__(self, workcell: Any, cameras: dict[str, tuple[int, int]]):
+    def __init__(self, workcell: Workcell, cameras: dict[str, tuple[int, int]]):
         self.workcell = workcell
         self.cameras = dict(cameras)
 
@@ -71,7 +78,7 @@ class CameraImageSource:
     not at the first recorded step); :meth:`close` releases them.
     """
 
-    def __init__(self, cameras: dict[str, Any]):
+    def __init__(self, cameras: dict[str, Camera]):
         self.cameras = dict(cameras)
 
     def connect(self) -> None:
@@ -154,7 +161,7 @@ class TickResult:
             (``output`` is None) and nothing was recorded.
     """
 
-    output: Any
+    output: TeleopOutput | None
     state: RobotState
     recorded: bool = False
     event: str | None = None
@@ -219,15 +226,15 @@ class TeleopSession:
         robot: Robot,
         device: Device,
         camera_source: ImageSource | None,
-        repository: Any,
+        repository: Repository | None,
         task: str,
         config: SessionConfig | None = None,
         *,
-        step: Any = None,
+        step: TeleopStep | None = None,
         reset_fn: Callable[[int | None], None] | None = None,
         evaluate_fn: Callable[[], tuple[bool, dict]] | None = None,
         clock: Callable[[], float] = time.time,
-        hub: Any = None,
+        hub: Hub | None = None,
     ):
         self.robot = robot
         self.device = device
@@ -246,12 +253,12 @@ class TeleopSession:
         self.hub = hub
         self._frame_t = -math.inf
         self._last_images: dict[str, np.ndarray] = {}
-        self.cadence = Cadence(1.0 / self.config.control_hz)
+        self.cadence = LoopCadence(1.0 / self.config.control_hz)
         self.status = StatusLine(enabled=self.config.status_line)
         self.episode_count = 0
         self.writer: Any = None
         self._steps = 0
-        self._last_ts = -math.inf
+        self._stamp = StepClock(clock)
         self._mode_sequence: list[str] = []
 
     # -- episode lifecycle -------------------------------------------------------------------------
@@ -265,8 +272,7 @@ class TeleopSession:
             self.robot.set_gripper(1.0)
             self.engage(q)
             self.robot.set_mode(self.config.start_mode)
-        if hasattr(self.step, "reset"):
-            self.step.reset()
+        self.step.reset()
 
     def engage(self, q_start: np.ndarray) -> None:
         """Bring the arm to ``q_start`` [rad] (6,) in small joint steps and confirm it is there.
@@ -297,13 +303,6 @@ class TeleopSession:
                 self.task, self.config.source, seed=seed, metadata=metadata or {}, control_hz=self.config.control_hz
             )
 
-    def _timestamp(self) -> float:
-        ts = self.clock()
-        if ts <= self._last_ts:  # Step timestamps must increase strictly
-            ts = math.nextafter(self._last_ts, math.inf)
-        self._last_ts = ts
-        return ts
-
     def _images(self) -> dict[str, np.ndarray]:
         if self.camera_source is None or not self.config.record_images:
             return {}
@@ -322,7 +321,7 @@ class TeleopSession:
                 images=self._images(),
                 state=state.vector(),
                 action=np.asarray(action, dtype=float),
-                timestamp=self._timestamp(),
+                timestamp=self._stamp(),
                 done=done,
                 actor=actor,
                 clipped=np.zeros(6, dtype=bool) if clipped is None else np.asarray(clipped, dtype=bool),
@@ -381,12 +380,8 @@ class TeleopSession:
 
     # -- the loop ------------------------------------------------------------------------------------
     def switch_mode(self, mode: str) -> None:
-        """ModeToJoint: stop, ``move_j`` to ``mode``'s base joint pose, then label the robot with it."""
-        from teleskill.constraints import mode_base_joints
-
-        self.robot.stop()
-        self.robot.move_j(np.asarray(mode_base_joints(mode), dtype=float), self.config.move_speed, self.config.move_accel)
-        self.robot.set_mode(mode)
+        """ModeToJoint (:func:`teleskill.teleop.tick.switch_mode`) at the session's move speed, logged."""
+        switch_mode(self.robot, mode, self.config.move_speed, self.config.move_accel)
         self._mode_sequence.append(mode)
 
     def tick(self, sample: ControllerSample | None = None) -> TickResult:
@@ -411,13 +406,10 @@ class TeleopSession:
         if out.engaged and out.action is not None:
             self.record(state, out.action, clipped=out.clipped)
             result.recorded = True
-        if out.mode_request is not None and out.mode_request != self.robot.mode:
-            self.switch_mode(out.mode_request)
-            result.mode_switched = True
-        else:
-            self.robot.speed_j(np.asarray(out.qd, dtype=float))
-        if out.gripper_target is not None:
-            self.robot.set_gripper(float(out.gripper_target))
+        result.mode_switched = apply_command(self.robot, out.qd, out.gripper_target, out.mode_request,
+                                             move_speed=self.config.move_speed, move_accel=self.config.move_accel)
+        if result.mode_switched:
+            self._mode_sequence.append(out.mode_request)
         self.cadence.tick_done()
         self._draw_status(out)
         self._publish(state, "operator" if out.engaged else "idle")
@@ -429,8 +421,8 @@ class TeleopSession:
         if self.hub is None:
             return
         t = float(state.timestamp)
-        self.hub.publish_tick(t, None, None, self.robot.mode, float(state.gripper), controller, self.episode_count,
-                              0, self.task)
+        self.hub.publish_tick(t, xi_hat=None, speed_factor=None, mode=self.robot.mode, gripper=float(state.gripper),
+                              controller=controller, episode=self.episode_count, round_index=0, task=self.task)
         if self.camera_source is None or t - self._frame_t < self.config.console_frame_period_s:
             return
         images = self._last_images or self.camera_source.grab()
@@ -442,13 +434,13 @@ class TeleopSession:
         if self.hub is not None:
             self.hub.publish_event(kind, float(self.robot.state().timestamp), detail)
 
-    def _draw_status(self, out: Any) -> None:
+    def _draw_status(self, out: TeleopOutput) -> None:
         self.status.update(
             StatusLine.format(
                 hz=self.cadence.achieved_hz(), late=self.cadence.late_ticks, engaged=bool(out.engaged),
-                mode=self.robot.mode, clipped=getattr(out, "clipped", None), episode=self.episode_count,
+                mode=self.robot.mode, clipped=out.clipped, episode=self.episode_count,
                 steps=self._steps, recording=self.writer is not None and bool(out.engaged),
-                hold_reason=getattr(out, "hold_reason", None),
+                hold_reason=out.hold_reason,
             )
         )
 
@@ -475,7 +467,7 @@ class TeleopSession:
                 if cap > 0 and now - t0 >= cap:
                     out = self.finish_episode(save=True, reason="timeout")
                     break
-                if getattr(self.device, "finished", False):
+                if self.device.finished:
                     finished_at = now if finished_at is None else finished_at
                     if now - finished_at >= self.config.finish_grace_s:
                         out = self.finish_episode(save=True, reason="device_finished")

@@ -1,6 +1,6 @@
 """Control-loop cadence statistics and the one-line live status of a teleoperation session.
 
-:class:`Cadence` measures the wall-clock time of each control tick against its budget (the control
+:class:`LoopCadence` measures the wall-clock time of each control tick against its budget (the control
 period) and reports the achieved rate and the ticks over budget, like ``lerobot-record``'s cadence
 report. :class:`StatusLine` renders a single carriage-return line to a text stream (the terminal).
 """
@@ -42,7 +42,7 @@ class CadenceReport:
         )
 
 
-class Cadence:
+class LoopCadence:
     """Accumulates tick timings. Call :meth:`tick_done` after each tick's work, before the wait.
 
     Args:
@@ -69,7 +69,7 @@ class Cadence:
     def tick_done(self) -> float:
         """Mark the end of a tick's work; returns its duration [s]."""
         if self._tick_start is None:
-            raise RuntimeError("Cadence.tick_done without tick_start")
+            raise RuntimeError("LoopCadence.tick_done without tick_start")
         end = self._clock()
         d = end - self._tick_start
         self._durations.append(d)

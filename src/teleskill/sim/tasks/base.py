@@ -19,18 +19,6 @@ from teleskill.sim.gripper import FINGER_BODIES
 from teleskill.sim.robot import SimRobot
 from teleskill.sim.scene import ObjectSet
 
-#: the paper's base joint configurations per mode [deg] (ModeToJoint).
-BASE_JOINTS_DEG: dict[str, tuple[float, ...]] = {
-    "forward": (0.0, -80.0, -115.0, -165.0, -90.0, 0.0),
-    "downward": (4.0, -80.0, -115.0, -74.0, -270.0, 180.0),
-}
-
-
-def base_joints(mode: str) -> np.ndarray:
-    """The base joint configuration of ``mode`` [rad], shape (6,)."""
-    return np.radians(BASE_JOINTS_DEG[mode])
-
-
 @dataclass
 class TaskStatus:
     """Outcome of the episode so far.
