@@ -2,6 +2,7 @@
 trials and episodes as the local backend, a killed worker's episode is recorded exactly once, and a
 checkpoint that exists only on the driver reaches the workers."""
 
+import json
 import os
 import shutil
 import signal
@@ -18,6 +19,7 @@ ray = pytest.importorskip("ray", reason="Ray is part of `make test` (pip install
 from teleskill.data.repository import Repository  # noqa: E402
 from teleskill.errors import ConfigError  # noqa: E402
 from teleskill.evaluation.harness import EvalConfig, run_arm  # noqa: E402
+from teleskill.inference.config import InferenceConfig  # noqa: E402
 from teleskill.operator.collect import CollectConfig, collect  # noqa: E402
 from teleskill.parallel import LocalBackend, WorkerSpec  # noqa: E402
 from teleskill.parallel.ray_backend import RayBackend  # noqa: E402
@@ -50,15 +52,16 @@ def ckpt(tmp_path_factory):
 
 
 def eval_config(ckpt, **kw):
-    base = EvalConfig(policy=ckpt, task="pick_place", trials=3, workers=2, max_duration_s=0.5, inference=["k=8"],
+    base = EvalConfig(policy=ckpt, task="pick_place", trials=3, workers=2, max_duration_s=0.5, inference=InferenceConfig(k=8),
                       record_size=(32, 32), supervisor=True, progress=False)
     return replace(base, **kw)
 
 
 def trial_record(t):
+    """Every field of a trial but its wall time, as exact JSON (floats by repr; NaN equals NaN)."""
     d = asdict(t)
     d.pop("wall_s")
-    return d
+    return {k: json.dumps(v, sort_keys=True, default=str) for k, v in d.items()}
 
 
 class DriverOnlyCheckpoint(RayBackend):
@@ -79,10 +82,7 @@ def test_eval_same_trials_on_ray_and_local_with_a_driver_only_checkpoint(ckpt, t
     assert on_ray.backend == "ray" and on_ray.retries == 0
     assert [t.index for t in on_ray.results] == [0, 1, 2]
     for a, b in zip(local.results, on_ray.results, strict=True):
-        ra, rb = trial_record(a), trial_record(b)
-        assert ra.keys() == rb.keys()
-        for k in ra:
-            np.testing.assert_array_equal(np.asarray(ra[k], dtype=object), np.asarray(rb[k], dtype=object), err_msg=k)
+        assert trial_record(a) == trial_record(b)
 
 
 def test_shared_checkpoint_path_missing_on_the_worker_is_a_clear_error(ckpt, tmp_path):
@@ -165,3 +165,20 @@ def test_worker_killed_mid_episode_every_episode_recorded_once(tmp_path):
     contents = episode_contents(tmp_path / "repo")  # asserts: no seed twice, repository check clean
     assert sorted(contents) == [40, 41, 42, 43]
     assert not list((tmp_path / "repo").rglob("*.partial"))
+
+
+def test_eval_cli_runs_on_ray(ckpt, tmp_path):
+    from typer.testing import CliRunner
+
+    from teleskill.cli import app
+
+    res = CliRunner().invoke(app, ["eval", "--policy", ckpt, "--task", "pick_place", "--trials", "2", "--workers", "2",
+                                   "--backend", "ray", "--checkpoint-via", "object_store", "--out", str(tmp_path),
+                                   "--set", "max_duration_s=0.3", "--set", "record_size=[32, 32]"])
+    assert res.exit_code == 0, res.output
+    last = json.loads(res.output.strip().splitlines()[-1])
+    assert last["trials"] == 2 and last["retries"] == 0
+    data = json.loads((tmp_path / "results.json").read_text())
+    assert data["config"]["backend"] == "ray" and [t["seed"] for t in data["trials"]] == [0, 1]
+    bad = CliRunner().invoke(app, ["eval", "--policy", ckpt, "--out", str(tmp_path), "--backend", "spark"])
+    assert bad.exit_code == 1 and "local, ray" in bad.output
