@@ -1,7 +1,9 @@
 """Latency of one conservative skill decision and of batched vs sequential MC-dropout passes (CPU).
 
 A skill decision = encode the image once + K MC-dropout passes of the prior + uncertainty + blend +
-decode (``ConservativeSkillPolicy.act`` on a skill boundary). "Sequential" runs the K prior passes one
+decode, with every uncertainty measure on (the K sampled skills decoded in one batched pass, RND
+novelty included; ``ConservativeSkillPolicy.act`` on a skill boundary). ``measures_ms`` times each
+measure alone on the same K passes. "Sequential" runs the K prior passes one
 at a time with ``prior_mc(k=1)``, as a naive implementation would. Figures are medians [ms] over
 ``--repeats`` runs (min and p90 of the decision too: other processes on a shared CPU inflate the
 tail), 2 torch threads, untrained weights (latency does not depend on training).
@@ -22,6 +24,8 @@ import numpy as np
 import torch
 
 from teleskill.inference import ConservativeSkillPolicy, InferenceConfig
+from teleskill.inference import measures as ms
+from teleskill.inference.novelty import RND
 from teleskill.skills.config import HSNConfig
 from teleskill.skills.hsn import HSN
 
@@ -45,6 +49,7 @@ def bench(name: str, cfg: HSNConfig, k: int, repeats: int) -> dict[str, float | 
     torch.manual_seed(0)
     model = HSN(cfg).eval()
     policy = ConservativeSkillPolicy(model, InferenceConfig(k=k))
+    policy.rnd = RND(model.feature_dim + 16).eval()  # every measure on, novelty included
     h, w = cfg.image_size
     rng = np.random.default_rng(0)
     image = rng.integers(0, 256, size=(h, w, 3), dtype=np.uint8)
@@ -80,7 +85,29 @@ def bench(name: str, cfg: HSNConfig, k: int, repeats: int) -> dict[str, float | 
         with torch.no_grad():
             model.encode_image(img_t)
 
+    with torch.no_grad():
+        mu, ls = (x[:, 0] for x in model.prior_mc(feat, st, k, generator=gen))
+        mu_np, ls_np = mu.double().numpy(), ls.double().numpy()
+        closed = bool(cfg.decoder_closed_loop)
+        dpos = model.normalizer.denormalize_actions(model.decode(mu, feat.expand(k, -1) if closed else None))
+        dpos = dpos[..., :3].double().numpy()
+
+    def decode_k() -> None:
+        with torch.no_grad():
+            model.decode(mu, feat.expand(k, -1) if closed else None)
+
+    def rnd_score() -> None:
+        with torch.no_grad():
+            policy.rnd.score(feat, st)
+
+    per_measure = {
+        "det_std": lambda: ms.skill_uncertainty(ls_np), "logdet_std": lambda: ms.logdet_spread(ls_np),
+        "mean_spread": lambda: ms.mean_spread(mu_np, ls_np), "mixture_mi": lambda: ms.mixture_mi(mu_np, ls_np),
+        "decode_k_skills": decode_k, "tcp_spread": lambda: ms.tcp_spread(dpos, 1 / 30),
+        "chunk_shift": lambda: ms.chunk_shift(dpos, dpos, 0), "rnd": rnd_score,
+    }
     out: dict[str, float | str] = {"config": name}
+    out["measures_ms"] = {m: median_ms(fn, repeats) for m, fn in per_measure.items()}
     times = timed_ms(decision, repeats)
     out["decision_ms"] = statistics.median(times)
     out["decision_p90_ms"] = float(np.percentile(times, 90))
@@ -112,6 +139,7 @@ def main() -> None:
             f"prior sequential {r['prior_sequential_ms']:.2f} ms; speedup prior x{r['prior_speedup']:.1f}, "
             f"decision x{r['decision_speedup']:.1f}"
         )
+        print(f"{'':>18}  per measure [ms]: " + ", ".join(f"{m} {v:.3f}" for m, v in r["measures_ms"].items()))
     conv = results[0]
     summary = {
         "k": args.k,

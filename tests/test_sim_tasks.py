@@ -124,3 +124,18 @@ def test_dropped_fruit_is_a_failure_only_out_of_reach():
     finally:
         wc.close()
 
+
+
+def test_missed_grasp_and_drop_onsets_are_timed(pour_wc):
+    wc = pour_wc
+    wc.reset(3)
+    assert wc.evaluate().onsets == {}
+    wc.robot.set_gripper(0.0)  # close on nothing, far from the bottle
+    wait(wc.robot, 1.0)
+    on = wc.evaluate().onsets
+    assert set(on) == {"grasp_missed"} and 0.0 < on["grasp_missed"] <= wc.time
+    t_missed = on["grasp_missed"]
+    wait(wc.robot, 0.2)
+    assert wc.evaluate().onsets["grasp_missed"] == t_missed  # latched at its first time
+    wc.reset(3)
+    assert wc.evaluate().onsets == {}  # a new episode forgets

@@ -116,3 +116,34 @@ def register(app: typer.Typer) -> None:
             raise typer.Exit(1) from e
         typer.echo(f"report: {out / 'report.md'} and {out / 'report.html'}")
         typer.echo(json.dumps({name: round(p.get("wall_s", 0.0), 1) for name, p in res["parts"].items()}))
+
+    @experiment.command("uncertainty")
+    def uncertainty(
+        config: Path = typer.Option(None, "--config", help="Experiment TOML (UncertaintyExperimentConfig)."),
+        out: Path = typer.Option(..., "--out", help="Output folder (resumable: finished arms are reused)."),
+        set_: list[str] = typer.Option([], "--set", help="Override a setting, e.g. policy=DIR report.trials=50."),
+    ) -> None:
+        """Which uncertainty measure foresees failure: calibrate every measure on held-out successes (conformal),
+        pick the winner on the calibration seeds, then on fresh report seeds: AUROC per measure (failure
+        within 1/3 s of onset, takeover within 1 s, eventual failure), detection/false-alarm/lead time at the
+        conformal threshold, the CSI ablation with the winner and the paper's measure, and a supervised
+        reaction-delay sweep. Writes results.json, report.md and figures."""
+        import logging
+
+        from teleskill.config import load_config
+        from teleskill.errors import TeleskillError
+        from teleskill.evaluation.uncertainty_experiment import (
+            UncertaintyExperiment,
+            UncertaintyExperimentConfig,
+        )
+
+        logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
+        try:
+            cfg = load_config(UncertaintyExperimentConfig, config, set_)
+            res = UncertaintyExperiment(cfg, out).run()
+        except TeleskillError as e:
+            typer.echo(f"experiment uncertainty: {e}", err=True)
+            raise typer.Exit(1) from e
+        typer.echo(f"report: {out / 'report.md'}")
+        typer.echo(json.dumps({"winner": res["selection"]["winner"], "rollouts": res["pool"]["rollouts"],
+                               "wall_s": round(res["wall_s"], 1)}))

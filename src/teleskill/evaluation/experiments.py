@@ -328,6 +328,7 @@ class PaperExperiment:
             n, k = trans["needed"], trans["ok"]
             out["transition"] = {**trans, "rate": k / n if n else float("nan"), "ci95": wilson_interval(k, n)}
         return out
+        measures: dict[str, list[dict]] = {}  # every logged measure on the Table II rollouts (issue 16)
 
     def part_csi(self) -> dict:
         c = self.cfg.csi
@@ -355,7 +356,7 @@ class PaperExperiment:
         return {"points": points, "arms": arms}
 
     def part_uncertainty(self) -> dict:
-        from teleskill.evaluation.uncertainty_quality import predictive_auroc, shift_auroc
+        from teleskill.evaluation.uncertainty_quality import measure_rows, predictive_auroc, shift_auroc
 
         h = self.cfg.uncertainty.horizon_s
         rows = []
@@ -378,7 +379,8 @@ class PaperExperiment:
             st, dy = load(f"table2_{task}_static"), load(f"table2_{task}_dynamic")
             if st is not None and dy is not None:
                 rows.append({"source": f"table2_{task}", **shift_auroc(st, dy)})
-        return {"rows": rows, "horizon_s": h}
+                measures[f"table2_{task}"] = measure_rows(st + dy, horizons_s=(h, 3.0), n_boot=200)
+        return {"rows": rows, "horizon_s": h, "measures": measures}
 
     def part_sap(self) -> dict:
         s = self.cfg.sap

@@ -111,19 +111,23 @@ class TimedWorkcell:
 
     def evaluate(self) -> Any:
         self.tick_time.append(float(self._wc.time))
-        return self._wc.evaluate()
+        status = self._wc.evaluate()
+        self.onsets = dict(getattr(status, "onsets", None) or {})
+        return status
 
 
 class TrialRunner:
     """One workcell + policy (+ supervisor): runs seeded trials of one arm back to back.
 
     Args:
+        self.onsets: dict[str, float] = {}  # the task's failure-event onsets [s] at the last evaluate
         config: the arm.
         hub: optional console-hub-like object handed to the rollout (used for videos).
     """
 
     def __init__(self, config: EvalConfig, hub: Any = None) -> None:
         from teleskill.autonomy.rollout import Rollout, RolloutConfig
+        self.onsets = {}
         from teleskill.evaluation.policies import build_policy
         from teleskill.sim import make_workcell
 
@@ -173,7 +177,7 @@ class TrialRunner:
             help_requests=res.help_requests, mode_sequence=list(res.mode_sequence), events=list(res.events),
             tick_time=list(self.timed.tick_time), xi=list(res.xi), xi_hat=list(res.xi_hat),
             speed_factor=list(res.speed_factor), tcp_speed=list(res.tcp_speed), actor=list(res.actor),
-            wall_s=time.perf_counter() - t0,
+            wall_s=time.perf_counter() - t0, onsets=dict(self.timed.onsets), decisions=list(res.decisions),
         )
 
     def close(self) -> None:

@@ -1,4 +1,5 @@
-"""``teleskill calibrate``: choose the uncertainty scale ``eps`` of a trained policy from repository data."""
+"""``teleskill calibrate`` (``eps`` from repository frames, or ``--alpha``: conformal help requests from
+held-out successful rollouts) and ``teleskill novelty`` (the RND novelty model beside a checkpoint)."""
 
 from __future__ import annotations
 
@@ -7,33 +8,95 @@ from pathlib import Path
 import typer
 
 
+def _conformal(policy: Path, alpha: float, rollouts: list[Path], task: str, episodes: int, seed: int,
+               measures: str, window: float, floor_quantile: float, sets: list[str]) -> None:
+    from teleskill.config import apply_overrides
+    from teleskill.evaluation.harness import EvalConfig, resolve_policy, run_trials
+    from teleskill.evaluation.results import EvalResult, read_json
+    from teleskill.inference.calibrate import conformal_entry, write_conformal
+    from teleskill.inference.measures import MEASURES
+    from teleskill.skills.checkpoint import read_meta
+
+    if rollouts:
+        trials = [t for p in rollouts for t in EvalResult.from_dict(read_json(p)).trials]
+        source = "rollouts " + ", ".join(str(p) for p in rollouts)
+    else:
+        cfg = apply_overrides(EvalConfig(policy=str(policy), task=task, trials=episodes, seed=seed), sets)
+        cfg = resolve_policy(cfg)
+        trials = run_trials(cfg)
+        source = f"{episodes} {task} rollouts, seeds {seed}..{seed + episodes - 1}"
+    names = [m.strip() for m in measures.split(",") if m.strip()] or list(MEASURES)
+    entries, skipped = {}, {}
+    for name in names:
+        try:
+            entries[name] = conformal_entry(trials, name, alpha, window, floor_quantile)
+        except ValueError as e:
+            skipped[name] = str(e)
+    if not entries:
+        raise ValueError(f"no measure could be calibrated: {skipped}")
+    path = write_conformal(policy, entries, str(read_meta(policy).get("sha256", "")), source)
+    n_ok = sum(bool(t.success) for t in trials)
+    typer.echo(f"{n_ok}/{len(trials)} calibration rollouts succeeded ({source})")
+    for name, e in entries.items():
+        typer.echo(f"{name:>12}: threshold {e['threshold']:.4g} on the {window:g} s running score "
+                   f"(alpha {alpha:g}, {e['n_calibration_episodes']} episodes)")
+    for name, why in skipped.items():
+        typer.echo(f"{name:>12}: not calibrated ({why})")
+    typer.echo(f"wrote {path}")
+
+
 def register(app: typer.Typer) -> None:
-    """Add the ``calibrate`` verb."""
+    """Add the ``calibrate`` and ``novelty`` verbs."""
 
     @app.command()
     def calibrate(
         policy: Path = typer.Option(..., "--policy", help="Checkpoint directory (teleskill train output)."),
-        repo: Path = typer.Option(..., "--repo", help="Demonstration repository to measure xi on."),
+        repo: Path = typer.Option(None, "--repo", help="Demonstration repository to measure xi on (eps mode)."),
         target_quantile: float = typer.Option(0.95, help="Quantile of in-distribution xi to pin."),
         target_level: float = typer.Option(0.5, help="xi_hat that quantile maps to."),
         median_max: float = typer.Option(0.1, help="Cap on the median in-distribution xi_hat (<= 0: no cap)."),
         samples: int = typer.Option(256, help="(image, state) samples drawn from the repository."),
         k: int = typer.Option(64, help="MC-dropout passes per sample."),
-        measure: str = typer.Option("det_std", help="Uncertainty measure: det_std (paper) or logdet_std."),
-        camera: str = typer.Option("", help="Camera the policy sees (default: each episode's first)."),
-        task: str = typer.Option("", help="Only episodes of this task (default: all)."),
-        seed: int = typer.Option(0, help="Seed of the sample draw and dropout masks."),
+        measure: str = typer.Option("det_std", help="eps mode: det_std (paper) or logdet_std."),
+        camera: str = typer.Option("", help="Camera the policy sees (default: the checkpoint's)."),
+        allow_camera_mismatch: bool = typer.Option(False, "--allow-camera-mismatch",
+                                                   help="Calibrate on a camera other than the checkpoint's."),
+        task: str = typer.Option("", help="eps mode: only episodes of this task; --alpha: the rollouts' task."),
+        seed: int = typer.Option(0, help="Seed of the sample draw and dropout masks; --alpha: seed of rollout 0."),
+        alpha: float = typer.Option(0.0, help="Conformal mode: at most this fraction of successful episodes "
+                                    "requests help (e.g. 0.05); calibrates on held-out successful rollouts."),
+        rollouts: list[Path] = typer.Option([], "--rollouts", help="--alpha: results.json files of held-out "
+                                            "rollouts (teleskill eval); without them, --episodes are run."),
+        episodes: int = typer.Option(60, help="--alpha: rollouts to run (seeds SEED..SEED+N-1) without --rollouts."),
+        measures: str = typer.Option("", help="--alpha: comma-separated measures to calibrate (default: all)."),
+        window: float = typer.Option(1.0, help="--alpha: running-score window [s] (InferenceConfig.score_window_s)."),
+        floor_quantile: float = typer.Option(0.5, help="--alpha: held-out quantile below which xi_hat = 0."),
+        set_: list[str] = typer.Option([], "--set", help="--alpha rollouts: EvalConfig overrides."),
     ) -> None:
-        """Choose eps so that in-distribution uncertainty maps to a target level; store CKPT/calibration.json.
+        """Store CKPT/calibration.json (the weights and config.json are not modified).
 
-        eps = -ln(1 - level) / quantile(xi), lowered if needed so that the median xi_hat <= --median-max.
-        The checkpoint's weights and config.json are not modified.
+        eps mode (--repo): eps = -ln(1 - level) / quantile(xi) over repository frames, lowered if needed so
+        that the median xi_hat <= --median-max.
+
+        Conformal mode (--alpha): per measure, the split-conformal threshold on the running score from the
+        successful held-out rollouts, and the quantile map that sets xi_hat from the same rollouts.
         """
         from teleskill.errors import TeleskillError
         from teleskill.inference.calibrate import calibrate_checkpoint
 
         if measure not in ("det_std", "logdet_std"):
-            raise typer.BadParameter(f"--measure {measure!r}: use det_std or logdet_std")
+        if alpha > 0.0:
+            if task == "":
+                raise typer.BadParameter("--alpha needs --task (pouring, pick_place or multi_skill) or --rollouts")
+            try:
+                _conformal(policy, alpha, rollouts, task, episodes, seed, measures, window, floor_quantile, set_)
+            except (TeleskillError, ValueError) as e:
+                typer.echo(f"calibrate: {e}", err=True)
+                raise typer.Exit(1) from e
+            return
+        if repo is None:
+            raise typer.BadParameter("pass --repo DIR (eps from demonstration frames) or --alpha A (conformal)")
+            raise typer.BadParameter(f"--measure {measure!r}: use det_std or logdet_std (other measures: --alpha)")
         try:
             res, path = calibrate_checkpoint(
                 policy, repo, target_quantile, target_level, median_max if median_max > 0 else None,
@@ -47,4 +110,29 @@ def register(app: typer.Typer) -> None:
         cap = " (lowered by the median cap)" if res.capped_by_median else ""
         typer.echo(f"eps = {res.eps:.6g}{cap}: xi_hat at q{res.quantile:g} = {res.quantile_xi_hat:.3f}, "
                    f"median xi_hat = {res.median_xi_hat:.3f}")
+        typer.echo(f"wrote {path}")
+
+    @app.command()
+    def novelty(
+        policy: Path = typer.Option(..., "--policy", help="Checkpoint directory (teleskill train output)."),
+        repo: Path = typer.Option(..., "--repo", help="Demonstration repository the policy was trained on."),
+        steps: int = typer.Option(1500, help="Predictor training steps."),
+        samples: int = typer.Option(4000, help="(image, state) pairs drawn from the human-controlled steps."),
+        camera: str = typer.Option("", help="Camera the policy sees (default: each episode's first)."),
+        task: str = typer.Option("", help="Only episodes of this task (default: all)."),
+        seed: int = typer.Option(0, help="Seed of the target network, the draw and the batches."),
+    ) -> None:
+        """Train the RND novelty model on the frozen policy's image features + states; writes rnd.safetensors
+        and rnd.json beside the checkpoint (the policy's weights are not modified). Enables measure=rnd."""
+        from teleskill.errors import TeleskillError
+        from teleskill.inference.novelty import RNDConfig, train_novelty
+
+        try:
+            path, facts = train_novelty(policy, repo, RNDConfig(steps=steps, n_samples=samples, seed=seed),
+                                        camera, task or None)
+        except TeleskillError as e:
+            typer.echo(f"novelty: {e}", err=True)
+            raise typer.Exit(1) from e
+        typer.echo(f"rnd: loss {facts['loss_first']:.4g} -> {facts['loss_last']:.4g} on {facts['n_samples']} samples "
+                   f"in {facts['wall_s']:.1f} s")
         typer.echo(f"wrote {path}")

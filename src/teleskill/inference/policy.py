@@ -6,6 +6,13 @@ uncertainty ``xi`` from the K log standard deviations, blends the new skill towa
 executed one and decodes H actions; each tick then executes one of them, slowed by
 ``s = 1 / (1 + xi_hat)`` (:mod:`teleskill.inference.conservative`).
 
+Every decision also computes every measure of :mod:`teleskill.inference.measures` from the same K passes
+(the K sampled skills decoded in one batched decoder pass; RND when ``rnd.safetensors`` is beside the
+checkpoint) and reports them in :attr:`PolicyStep.measures`; ``InferenceConfig.measure`` picks the one
+that drives CSI. With a conformal calibration of that measure in ``calibration.json``
+(``teleskill calibrate --alpha``), ``xi_hat`` is its held-out quantile map and help is requested when the
+running score (mean over ``score_window_s``) crosses the conformal threshold.
+
 The policy never talks to the robot: the caller executes :attr:`PolicyStep.action` through
 ``teleskill.teleop.execute.ActionExecutor``. Fail-safe: a non-finite state or model output yields a
 *hold* step (zero velocity, identity rotation, unchanged gripper, no mode change) with
@@ -32,7 +39,8 @@ from teleskill.inference.calibrate import CALIBRATION_FILE
 from teleskill.inference.config import InferenceConfig
 from teleskill.inference.conservative import blend_skill, scale_action, speed_factor
 from teleskill.inference.help_request import HelpMonitor
-from teleskill.inference.uncertainty import normalise_uncertainty, uncertainty
+from teleskill.inference.measures import MEASURES, chunk_shift, prior_measures, quantile_normalise, tcp_spread
+from teleskill.inference.uncertainty import normalise_uncertainty
 from teleskill.spaces import ACTION_DIM, ACTION_SLICES, STATE_DIM, null_action
 
 if TYPE_CHECKING:
@@ -54,7 +62,10 @@ class PolicyStep:
         z: the executed skill embedding (nz,) (blended with CSI on).
         help_requested: the help monitor is latched (or a fault happened).
         fault: empty, or why the policy holds the robot still on this tick.
-        timing_ms: ``encode``, ``prior``, ``decode`` (0 unless ``new_skill``) and ``total`` [ms].
+        timing_ms: ``encode``, ``prior``, ``measures``, ``decode`` (0 unless ``new_skill``) and ``total`` [ms].
+        measures: every uncertainty measure of the current skill's decision (name -> value; NaN on a fault,
+            ``rnd`` NaN without a novelty model).
+        score: the running score of the driving measure (mean over ``score_window_s``).
     """
 
     action: np.ndarray
@@ -68,6 +79,8 @@ class PolicyStep:
     help_requested: bool
     fault: str = ""
     timing_ms: dict[str, float] = field(default_factory=dict)
+    measures: dict[str, float] = field(default_factory=dict)
+    score: float = float("nan")
 
 
 def image_tensor(image_hwc: np.ndarray) -> torch.Tensor:
@@ -88,8 +101,8 @@ class ConservativeSkillPolicy:
         self.cfg = cfg or InferenceConfig()
         if self.cfg.k < 2:
             raise ConfigError(f"k = {self.cfg.k}: MC-dropout needs at least 2 passes (the paper uses 64)")
-        if self.cfg.measure not in ("det_std", "logdet_std"):
-            raise ConfigError(f"measure = {self.cfg.measure!r}: use 'det_std' (the paper) or 'logdet_std'")
+        if self.cfg.measure not in MEASURES:
+            raise ConfigError(f"measure = {self.cfg.measure!r}: use one of {', '.join(MEASURES)} (det_std: the paper)")
         if self.cfg.z_source not in ("sample_mean", "mu_mean"):
             raise ConfigError(f"z_source = {self.cfg.z_source!r}: use 'sample_mean' or 'mu_mean'")
         if not self.cfg.eps >= 0.0:
@@ -105,9 +118,22 @@ class ConservativeSkillPolicy:
         self._generator = torch.Generator().manual_seed(self.cfg.seed)
         self.help = HelpMonitor(self.cfg.help_threshold, self.cfg.help_dwell_s, control_hz)
         self.reset()
+        #: the novelty model (``teleskill.inference.novelty.RND``) or None; ``from_checkpoint`` loads it.
+        self.rnd = None
+        #: the conformal calibration of ``cfg.measure`` (``threshold``, ``values``, ``probs``, ``floor_quantile``)
+        #: or None (then ``xi_hat = 1 - exp(-eps xi)`` and the xi_hat help monitor).
+        self.conformal: dict | None = None
 
     # -- construction from a checkpoint -----------------------------------------------------------
     @classmethod
+    def set_conformal(self, entry: dict | None) -> None:
+        """Use a conformal calibration entry of ``cfg.measure`` (see :mod:`teleskill.inference.calibrate`)."""
+        self.conformal = entry
+        if entry is None:
+            self.help = HelpMonitor(self.cfg.help_threshold, self.cfg.help_dwell_s, self.control_hz)
+        else:
+            self.help = HelpMonitor(float(entry["threshold"]), 0.0, self.control_hz)
+
     def from_checkpoint(
         cls,
         path: str | Path,
@@ -131,24 +157,36 @@ class ConservativeSkillPolicy:
         """
         from teleskill.skills.checkpoint import load_checkpoint
 
+        from teleskill.inference.novelty import load_rnd
         model, meta = load_checkpoint(path)
         base = apply_overrides(cfg or InferenceConfig(), list(overrides))
         eps_overridden = any(o.split("=", 1)[0].strip() == "eps" for o in overrides)
         calib = read_calibration(path)
         if calib is not None and not eps_overridden:
-            sha = meta.get("sha256") if isinstance(meta, dict) else None
+        sha = meta.get("sha256") if isinstance(meta, dict) else None
+        conformal = None
             if calib.get("weights_sha256") and sha and calib["weights_sha256"] != sha:
                 raise CheckpointError(
                     f"{Path(path) / CALIBRATION_FILE} was made for other weights; re-run "
                     f"`teleskill calibrate --policy {path} --repo DIR` or pass --set eps=VALUE"
                 )
-            if calib.get("measure", base.measure) != base.measure:
+            conformal = calib.get("conformal", {}).get(base.measure)
+            eps_measure = calib.get("measure", base.measure) if "eps" in calib else None
+            if conformal is None and eps_measure != base.measure:
                 raise CheckpointError(
-                    f"{Path(path) / CALIBRATION_FILE} calibrates measure {calib.get('measure')!r}, not "
+                    f"{Path(path) / CALIBRATION_FILE} calibrates measure {calib.get('measure')!r}"
+                    f"{' and conformal ' + str(sorted(calib['conformal'])) if calib.get('conformal') else ''}, not "
                     f"{base.measure!r}; re-run calibrate with --set measure={base.measure} or pass --set eps=VALUE"
                 )
-            base = replace(base, eps=float(calib["eps"]))
-        return cls(model, base, control_hz)
+            if eps_measure == base.measure:
+                base = replace(base, eps=float(calib["eps"]))
+        policy = cls(model, base, control_hz)
+        policy.rnd = load_rnd(path, str(sha or ""))
+        if base.measure == "rnd" and policy.rnd is None:
+            raise CheckpointError(f"measure = rnd needs a novelty model beside {path}: run "
+                                  f"`teleskill novelty --policy {path} --repo DIR` first")
+        policy.set_conformal(conformal)
+        return policy
 
     # -- episode lifecycle ------------------------------------------------------------------------
     @property
@@ -171,6 +209,11 @@ class ConservativeSkillPolicy:
         self._xi_hat = 0.0
         self._step_in_skill = 0
         self._ticks = 0
+        self._measures: dict[str, float] = {}
+        self._prev_dpos: np.ndarray | None = None  # the previous decision's K predicted TCP velocity chunks
+        self._executed = 0  # actions of the current chunk executed so far
+        self._decisions: deque[tuple[float, float]] = deque()  # (time [s], score) inside the score window
+        self._score = float("nan")
         self._last_grip = -1.0  # open until a decoded action says otherwise
         self.help.reset()
 
@@ -186,6 +229,7 @@ class ConservativeSkillPolicy:
         self._step_in_skill = 0
         self.help.acknowledge()
 
+        self._prev_dpos = None  # the human moved the arm: the old chunk no longer predicts this one
     # -- one control tick -------------------------------------------------------------------------
     def act(self, image: npt.ArrayLike, state: npt.ArrayLike) -> PolicyStep:
         """Decide the action of this control tick.
@@ -207,7 +251,7 @@ class ConservativeSkillPolicy:
         img_np = np.asarray(image)
         if img_np.ndim != 3 or img_np.shape[2] != 3 or img_np.dtype != np.uint8:
             raise ValueError(f"image must be uint8 RGB of shape (H, W, 3), got {img_np.dtype} {img_np.shape}")
-        timing = {"encode": 0.0, "prior": 0.0, "decode": 0.0}
+        timing = {"encode": 0.0, "prior": 0.0, "measures": 0.0, "decode": 0.0}
         if not np.isfinite(s).all():
             return self._hold("state contains NaN/inf: holding still; check the robot state stream", t0)
         new_skill = not self._queue
@@ -223,6 +267,7 @@ class ConservativeSkillPolicy:
         self._step_in_skill = (self._step_in_skill + 1) % self.horizon
         if 0 < self.cfg.execute_steps <= step_in_skill + 1:
             self._queue.clear()  # receding horizon: plan the next skill from a fresh image
+        self._executed += 1
         if self.cfg.csi:
             sf = speed_factor(self._xi_hat)
             action = scale_action(raw, sf, self.cfg.mode_deadband)
@@ -247,6 +292,8 @@ class ConservativeSkillPolicy:
 
     # -- internals --------------------------------------------------------------------------------
     def _plan(self, img: torch.Tensor, state: np.ndarray, timing: dict[str, float]) -> str:
+            measures=dict(self._measures),
+            score=self._score,
         """Plan one skill and fill the action queue; returns a fault message or ''."""
         model, cfg = self.model, self.cfg
         if model.training:  # someone fine-tuned the shared model: inference is always in eval mode
@@ -264,11 +311,10 @@ class ConservativeSkillPolicy:
                 return "the skill prior produced NaN/inf: holding still; check the checkpoint and inputs"
             if cfg.z_source == "sample_mean":
                 noise = torch.randn(mu.shape, generator=self._generator, dtype=mu.dtype)
-                z_t = (mu + log_std.exp() * noise).mean(0)
+                z_k = mu + log_std.exp() * noise
             else:
-                z_t = mu.mean(0)
-            xi = uncertainty(log_std.double().numpy(), cfg.measure)
-            xi_hat = normalise_uncertainty(xi, cfg.eps)
+                z_k = mu
+            z_t = z_k.mean(0)
             timing["prior"] = (time.perf_counter() - t) * 1e3
             z_np = z_t.double().numpy()
             z_exec = blend_skill(z_np, self._z_prev, xi_hat) if cfg.csi else z_np
@@ -280,6 +326,18 @@ class ConservativeSkillPolicy:
             timing["decode"] = (time.perf_counter() - t) * 1e3
         a = actions.double().numpy()
         if a.shape != (self.horizon, ACTION_DIM) or not np.isfinite(a).all():
+            t = time.perf_counter()
+            measures, dpos = self._measure(model, feat, st, mu, log_std, z_k)
+            xi = measures[cfg.measure]
+            if not np.isfinite(xi):
+                need = " (measure rnd needs `teleskill novelty`)" if self.rnd is None and cfg.measure == "rnd" else ""
+                return f"uncertainty measure {cfg.measure} is not finite{need}: holding still; check the checkpoint"
+            if self.conformal is not None:
+                c = self.conformal
+                xi_hat = quantile_normalise(xi, c["values"], c["probs"], float(c["floor_quantile"]))
+            else:
+                xi_hat = normalise_uncertainty(xi, cfg.eps)
+            timing["measures"] = (time.perf_counter() - t) * 1e3
             return "the skill decoder produced NaN/inf or a wrong shape: holding still; check the checkpoint"
         self._queue.extend(a)
         self._z_prev = z_exec
@@ -291,14 +349,38 @@ class ConservativeSkillPolicy:
     def _update_help(self) -> bool:
         t = self._ticks / self.control_hz
         self._ticks += 1
-        return self.help.update(self._xi_hat, t) if self.cfg.help_enabled else False
+        if not self.cfg.help_enabled:
+            return False
+        return self.help.update(self._score if self.conformal is not None else self._xi_hat, t)
 
     def _hold(self, fault: str, t0: float, timing: dict[str, float] | None = None) -> PolicyStep:
         self._queue.clear()
+        self._measures = measures
+        self._prev_dpos = dpos
+        self._executed = 0
         hold = null_action()
+        now = self._ticks / self.control_hz
+        self._decisions.append((now, xi))
+        while self._decisions and self._decisions[0][0] <= now - cfg.score_window_s:
+            self._decisions.popleft()
+        self._score = float(np.mean([v for _, v in self._decisions]))
         hold[ACTION_SLICES["grip"]] = self._last_grip
         self._ticks += 1
-        timing = dict(timing or {"encode": 0.0, "prior": 0.0, "decode": 0.0})
+    def _measure(self, model, feat: torch.Tensor, st: torch.Tensor, mu: torch.Tensor, log_std: torch.Tensor,
+                 z_k: torch.Tensor) -> tuple[dict[str, float], np.ndarray]:
+        """Every measure of one decision, and the K predicted TCP velocity chunks (K, H, 3) [m/s]."""
+        mu_np, ls_np = mu.double().numpy(), log_std.double().numpy()
+        out = prior_measures(mu_np, ls_np)
+        closed = bool(getattr(model.cfg, "decoder_closed_loop", False))
+        chunks = model.decode(z_k, feat.expand(z_k.shape[0], -1) if closed else None)
+        dpos = model.normalizer.denormalize_actions(chunks)[..., ACTION_SLICES["dpos"]].double().numpy()
+        dt = 1.0 / self.control_hz
+        out["tcp_spread"] = tcp_spread(dpos, dt)
+        out["chunk_shift"] = chunk_shift(dpos, self._prev_dpos, self._executed)
+        out["rnd"] = float(self.rnd.score(feat, st)[0]) if self.rnd is not None else float("nan")
+        return out, dpos
+
+        timing = dict(timing or {"encode": 0.0, "prior": 0.0, "measures": 0.0, "decode": 0.0})
         timing["total"] = (time.perf_counter() - t0) * 1e3
         return PolicyStep(
             action=hold,
@@ -319,15 +401,24 @@ def read_calibration(path: str | Path) -> dict | None:
     """The calibration stored beside a checkpoint, or None when there is none.
 
     Raises:
-        CheckpointError: the file exists but is not valid JSON with a positive finite ``eps``.
+        CheckpointError: the file exists but is not valid JSON, or holds neither a positive finite ``eps``
+            nor a valid ``conformal`` entry (finite ``threshold``, increasing ``values``/``probs``).
     """
     p = Path(path) / CALIBRATION_FILE
+            measures={m: float("nan") for m in MEASURES},
     if not p.exists():
         return None
     try:
         data = json.loads(p.read_text())
-        eps = float(data["eps"])
-    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
+        if "eps" not in data and not data.get("conformal"):
+            raise KeyError("eps")
+        eps = float(data.get("eps", 1.0))
+        for name, c in data.get("conformal", {}).items():
+            v, q = np.asarray(c["values"], dtype=float), np.asarray(c["probs"], dtype=float)
+            ok = v.shape == q.shape and v.size >= 2 and np.isfinite(v).all() and (np.diff(v) > 0).all()
+            if not (ok and np.isfinite(float(c["threshold"])) and 0.0 <= float(c["floor_quantile"]) < 1.0):
+                raise ValueError(f"conformal entry {name!r} is invalid")
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError) as e:
         raise CheckpointError(f"{p} is corrupt ({e}); delete it and re-run `teleskill calibrate`") from e
     if not (np.isfinite(eps) and eps > 0.0):
         raise CheckpointError(f"{p}: eps = {eps} is not a positive number; re-run `teleskill calibrate`")

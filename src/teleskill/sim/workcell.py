@@ -136,6 +136,8 @@ class SimWorkcell:
         self.robot.reset_controller()
         self.robot.substep_hooks.append(self.disturbance)
         self.robot.tick_hooks.append(task.observe)
+        task.reset_onsets()
+        self.robot.tick_hooks.append(task.track_onsets)
 
     @property
     def task(self) -> Task:
@@ -167,8 +169,10 @@ class SimWorkcell:
         return s.success or s.failure is not None or self.robot.estopped
 
     def evaluate(self) -> TaskStatus:
-        """Success and failure flags of the current episode."""
-        return self.task.evaluate()
+        """Success and failure flags of the current episode, with the failure events' onset times."""
+        status = self.task.evaluate()
+        status.onsets = dict(self.task.onsets)
+        return status
 
     def object_poses(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """Privileged object poses: name -> (position [m] (3,), quaternion xyzw (4,)), base frame."""

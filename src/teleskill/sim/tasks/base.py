@@ -31,6 +31,7 @@ class TaskStatus:
         beads_spilled: fraction of the beads on the table outside the cup (pouring; 0 otherwise).
         object_in_target: the manipulated object (bead fraction aside) is inside its target container.
     """
+        onsets: simulation time [s] at which each failure event (:attr:`Task.event_flags`) first latched.
 
     success: bool
     failure: str | None
@@ -39,6 +40,7 @@ class TaskStatus:
     beads_spilled: float = 0.0
     object_in_target: bool = False
 
+    onsets: dict[str, float] = field(default_factory=dict)
 
 class Task(abc.ABC):
     """One manipulation task in the workcell.
@@ -55,10 +57,33 @@ class Task(abc.ABC):
     #: failure flags in priority order (the first one set is ``TaskStatus.failure``).
     failure_flags: tuple[str, ...] = ()
 
+    #: pad opening (0 closed .. 1 open) below which a closed gripper that holds nothing missed its grasp.
+    missed_grasp_opening: float = 0.04
     def __init__(self, cfg: SimConfig) -> None:
         self.cfg = cfg
         self.flags: dict[str, bool] = {}
 
+        self.onsets: dict[str, float] = {}
+
+    @property
+    def event_flags(self) -> tuple[str, ...]:
+        """The failure events whose onset is timed: ``grasp_missed`` (the gripper closed on nothing; not an
+        episode end, a retry may follow) and the failure flags."""
+        return ("grasp_missed", *self.failure_flags)
+
+    def reset_onsets(self) -> None:
+        """Forget the onset times (every episode start)."""
+        self.onsets = {}
+
+    def track_onsets(self) -> None:
+        """Latch ``grasp_missed`` and note the simulation time at which each event flag first held
+        (a tick hook, after :meth:`observe`)."""
+        obj = self.disturbance_bodies["object"]
+        if self.robot.gripper_opening() < self.missed_grasp_opening and not self.held(obj):
+            self.flags["grasp_missed"] = True
+        for name in self.event_flags:
+            if self.flags.get(name) and name not in self.onsets:
+                self.onsets[name] = float(self.data.time)
     def bind(self, model: mujoco.MjModel, data: mujoco.MjData, robot: SimRobot) -> None:
         """Attach to the compiled scene that holds this task's objects."""
         self.model, self.data, self.robot = model, data, robot

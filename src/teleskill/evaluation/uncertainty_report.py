@@ -1,0 +1,137 @@
+"""The report of ``teleskill experiment uncertainty``: measure table, ROC figure, CSI ablation, speed vs xi_hat."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from teleskill.evaluation.results import TrialResult
+
+
+def _f(x: Any, nd: int = 2) -> str:
+    return "–" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{nd}f}"
+
+
+def _auc(cell: dict | None) -> str:
+    if not cell:
+        return "–"
+    lo, hi = cell["ci95"]
+    return f"{_f(cell['auroc'])} [{_f(lo)}, {_f(hi)}] ({cell['positives']}+/{cell['negatives']}-)"
+
+
+def roc_figure(pool: list[TrialResult], measures: list[str], horizon_s: float, path: Path) -> Path:
+    """ROC curves of every measure for "failure within ``horizon_s``" over the pooled decisions."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from teleskill.evaluation.roc import auroc, roc_curve
+    from teleskill.evaluation.uncertainty_quality import decision_labels
+
+    fig, ax = plt.subplots(figsize=(5, 5))
+    for m in measures:
+        groups = [g for g in (decision_labels(t, m, "failure", horizon_s) for t in pool) if g is not None]
+        if not groups:
+            continue
+        s = np.concatenate([g[0] for g in groups])
+        y = np.concatenate([g[1] for g in groups])
+        fpr, tpr = roc_curve(s, y)
+        ax.plot(fpr, tpr, lw=2.5 if m == "det_std" else 1.5, label=f"{m} ({_f(auroc(s, y))})")
+    ax.plot([0, 1], [0, 1], "k:", lw=1, label="chance")
+    ax.set_xlabel("false-positive rate (decisions)")
+    ax.set_ylabel("true-positive rate")
+    ax.set_title(f"failure within {horizon_s:g} s of onset")
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def speed_figure(arms: dict[str, list[TrialResult]], path: Path) -> Path:
+    """Applied speed factor and TCP speed against xi_hat over the robot ticks of the CSI-on arms."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from teleskill.evaluation.summary import robot_tick_arrays
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 4))
+    for name, trials in arms.items():
+        if not name.startswith("csi_on"):
+            continue
+        xh, v, sf = robot_tick_arrays(trials)
+        a1.scatter(xh, sf, s=2, alpha=0.3, label=name)
+        bins = np.linspace(0, 1, 11)
+        idx = np.clip(np.digitize(xh, bins) - 1, 0, 9)
+        med = [np.median(v[idx == i]) if (idx == i).sum() >= 20 else np.nan for i in range(10)]
+        a2.plot(0.5 * (bins[1:] + bins[:-1]), med, "o-", label=name)
+    a1.set_xlabel("xi_hat")
+    a1.set_ylabel("applied speed factor")
+    a2.set_xlabel("xi_hat (bins of 0.1, >= 20 ticks)")
+    a2.set_ylabel("median TCP speed [m/s]")
+    a1.legend(fontsize=7, markerscale=5)
+    a2.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_uncertainty_report(res: dict, arms: dict[str, list[TrialResult]], pool: list[TrialResult], out: Path) -> Path:
+    """Write ``out/report.md`` (and its figures) from the experiment's results."""
+    measures = [r["measure"] for r in res["measures"]]
+    h0 = res["config"]["horizons_s"][0]
+    roc_figure(pool, measures, h0, out / "roc_failure.png")
+    speed_figure(arms, out / "speed_vs_xi_hat.png")
+    c = res["config"]
+    cal, rep, dl = c["calibration"], c["report"], c["delay"]
+    lines = ["# Uncertainty measures: failure prediction, conformal help requests, CSI ablation", "",
+             f"Policy `{c['policy']}`, task `{c['task']}`. Seeds: calibration/selection {cal['seed']}..{cal['seed'] + cal['trials'] - 1} "
+             f"(static + dynamic, {cal['trials']} each); report {rep['seed']}..{rep['seed'] + rep['trials'] - 1} "
+             f"(never used for tuning); delay sweep {dl['seed']}..{dl['seed'] + dl['trials'] - 1}. "
+             f"Wall time {res['wall_s']:.0f} s.", "",
+             f"Winner on the calibration seeds (AUROC, failure within {res['selection']['horizon_s']:g} s): "
+             f"**{res['selection']['winner']}** — " + ", ".join(
+                 f"{m} {_f(a)}" for m, a in res['selection']['calibration_auroc'].items()), "",
+             f"Pool: {res['pool']['rollouts']} CSI-on report rollouts ({', '.join(res['pool']['arms'])}), "
+             f"{res['pool']['successes']} successes; onset labels {res['pool']['onsets']}; causes {res['pool']['causes']}.", "",
+             "## Measures side by side (report seeds; AUROC [95 % episode bootstrap] (positive/negative decisions))", ""]
+    keys = [k for k in res["measures"][0] if k not in ("measure", "operating")] if res["measures"] else []
+    lines.append("| measure | " + " | ".join(keys) + " |")
+    lines.append("|---|" + "---|" * len(keys))
+    for r in res["measures"]:
+        lines.append(f"| {r['measure']} | " + " | ".join(_auc(r.get(k)) for k in keys) + " |")
+    lines += ["", f"## At the conformal operating threshold (alpha {c['alpha']:g}, running mean over {c['window_s']:g} s; "
+              "report seeds)", "",
+              "| measure | threshold | detection (failures with onset) | false alarms on fresh successes [Wilson 95 %] | "
+              "median lead [s] | timeouts without event alarmed |", "|---|---|---|---|---|---|"]
+    for r in res["measures"]:
+        op = r.get("operating")
+        if not op:
+            lines.append(f"| {r['measure']} | not calibrated | | | | |")
+            continue
+        lo, hi = op["false_alarm_ci95"]
+        lines.append(f"| {r['measure']} | {op['threshold']:.4g} | {op['detected']}/{op['failures_with_onset']} = "
+                     f"{_f(op['detection_rate'])} | {op['false_alarms']}/{op['successes']} = {_f(op['false_alarm_rate'])} "
+                     f"[{_f(lo)}, {_f(hi)}] | {_f(op['median_lead_s'])} | {op['timeouts_no_event_alarmed']}/"
+                     f"{op['timeouts_no_event']} |")
+    lines += ["", "## CSI ablation (report seeds, same seeds in every arm)", "",
+              "| arm | success [Wilson 95 %] | safety events/trial | divergences | slow-down at high xi_hat | "
+              "median speed factor | xi_hat q10/q50/q90 (decisions) |", "|---|---|---|---|---|---|---|"]
+    for r in res["csi"] + res["delay"]["rows"]:
+        q = r["xi_hat_quantiles"]
+        lo, hi = r["success_ci95"]
+        lines.append(f"| {r['arm']} | {r['successes']}/{r['trials']} [{_f(lo)}, {_f(hi)}] | "
+                     f"{_f(r['safety_events_per_trial'])} | {r['divergences']} | {_f(r['slowdown'])} | "
+                     f"{_f(r['median_speed_factor'], 3)} | "
+                     + ("/".join(_f(q[k], 3) for k in ("q10", "q50", "q90")) if q else "–") + " |")
+    lines += ["", "![ROC](roc_failure.png)", "", "![speed](speed_vs_xi_hat.png)", ""]
+    path = out / "report.md"
+    path.write_text("\n".join(lines))
+    return path

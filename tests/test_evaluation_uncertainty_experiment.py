@@ -1,0 +1,46 @@
+"""``teleskill experiment uncertainty`` end to end on a tiny checkpoint: every arm runs, every measure is
+logged per decision in the trial traces, the report is written, and a second run resumes."""
+
+import json
+
+import numpy as np
+import torch
+from typer.testing import CliRunner
+
+from teleskill.cli import app
+from teleskill.evaluation.results import EvalResult, read_json
+from teleskill.inference.measures import MEASURES
+from teleskill.skills.checkpoint import save_checkpoint
+from teleskill.skills.config import HSNConfig
+from teleskill.skills.hsn import HSN
+
+TINY = HSNConfig(horizon=4, nz=6, image_size=(32, 32), feature_dim=8, prior_hidden=32, prior_layers=2,
+                 decoder_hidden=32, decoder_layers=2, encoder_rnn_hidden=16)
+
+
+def test_tiny_uncertainty_experiment_and_resume(tmp_path):
+    torch.manual_seed(1)
+    model = HSN(TINY)
+    std = np.ones(9)
+    std[:3] = 0.05
+    model.normalizer.set_stats(np.zeros(16), np.ones(16), np.zeros(9), std)
+    ckpt = save_checkpoint(tmp_path / "ckpt", model.eval())
+    out = tmp_path / "exp"
+    args = ["experiment", "uncertainty", "--out", str(out), "--set", f"policy={ckpt}", "--set", "workers=1",
+            "--set", 'eval_set=["max_duration_s=0.5", "record_size=[32, 32]", "inference.k=8", "progress=false"]',
+            "--set", "calibration.trials=1", "--set", "report.trials=1", "--set", "delay.trials=1",
+            "--set", "delay.delays_s=[0.3]", "--set", "n_boot=10"]
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 0, res.output
+    summary = json.loads(res.output.strip().splitlines()[-1])
+    assert summary["winner"] == "det_std"  # no success, no onset: the paper's measure stays
+    arms = sorted(p.name for p in (out / "arms").iterdir())
+    assert arms == ["cal_dynamic", "cal_static", "delay_0.3s_csi_off", "delay_0.3s_csi_on", "rep_det_std_dynamic",
+                    "rep_det_std_static", "rep_off_dynamic", "rep_off_static"]
+    trial = EvalResult.from_dict(read_json(out / "arms" / "rep_det_std_static" / "results.json")).trials[0]
+    assert trial.decisions and set(MEASURES) <= set(trial.decisions[0]) and "time" in trial.decisions[0]
+    assert (out / "report.md").read_text().startswith("# Uncertainty measures")
+    assert (out / "policy" / "model.safetensors").exists() and not (tmp_path / "ckpt" / "calibration.json").exists()
+    stamp = (out / "arms" / "cal_static" / "results.json").stat().st_mtime
+    assert CliRunner().invoke(app, args).exit_code == 0
+    assert (out / "arms" / "cal_static" / "results.json").stat().st_mtime == stamp  # reused, not re-run

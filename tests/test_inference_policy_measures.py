@@ -1,0 +1,88 @@
+"""Every measure per skill decision in the policy, the conformal calibration and RND beside a checkpoint."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from teleskill.errors import CheckpointError
+from teleskill.inference import ConservativeSkillPolicy, InferenceConfig
+from teleskill.inference.calibrate import CALIBRATION_FILE, write_conformal
+from teleskill.inference.measures import MEASURES
+from teleskill.inference.novelty import RNDConfig, fit_rnd, save_rnd
+from teleskill.skills.checkpoint import save_checkpoint
+from teleskill.skills.config import HSNConfig
+from teleskill.skills.hsn import HSN
+
+H = 4
+TINY = HSNConfig(horizon=H, nz=6, image_size=(16, 16), feature_dim=8, prior_hidden=32, prior_layers=2,
+                 decoder_hidden=32, decoder_layers=2, encoder_rnn_hidden=16)
+
+
+def make_model():
+    torch.manual_seed(0)
+    model = HSN(TINY)
+    std = np.ones(9)
+    std[:3] = 0.05
+    model.normalizer.set_stats(np.zeros(16), np.ones(16), np.zeros(9), std)
+    return model.eval()
+
+
+def obs(seed=0):
+    rng = np.random.default_rng(seed)
+    return rng.integers(0, 255, size=(24, 32, 3), dtype=np.uint8), rng.normal(0, 0.5, size=16)
+
+
+def test_every_measure_logged_and_the_chosen_one_drives_xi():
+    image, state = obs()
+    for measure in ("det_std", "tcp_spread", "mixture_mi"):
+        policy = ConservativeSkillPolicy(make_model(), InferenceConfig(k=16, measure=measure))
+        steps = [policy.act(image, state) for _ in range(2 * H)]
+        first, second = steps[0], steps[H]
+        assert set(first.measures) == set(MEASURES) and math.isnan(first.measures["rnd"])
+        assert first.xi == first.measures[measure] and second.xi == second.measures[measure]
+        assert first.measures["chunk_shift"] == 0.0 < second.measures["chunk_shift"]  # no previous chunk at first
+        assert all(first.measures[m] > 0 for m in ("det_std", "mean_spread", "mixture_mi", "tcp_spread"))
+        assert steps[1].measures == first.measures  # the skill's decision, carried over its ticks
+        assert second.score == pytest.approx(np.mean([first.xi, second.xi]))  # both inside the 1 s window
+        assert "measures" in first.timing_ms
+
+
+def test_rnd_measure_needs_its_model_and_is_refused_for_other_weights(tmp_path):
+    ckpt = save_checkpoint(tmp_path / "ckpt", make_model())
+    with pytest.raises(CheckpointError, match="teleskill novelty"):
+        ConservativeSkillPolicy.from_checkpoint(ckpt, cfg=InferenceConfig(k=8, measure="rnd"))
+    rnd, facts = fit_rnd(torch.randn(64, 8), torch.randn(64, 16), RNDConfig(steps=20, hidden=16, embed_dim=4))
+    meta = json.loads((ckpt / "config.json").read_text())
+    save_rnd(ckpt, rnd, RNDConfig(steps=20, hidden=16, embed_dim=4), facts, meta["sha256"])
+    policy = ConservativeSkillPolicy.from_checkpoint(ckpt, cfg=InferenceConfig(k=8, measure="rnd"))
+    step = policy.act(*obs())
+    assert step.xi == step.measures["rnd"] > 0.0
+    save_rnd(ckpt, rnd, RNDConfig(steps=20, hidden=16, embed_dim=4), facts, "0" * 64)
+    with pytest.raises(CheckpointError, match="other policy weights"):
+        ConservativeSkillPolicy.from_checkpoint(ckpt, cfg=InferenceConfig(k=8))
+
+
+def test_conformal_calibration_sets_xi_hat_map_and_help_threshold(tmp_path):
+    ckpt = save_checkpoint(tmp_path / "ckpt", make_model())
+    probe = ConservativeSkillPolicy(make_model(), InferenceConfig(k=16, measure="tcp_spread"))
+    xi = probe.act(*obs()).xi
+    entry = {"measure": "tcp_spread", "alpha": 0.05, "threshold": xi / 2, "n_calibration_episodes": 20,
+             "score_window_s": 1.0, "floor_quantile": 0.5, "values": [0.0, xi / 2, xi * 2], "probs": [0.0, 0.5, 1.0]}
+    write_conformal(ckpt, {"tcp_spread": entry})
+    policy = ConservativeSkillPolicy.from_checkpoint(ckpt, cfg=InferenceConfig(k=16, measure="tcp_spread"))
+    steps = [policy.act(*obs()) for _ in range(3)]
+    assert steps[0].xi == pytest.approx(xi)
+    # F(xi) = 0.5 + 0.5 * (xi - xi/2) / (2 xi - xi/2) = 2/3; xi_hat = (2/3 - 0.5) / 0.5 = 1/3
+    assert steps[0].xi_hat == pytest.approx(1.0 / 3.0)
+    assert not steps[0].help_requested and steps[2].help_requested  # running score above the threshold
+    # det_std has no conformal entry and the file no eps for it: refused with a clear message
+    with pytest.raises(CheckpointError, match="calibrates measure"):
+        ConservativeSkillPolicy.from_checkpoint(ckpt, cfg=InferenceConfig(k=16, measure="det_std"))
+    data = json.loads((ckpt / CALIBRATION_FILE).read_text())
+    data["conformal"]["tcp_spread"]["values"] = [1.0, 0.5, 2.0]
+    (ckpt / CALIBRATION_FILE).write_text(json.dumps(data))
+    with pytest.raises(CheckpointError, match="corrupt"):
+        ConservativeSkillPolicy.from_checkpoint(ckpt, cfg=InferenceConfig(k=16, measure="tcp_spread"))
