@@ -83,8 +83,8 @@ def register(app: typer.Typer) -> None:
         """
         from teleskill.errors import TeleskillError
         from teleskill.inference.calibrate import calibrate_checkpoint
+        from teleskill.skills.checkpoint import observation_camera
 
-        if measure not in ("det_std", "logdet_std"):
         if alpha > 0.0:
             if task == "":
                 raise typer.BadParameter("--alpha needs --task (pouring, pick_place or multi_skill) or --rollouts")
@@ -96,8 +96,10 @@ def register(app: typer.Typer) -> None:
             return
         if repo is None:
             raise typer.BadParameter("pass --repo DIR (eps from demonstration frames) or --alpha A (conformal)")
+        if measure not in ("det_std", "logdet_std"):
             raise typer.BadParameter(f"--measure {measure!r}: use det_std or logdet_std (other measures: --alpha)")
         try:
+            camera = observation_camera(policy, camera, allow_camera_mismatch)
             res, path = calibrate_checkpoint(
                 policy, repo, target_quantile, target_level, median_max if median_max > 0 else None,
                 samples, k, measure, seed, camera, task or None,

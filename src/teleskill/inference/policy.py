@@ -36,7 +36,7 @@ import torch
 from teleskill.config import apply_overrides
 from teleskill.errors import CheckpointError, ConfigError
 from teleskill.inference.calibrate import CALIBRATION_FILE
-from teleskill.inference.config import InferenceConfig
+from teleskill.inference.config import DEFAULT_EPS, InferenceConfig
 from teleskill.inference.conservative import blend_skill, scale_action, speed_factor
 from teleskill.inference.help_request import HelpMonitor
 from teleskill.inference.measures import MEASURES, chunk_shift, prior_measures, quantile_normalise, tcp_spread
@@ -99,6 +99,8 @@ class ConservativeSkillPolicy:
 
     def __init__(self, model: HSN, cfg: InferenceConfig | None = None, control_hz: float = 30.0) -> None:
         self.cfg = cfg or InferenceConfig()
+        if self.cfg.eps is None:  # neither the config nor a calibration file gave one
+            self.cfg = replace(self.cfg, eps=DEFAULT_EPS)
         if self.cfg.k < 2:
             raise ConfigError(f"k = {self.cfg.k}: MC-dropout needs at least 2 passes (the paper uses 64)")
         if self.cfg.measure not in MEASURES:
@@ -116,16 +118,14 @@ class ConservativeSkillPolicy:
         self.nz = int(model.cfg.nz)
         self.control_hz = float(control_hz)
         self._generator = torch.Generator().manual_seed(self.cfg.seed)
-        self.help = HelpMonitor(self.cfg.help_threshold, self.cfg.help_dwell_s, control_hz)
-        self.reset()
         #: the novelty model (``teleskill.inference.novelty.RND``) or None; ``from_checkpoint`` loads it.
         self.rnd = None
         #: the conformal calibration of ``cfg.measure`` (``threshold``, ``values``, ``probs``, ``floor_quantile``)
         #: or None (then ``xi_hat = 1 - exp(-eps xi)`` and the xi_hat help monitor).
         self.conformal: dict | None = None
+        self.help = HelpMonitor(self.cfg.help_threshold, self.cfg.help_dwell_s, control_hz)
+        self.reset()
 
-    # -- construction from a checkpoint -----------------------------------------------------------
-    @classmethod
     def set_conformal(self, entry: dict | None) -> None:
         """Use a conformal calibration entry of ``cfg.measure`` (see :mod:`teleskill.inference.calibrate`)."""
         self.conformal = entry
@@ -134,6 +134,8 @@ class ConservativeSkillPolicy:
         else:
             self.help = HelpMonitor(float(entry["threshold"]), 0.0, self.control_hz)
 
+    # -- construction from a checkpoint -----------------------------------------------------------
+    @classmethod
     def from_checkpoint(
         cls,
         path: str | Path,
@@ -155,16 +157,16 @@ class ConservativeSkillPolicy:
             CheckpointError: unreadable checkpoint, or a calibration file that is corrupt or was made for
                 other weights or another uncertainty measure.
         """
+        from teleskill.inference.novelty import load_rnd
         from teleskill.skills.checkpoint import load_checkpoint
 
-        from teleskill.inference.novelty import load_rnd
         model, meta = load_checkpoint(path)
         base = apply_overrides(cfg or InferenceConfig(), list(overrides))
-        eps_overridden = any(o.split("=", 1)[0].strip() == "eps" for o in overrides)
+        eps_overridden = base.eps is not None
         calib = read_calibration(path)
-        if calib is not None and not eps_overridden:
         sha = meta.get("sha256") if isinstance(meta, dict) else None
         conformal = None
+        if calib is not None and not eps_overridden:
             if calib.get("weights_sha256") and sha and calib["weights_sha256"] != sha:
                 raise CheckpointError(
                     f"{Path(path) / CALIBRATION_FILE} was made for other weights; re-run "
@@ -207,13 +209,13 @@ class ConservativeSkillPolicy:
         self._z = np.zeros(self.nz)
         self._xi = 0.0
         self._xi_hat = 0.0
-        self._step_in_skill = 0
-        self._ticks = 0
         self._measures: dict[str, float] = {}
         self._prev_dpos: np.ndarray | None = None  # the previous decision's K predicted TCP velocity chunks
         self._executed = 0  # actions of the current chunk executed so far
         self._decisions: deque[tuple[float, float]] = deque()  # (time [s], score) inside the score window
         self._score = float("nan")
+        self._step_in_skill = 0
+        self._ticks = 0
         self._last_grip = -1.0  # open until a decoded action says otherwise
         self.help.reset()
 
@@ -227,9 +229,9 @@ class ConservativeSkillPolicy:
         ``z_{t-1}`` for blending, and clear the help latch."""
         self._queue.clear()
         self._step_in_skill = 0
+        self._prev_dpos = None  # the human moved the arm: the old chunk no longer predicts this one
         self.help.acknowledge()
 
-        self._prev_dpos = None  # the human moved the arm: the old chunk no longer predicts this one
     # -- one control tick -------------------------------------------------------------------------
     def act(self, image: npt.ArrayLike, state: npt.ArrayLike) -> PolicyStep:
         """Decide the action of this control tick.
@@ -263,11 +265,11 @@ class ConservativeSkillPolicy:
             if fault:
                 return self._hold(fault, t0, timing)
         raw = self._queue.popleft()
+        self._executed += 1
         step_in_skill = self._step_in_skill
         self._step_in_skill = (self._step_in_skill + 1) % self.horizon
         if 0 < self.cfg.execute_steps <= step_in_skill + 1:
             self._queue.clear()  # receding horizon: plan the next skill from a fresh image
-        self._executed += 1
         if self.cfg.csi:
             sf = speed_factor(self._xi_hat)
             action = scale_action(raw, sf, self.cfg.mode_deadband)
@@ -288,12 +290,12 @@ class ConservativeSkillPolicy:
             z=self._z.copy(),
             help_requested=help_req,
             timing_ms=timing,
+            measures=dict(self._measures),
+            score=self._score,
         )
 
     # -- internals --------------------------------------------------------------------------------
     def _plan(self, img: torch.Tensor, state: np.ndarray, timing: dict[str, float]) -> str:
-            measures=dict(self._measures),
-            score=self._score,
         """Plan one skill and fill the action queue; returns a fault message or ''."""
         model, cfg = self.model, self.cfg
         if model.training:  # someone fine-tuned the shared model: inference is always in eval mode
@@ -316,16 +318,6 @@ class ConservativeSkillPolicy:
                 z_k = mu
             z_t = z_k.mean(0)
             timing["prior"] = (time.perf_counter() - t) * 1e3
-            z_np = z_t.double().numpy()
-            z_exec = blend_skill(z_np, self._z_prev, xi_hat) if cfg.csi else z_np
-            t = time.perf_counter()
-            zt = torch.as_tensor(z_exec, dtype=mu.dtype)[None]
-            closed = bool(getattr(model.cfg, "decoder_closed_loop", False))
-            actions = model.decode(zt, feat if closed else None)
-            actions = model.normalizer.denormalize_actions(actions)[0]
-            timing["decode"] = (time.perf_counter() - t) * 1e3
-        a = actions.double().numpy()
-        if a.shape != (self.horizon, ACTION_DIM) or not np.isfinite(a).all():
             t = time.perf_counter()
             measures, dpos = self._measure(model, feat, st, mu, log_std, z_k)
             xi = measures[cfg.measure]
@@ -338,34 +330,32 @@ class ConservativeSkillPolicy:
             else:
                 xi_hat = normalise_uncertainty(xi, cfg.eps)
             timing["measures"] = (time.perf_counter() - t) * 1e3
+            z_np = z_t.double().numpy()
+            z_exec = blend_skill(z_np, self._z_prev, xi_hat) if cfg.csi else z_np
+            t = time.perf_counter()
+            zt = torch.as_tensor(z_exec, dtype=mu.dtype)[None]
+            closed = bool(getattr(model.cfg, "decoder_closed_loop", False))
+            actions = model.decode(zt, feat if closed else None)
+            actions = model.normalizer.denormalize_actions(actions)[0]
+            timing["decode"] = (time.perf_counter() - t) * 1e3
+        a = actions.double().numpy()
+        if a.shape != (self.horizon, ACTION_DIM) or not np.isfinite(a).all():
             return "the skill decoder produced NaN/inf or a wrong shape: holding still; check the checkpoint"
         self._queue.extend(a)
         self._z_prev = z_exec
         self._z = z_exec
         self._xi, self._xi_hat = xi, xi_hat
-        self._step_in_skill = 0
-        return ""
-
-    def _update_help(self) -> bool:
-        t = self._ticks / self.control_hz
-        self._ticks += 1
-        if not self.cfg.help_enabled:
-            return False
-        return self.help.update(self._score if self.conformal is not None else self._xi_hat, t)
-
-    def _hold(self, fault: str, t0: float, timing: dict[str, float] | None = None) -> PolicyStep:
-        self._queue.clear()
         self._measures = measures
         self._prev_dpos = dpos
         self._executed = 0
-        hold = null_action()
+        self._step_in_skill = 0
         now = self._ticks / self.control_hz
         self._decisions.append((now, xi))
         while self._decisions and self._decisions[0][0] <= now - cfg.score_window_s:
             self._decisions.popleft()
         self._score = float(np.mean([v for _, v in self._decisions]))
-        hold[ACTION_SLICES["grip"]] = self._last_grip
-        self._ticks += 1
+        return ""
+
     def _measure(self, model, feat: torch.Tensor, st: torch.Tensor, mu: torch.Tensor, log_std: torch.Tensor,
                  z_k: torch.Tensor) -> tuple[dict[str, float], np.ndarray]:
         """Every measure of one decision, and the K predicted TCP velocity chunks (K, H, 3) [m/s]."""
@@ -380,6 +370,18 @@ class ConservativeSkillPolicy:
         out["rnd"] = float(self.rnd.score(feat, st)[0]) if self.rnd is not None else float("nan")
         return out, dpos
 
+    def _update_help(self) -> bool:
+        t = self._ticks / self.control_hz
+        self._ticks += 1
+        if not self.cfg.help_enabled:
+            return False
+        return self.help.update(self._score if self.conformal is not None else self._xi_hat, t)
+
+    def _hold(self, fault: str, t0: float, timing: dict[str, float] | None = None) -> PolicyStep:
+        self._queue.clear()
+        hold = null_action()
+        hold[ACTION_SLICES["grip"]] = self._last_grip
+        self._ticks += 1
         timing = dict(timing or {"encode": 0.0, "prior": 0.0, "measures": 0.0, "decode": 0.0})
         timing["total"] = (time.perf_counter() - t0) * 1e3
         return PolicyStep(
@@ -394,6 +396,7 @@ class ConservativeSkillPolicy:
             help_requested=True,
             fault=fault,
             timing_ms=timing,
+            measures={m: float("nan") for m in MEASURES},
         )
 
 
@@ -405,7 +408,6 @@ def read_calibration(path: str | Path) -> dict | None:
             nor a valid ``conformal`` entry (finite ``threshold``, increasing ``values``/``probs``).
     """
     p = Path(path) / CALIBRATION_FILE
-            measures={m: float("nan") for m in MEASURES},
     if not p.exists():
         return None
     try:

@@ -30,8 +30,8 @@ class TaskStatus:
         beads_in_cup: fraction of the beads inside the cup (pouring; 0 otherwise).
         beads_spilled: fraction of the beads on the table outside the cup (pouring; 0 otherwise).
         object_in_target: the manipulated object (bead fraction aside) is inside its target container.
-    """
         onsets: simulation time [s] at which each failure event (:attr:`Task.event_flags`) first latched.
+    """
 
     success: bool
     failure: str | None
@@ -39,8 +39,8 @@ class TaskStatus:
     beads_in_cup: float = 0.0
     beads_spilled: float = 0.0
     object_in_target: bool = False
-
     onsets: dict[str, float] = field(default_factory=dict)
+
 
 class Task(abc.ABC):
     """One manipulation task in the workcell.
@@ -56,13 +56,12 @@ class Task(abc.ABC):
     objects: ObjectSet = ObjectSet()
     #: failure flags in priority order (the first one set is ``TaskStatus.failure``).
     failure_flags: tuple[str, ...] = ()
-
     #: pad opening (0 closed .. 1 open) below which a closed gripper that holds nothing missed its grasp.
     missed_grasp_opening: float = 0.04
+
     def __init__(self, cfg: SimConfig) -> None:
         self.cfg = cfg
         self.flags: dict[str, bool] = {}
-
         self.onsets: dict[str, float] = {}
 
     @property
@@ -84,6 +83,7 @@ class Task(abc.ABC):
         for name in self.event_flags:
             if self.flags.get(name) and name not in self.onsets:
                 self.onsets[name] = float(self.data.time)
+
     def bind(self, model: mujoco.MjModel, data: mujoco.MjData, robot: SimRobot) -> None:
         """Attach to the compiled scene that holds this task's objects."""
         self.model, self.data, self.robot = model, data, robot
