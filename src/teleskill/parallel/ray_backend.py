@@ -128,9 +128,12 @@ class RayBackend:
         def start() -> Any:
             return actor_cls.remote(spec, shipped)
 
+        cpus = int(ray.cluster_resources().get("CPU", self.workers))
+        if cpus < self.workers:
+            log.warning("ray: %d workers asked, the cluster has %d CPUs; running %d actors", self.workers, cpus, cpus)
         todo = deque(range(len(items)))
         attempts = [0] * len(items)
-        actors = [start() for _ in range(min(self.workers, len(items)))]
+        actors = [start() for _ in range(max(1, min(self.workers, cpus, len(items))))]
         running: dict[Any, tuple[Any, int]] = {}  # result ref -> (actor, position)
 
         def submit(actor: Any) -> None:
