@@ -167,18 +167,22 @@ def test_worker_killed_mid_episode_every_episode_recorded_once(tmp_path):
     assert not list((tmp_path / "repo").rglob("*.partial"))
 
 
-def test_eval_cli_runs_on_ray(ckpt, tmp_path):
+def test_collect_cli_on_ray_and_eval_flags_reach_the_backend(ckpt, tmp_path):
     from typer.testing import CliRunner
 
     from teleskill.cli import app
 
-    res = CliRunner().invoke(app, ["eval", "--policy", ckpt, "--task", "pick_place", "--trials", "2", "--workers", "2",
-                                   "--backend", "ray", "--checkpoint-via", "object_store", "--out", str(tmp_path),
-                                   "--set", "max_duration_s=0.3", "--set", "record_size=[32, 32]"])
+    res = CliRunner().invoke(app, ["collect", "--task", "pick_place", "--episodes", "2", "--workers", "2",
+                                   "--backend", "ray", "--repo", str(tmp_path / "repo"), "--seed", "7",
+                                   "--image-size", "16", "--max-episode-s", "0.5"])
     assert res.exit_code == 0, res.output
     last = json.loads(res.output.strip().splitlines()[-1])
-    assert last["trials"] == 2 and last["retries"] == 0
-    data = json.loads((tmp_path / "results.json").read_text())
-    assert data["config"]["backend"] == "ray" and [t["seed"] for t in data["trials"]] == [0, 1]
-    bad = CliRunner().invoke(app, ["eval", "--policy", ckpt, "--out", str(tmp_path), "--backend", "spark"])
+    assert last["episodes"] == 2 and last["retries"] == 0
+    with Repository(tmp_path / "repo") as repo:
+        assert sorted(r.seed for r in repo.episodes()) == [7, 8]
+    runner = CliRunner()
+    bad = runner.invoke(app, ["eval", "--policy", ckpt, "--out", str(tmp_path / "e1"), "--backend", "spark"])
     assert bad.exit_code == 1 and "local, ray" in bad.output
+    bad = runner.invoke(app, ["eval", "--policy", ckpt, "--out", str(tmp_path / "e2"), "--backend", "ray",
+                              "--checkpoint-via", "nfs"])
+    assert bad.exit_code == 1 and "object_store, shared" in bad.output
