@@ -110,3 +110,43 @@ def test_local_path_never_imports_ray(tmp_path):
     """))
     out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120, check=True)
     assert out.stdout.split() == ["driver", "False", "workers", "False"], out.stderr
+
+
+class InterruptAfterFirst(LocalBackend):
+    """In-process backend that delivers one result, then behaves as if Ctrl-C was pressed."""
+
+    def __init__(self) -> None:
+        super().__init__(1)
+
+    def map(self, spec, items):
+        stream = super().map(spec, items)
+        yield next(stream)
+        stream.close()
+        raise KeyboardInterrupt
+
+
+def test_eval_interrupted_keeps_the_finished_trials(tmp_path):
+    import json
+
+    import numpy as np
+    import torch
+
+    from teleskill.evaluation.harness import EvalConfig, evaluate
+    from teleskill.skills.checkpoint import save_checkpoint
+    from teleskill.skills.config import HSNConfig
+    from teleskill.skills.hsn import HSN
+
+    torch.manual_seed(0)
+    model = HSN(HSNConfig(horizon=4, nz=6, image_size=(32, 32), feature_dim=8, prior_hidden=32, prior_layers=2,
+                          decoder_hidden=32, decoder_layers=2, encoder_rnn_hidden=16))
+    std = np.ones(9)
+    std[:3] = 0.05
+    model.normalizer.set_stats(np.zeros(16), np.ones(16), np.zeros(9), std)
+    ckpt = str(save_checkpoint(tmp_path / "tiny", model.eval()))
+    cfg = EvalConfig(policy=ckpt, task="pick_place", trials=3, max_duration_s=0.2, record_size=(32, 32),
+                     progress=False)
+    with pytest.raises(TrialsInterrupted):
+        evaluate(cfg, tmp_path / "out", backend=InterruptAfterFirst())
+    partial = json.loads((tmp_path / "out" / "results.partial.json").read_text())
+    assert partial["interrupted"] is True and [t["seed"] for t in partial["trials"]] == [0]
+    assert not (tmp_path / "out" / "results.json").exists()

@@ -231,12 +231,13 @@ def run_trials(config: EvalConfig, indices: list[int] | None = None) -> list[Tri
     return run_arm(config, indices).results
 
 
-def evaluate(config: EvalConfig, out_dir: str | Path | None = None) -> EvalResult:
+def evaluate(config: EvalConfig, out_dir: str | Path | None = None, backend: Any = None) -> EvalResult:
     """Run one arm, summarise it, film the selected trials and write ``out_dir/results.json``.
 
     Args:
         config: the arm.
         out_dir: output folder (results.json, videos/), or None to write nothing.
+        backend: a :class:`teleskill.parallel.Backend` instead of ``config.backend``.
 
     Returns:
         The :class:`EvalResult`.
@@ -246,7 +247,7 @@ def evaluate(config: EvalConfig, out_dir: str | Path | None = None) -> EvalResul
     config.validate()
     t0 = time.perf_counter()
     try:
-        run = run_arm(config)
+        run = run_arm(config, backend=backend)
     except TrialsInterrupted as e:  # keep the finished trials beside the (absent) results.json
         if out_dir is not None:
             done = sorted(e.finished.values(), key=lambda t: t.index)
