@@ -22,8 +22,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from fakes import rtde_control, rtde_receive, rtde_world, ur_server  # noqa: E402
 from teleskill.errors import ConnectionLostError  # noqa: E402
-from teleskill.robots.ur_rtde_robot import UR3Robot  # noqa: E402
-from teleskill.workcell_config import GripperConfig, RobotConfig  # noqa: E402
+from teleskill.robots.robotiq import RobotiqConfig
+from teleskill.robots.ur_rtde_robot import (
+    UR3Config,  # noqa: E402
+    UR3Robot,  # noqa: E402
+)
 
 sys.modules["rtde_control"], sys.modules["rtde_receive"] = rtde_control, rtde_receive
 
@@ -42,12 +45,12 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--rate", type=float, default=500.0)
     args = ap.parse_args()
-    cfg = RobotConfig(host=rtde_world.HOST, rtde_frequency_hz=args.rate)
+    cfg = UR3Config(host=rtde_world.HOST, rtde_frequency_hz=args.rate)
     stale, drop, refused, silent, rates = [], [], [], [], []
     mute = ur_server.serve_on_free_host(ur_server.silent)  # accepts on 30004, never answers RTDE
     for _ in range(args.trials):
         world = rtde_world.add(rtde_world.HOST)
-        robot = UR3Robot(cfg, GripperConfig(enabled=False))
+        robot = UR3Robot(cfg, RobotiqConfig(enabled=False))
         robot.connect()
         robot.speed_j(np.full(6, 0.01))
         t_cmd = time.monotonic()
@@ -64,12 +67,12 @@ def main() -> None:
         robot.close()
         t0 = time.monotonic()
         try:
-            UR3Robot(RobotConfig(host="127.0.0.3"), GripperConfig(enabled=False)).connect()
+            UR3Robot(UR3Config(host="127.0.0.3"), RobotiqConfig(enabled=False)).connect()
         except ConnectionLostError:
             refused.append(time.monotonic() - t0)
         t0 = time.monotonic()
         try:
-            UR3Robot(RobotConfig(host=mute.host), GripperConfig(enabled=False)).connect()
+            UR3Robot(UR3Config(host=mute.host), RobotiqConfig(enabled=False)).connect()
         except ConnectionLostError:
             silent.append(time.monotonic() - t0)
     mute.close()

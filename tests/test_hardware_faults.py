@@ -24,9 +24,9 @@ from teleskill.devices.base import ControllerSample
 from teleskill.errors import ConnectionLostError
 from teleskill.geometry.frames import VRCalibration
 from teleskill.kinematics.ur_model import ur_model
-from teleskill.robots.ur_rtde_robot import UR3Robot
+from teleskill.robots.robotiq import RobotiqConfig
+from teleskill.robots.ur_rtde_robot import UR3Config, UR3Robot
 from teleskill.teleop.session import SessionConfig, TeleopSession
-from teleskill.workcell_config import GripperConfig, RobotConfig
 
 HOST = rtde_world.HOST
 
@@ -71,8 +71,8 @@ def rig(monkeypatch, tmp_path):
     T = ur_model("ur3", 0.127).fk(q0)  # the fake controller reports a fixed TCP pose: make it this q's
     world.tcp_pose = [*T[:3, 3], *Rotation.from_matrix(T[:3, :3]).as_rotvec()]
     grip = FakeRobotiqServer(host=HOST)
-    robot = UR3Robot(RobotConfig(host=HOST, gripper_port=grip.port, rtde_frequency_hz=250.0, control_period_s=0.02),
-                     GripperConfig(timeout_s=0.3))  # fmt: skip
+    robot = UR3Robot(UR3Config(host=HOST, gripper_port=grip.port, rtde_frequency_hz=250.0, control_period_s=0.02),
+                     RobotiqConfig(timeout_s=0.3))  # fmt: skip
     robot.connect()
     repo = Repository(tmp_path / "repo")
     yield world, grip, robot, repo

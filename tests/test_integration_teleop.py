@@ -18,10 +18,10 @@ from teleskill.devices.replay import ReplayDevice
 from teleskill.devices.trace import write_trace
 from teleskill.errors import ConnectionLostError, SafetyStop
 from teleskill.geometry.frames import VRCalibration
-from teleskill.robots.ur_rtde_robot import UR3Robot
+from teleskill.robots.robotiq import RobotiqConfig
+from teleskill.robots.ur_rtde_robot import UR3Config, UR3Robot
 from teleskill.sim import make_workcell
 from teleskill.teleop.session import CameraImageSource, SessionConfig, TeleopSession
-from teleskill.workcell_config import GripperConfig, RobotConfig
 
 HOST = rtde_world.HOST
 #: a fast controller loop for the fake arm: 0.02 rad per 0.02 s tick = 1 rad/s (the default speed clamp)
@@ -44,7 +44,7 @@ def _off_base(joint0_rad):
 
 
 def _hardware_session(ramp):
-    robot = UR3Robot(RobotConfig(**FAST_ARM), GripperConfig(enabled=False))
+    robot = UR3Robot(UR3Config(**FAST_ARM), RobotiqConfig(enabled=False))
     robot.connect()
     dev = ReplayDevice([ControllerSample(0.0)])
     dev.connect()

@@ -1,6 +1,7 @@
 """The workcell file reaches the teleop step and the executor: ``teleskill teleop`` and ``teleskill run``."""
 
 import sys
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -115,7 +116,7 @@ def test_teleop_cli_builds_its_step_from_the_workcell(toml, tmp_path, monkeypatc
                                    "--set", "robot.engage_margin_rad=0.3"])
     assert res.exit_code == 0, res.output
     step = captured["step"]
-    assert step.config.trigger_threshold == 0.7 and step.config.executor.yaw_limits == "code"
+    assert step.config.vr.trigger_threshold == 0.7 and step.config.executor.yaw_limits == "code"
     assert step.config.executor.tcp_offset == 0.127  # --robot sim keeps the simulator's TCP
     assert captured["config"].engage_margin_rad == 0.3 and captured["hub"] is None
 
@@ -139,15 +140,15 @@ def test_run_on_ur3_builds_executor_and_takeover_from_the_workcell(toml, monkeyp
     fake_rs.reset()
     rtde_world.WORLDS.clear()
     rtde_world.add(HOST, q=mode_base_joints("forward"))
-    monkeypatch.setattr(run_mod, "_device", lambda kind, wcfg: StillDevice())
-    session = run_mod.build_session(RunConfig(robot="ur3", operator="keyboard"), object(),
+    monkeypatch.setattr("teleskill.devices.factory.make_device", lambda name, wcfg, **options: StillDevice())
+    session = run_mod.build_session(RunConfig(robot="ur3", operator="keyboard"), SimpleNamespace(image_size=(64, 64)),
                                     workcell_config=load_workcell(toml))
     try:
         ro = session.rollout
         assert ro.executor.config.yaw_limits == "code" and ro.executor.config.tcp_offset == 0.15
         assert ro.executor.config.max_joint_speed_rad_s == 0.5
-        assert ro.teleop_step.config.trigger_threshold == 0.7
-        assert ro.supervisor.config.trigger_threshold == 0.7 and not ro.supervisor.config.help_haptic
+        assert ro.teleop_step.config.vr.trigger_threshold == 0.7
+        assert ro.supervisor.config.vr.trigger_threshold == 0.7 and not ro.supervisor.config.help_haptic
         state = _state(0.15)
         goal = quat_mul(axis_angle_to_quat(np.array([0.0, 0.0, np.radians(4)])), state.tcp_quat)
         dquat = quat_mul(goal, np.array([-1.0, -1.0, -1.0, 1.0]) * state.tcp_quat)

@@ -4,9 +4,8 @@ import numpy as np
 import pytest
 
 from fakes import pyrealsense2 as fake_rs
-from teleskill.cameras.realsense import RealSenseCamera, list_serials
+from teleskill.cameras.realsense import RealSenseCamera, RealSenseConfig, list_serials
 from teleskill.errors import ConnectionLostError
-from teleskill.workcell_config import CameraConfig
 
 
 @pytest.fixture
@@ -16,7 +15,7 @@ def rs(monkeypatch):
 
 
 def test_rgb_frames_with_timestamps(rs):
-    cam = RealSenseCamera(CameraConfig(serial="000111", width=64, height=48, fps=30))
+    cam = RealSenseCamera(RealSenseConfig(serial="000111", width=64, height=48, fps=30))
     f1, f2 = cam.read(), cam.read()
     assert f1.image.shape == (48, 64, 3) and f1.image.dtype == np.uint8 and f1.channel_order == "RGB"
     assert f2.timestamp - f1.timestamp == pytest.approx(1 / 30)

@@ -8,8 +8,8 @@ import pytest
 from fakes import rtde_control, rtde_receive, rtde_world, ur_server
 from fakes.robotiq_server import FakeRobotiqServer
 from teleskill.errors import ConnectionLostError, SafetyStop
-from teleskill.robots.ur_rtde_robot import UR3Robot
-from teleskill.workcell_config import GripperConfig, RobotConfig
+from teleskill.robots.robotiq import RobotiqConfig
+from teleskill.robots.ur_rtde_robot import UR3Config, UR3Robot
 
 HOST = rtde_world.HOST
 
@@ -26,7 +26,7 @@ def fake_ur(monkeypatch):
 
 @pytest.fixture
 def robot(fake_ur):
-    r = UR3Robot(RobotConfig(host=HOST, rtde_frequency_hz=250.0), GripperConfig(enabled=False))
+    r = UR3Robot(UR3Config(host=HOST, rtde_frequency_hz=250.0), RobotiqConfig(enabled=False))
     r.connect()
     yield r
     r.close()
@@ -49,7 +49,7 @@ def test_connect_sets_tcp_and_watchdog(robot, fake_ur):
 
 
 def test_connection_refused_is_clear_and_fast(fake_ur):
-    r = UR3Robot(RobotConfig(host="127.0.0.2"), GripperConfig(enabled=False))
+    r = UR3Robot(UR3Config(host="127.0.0.2"), RobotiqConfig(enabled=False))
     t0 = time.monotonic()
     with pytest.raises(ConnectionLostError, match=r"127\.0\.0\.2:30004.*remote control"):
         r.connect()
@@ -59,13 +59,13 @@ def test_connection_refused_is_clear_and_fast(fake_ur):
 
 def test_no_host_says_what_to_set():
     with pytest.raises(ConnectionLostError, match="set robot.host in your workcell file"):
-        UR3Robot(RobotConfig(host=""), GripperConfig(enabled=False)).connect()
+        UR3Robot(UR3Config(host=""), RobotiqConfig(enabled=False)).connect()
 
 
 def test_missing_ur_rtde_names_the_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "rtde_control", None)  # import raises ImportError
     with pytest.raises(ConnectionLostError, match=r"pip install 'teleskill\[ur\]'"):
-        UR3Robot(RobotConfig(host=HOST), GripperConfig(enabled=False)).connect()
+        UR3Robot(UR3Config(host=HOST), RobotiqConfig(enabled=False)).connect()
 
 
 def test_state_converts_axis_angle_to_xyzw(robot, fake_ur):
@@ -126,7 +126,7 @@ def test_drop_mid_motion_stops_and_sends_nothing_more(robot, fake_ur):
 
 
 def test_keyboard_interrupt_in_caller_stops_arm(fake_ur):
-    r = UR3Robot(RobotConfig(host=HOST, rtde_frequency_hz=250.0), GripperConfig(enabled=False))
+    r = UR3Robot(UR3Config(host=HOST, rtde_frequency_hz=250.0), RobotiqConfig(enabled=False))
     with pytest.raises(KeyboardInterrupt):
         with r:
             r.speed_j(np.full(6, 0.05))
@@ -167,7 +167,7 @@ def test_sync_paces_the_callers_loop(robot):
 def test_gripper_through_urcap(fake_ur):
     srv = FakeRobotiqServer(host=HOST)
     try:
-        r = UR3Robot(RobotConfig(host=HOST, gripper_port=srv.port), GripperConfig())
+        r = UR3Robot(UR3Config(host=HOST, gripper_port=srv.port), RobotiqConfig())
         r.connect()
         r.set_gripper(0.0)
         assert srv.vars["POS"] == 227
@@ -180,7 +180,7 @@ def test_gripper_through_urcap(fake_ur):
 def test_gripper_failure_stops_the_arm(fake_ur):
     srv = FakeRobotiqServer(host=HOST)
     try:
-        r = UR3Robot(RobotConfig(host=HOST, gripper_port=srv.port, rtde_frequency_hz=250.0), GripperConfig())
+        r = UR3Robot(UR3Config(host=HOST, gripper_port=srv.port, rtde_frequency_hz=250.0), RobotiqConfig())
         r.connect()
         r.speed_j(np.full(6, 0.05))
         srv.mode = "malformed"
@@ -206,7 +206,7 @@ def silent_controller(fake_ur):
 
 def test_connect_to_a_silent_rtde_port_fails_within_the_deadline(silent_controller):
     """ur_rtde's constructors wait forever on such a peer (the fake waits HANG_S = 5 s): connect must not."""
-    r = UR3Robot(RobotConfig(host=silent_controller.host, connect_timeout_s=0.5), GripperConfig(enabled=False))
+    r = UR3Robot(UR3Config(host=silent_controller.host, connect_timeout_s=0.5), RobotiqConfig(enabled=False))
     t0 = time.monotonic()
     with pytest.raises(ConnectionLostError, match=rf"{silent_controller.host}:30004.*protocol-version request"):
         r.connect()
@@ -218,7 +218,7 @@ def test_ctrl_c_during_connect_releases_and_leaves_nothing_running(silent_contro
     import os
     import signal
 
-    r = UR3Robot(RobotConfig(host=silent_controller.host, connect_timeout_s=5.0), GripperConfig(enabled=False))
+    r = UR3Robot(UR3Config(host=silent_controller.host, connect_timeout_s=5.0), RobotiqConfig(enabled=False))
     timer = threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT))
     timer.start()
     t0 = time.monotonic()
@@ -234,7 +234,7 @@ def test_ctrl_c_during_connect_releases_and_leaves_nothing_running(silent_contro
 
 def test_garbage_on_the_rtde_port_is_named(fake_ur):
     with ur_server.serve_on_free_host(ur_server.garbage) as srv:
-        r = UR3Robot(RobotConfig(host=srv.host), GripperConfig(enabled=False))
+        r = UR3Robot(UR3Config(host=srv.host), RobotiqConfig(enabled=False))
         with pytest.raises(ConnectionLostError, match="RTDE"):
             r.connect()
 
@@ -282,4 +282,4 @@ def test_rtde_port_other_than_30004_is_refused_not_ignored():
     from teleskill.errors import ConfigError
 
     with pytest.raises(ConfigError, match=r"rtde_port = 40004.*30004 only"):
-        RobotConfig(host=HOST, rtde_port=40004)
+        UR3Config(host=HOST, rtde_port=40004)

@@ -121,8 +121,7 @@ def build_session(cfg: RunConfig, policy: Any, repository: Any = None, hub: Any 
             dev.connect()
             session.closers.append(dev.close)
             # with haptic alerts on, the rollout's AlertPolicy plays the help pattern instead of one pulse
-            supervisor = OperatorTakeover(dev, TakeoverConfig(trigger_threshold=wcfg.vr.trigger_threshold,
-                                                              help_haptic=not cfg.rollout.alerts))
+            supervisor = OperatorTakeover(dev, TakeoverConfig(vr=wcfg.vr, help_haptic=not cfg.rollout.alerts))
         session.rollout = Rollout(cell, policy, executor=ActionExecutor(tcfg.executor), supervisor=supervisor,
                                   repository=repository, config=cfg.rollout, hub=hub, teleop_step=TeleopStep(tcfg),
                                   display=display)

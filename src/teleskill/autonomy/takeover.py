@@ -16,9 +16,10 @@ robot never moves on its own while nobody can stop it. On a help request the dev
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from teleskill.devices.base import Device
+from teleskill.devices.vive import ViveConfig
 from teleskill.operator.supervisor import SupervisorDecision, SupervisorEvent
 from teleskill.teleop.buttons import ButtonConfig, ButtonLogic
 
@@ -28,7 +29,8 @@ class TakeoverConfig:
     """Thresholds of the trigger takeover.
 
     Attributes:
-        trigger_threshold: trigger value above which the operator is in control (as the teleop dead man).
+        vr: the operator's controller settings; its ``trigger_threshold`` (the teleop dead man's, the one
+            field of that knob) is the trigger value above which the operator is in control.
         stale_timeout_s: a sample older than this is a lost stream [s].
         help_haptic_strength: haptic pulse strength on a help request (0..1).
         help_haptic_s: haptic pulse duration [s].
@@ -36,7 +38,7 @@ class TakeoverConfig:
             :class:`teleskill.autonomy.alerts.AlertPolicy`, plays the help pattern).
     """
 
-    trigger_threshold: float = 0.5
+    vr: ViveConfig = field(default_factory=ViveConfig)
     stale_timeout_s: float = 0.1
     help_haptic_strength: float = 1.0
     help_haptic_s: float = 0.2
@@ -90,7 +92,7 @@ class OperatorTakeover:
                 self.episode_event = ev.episode_event
         if not fresh:
             want, reason = True, "device_lost"
-        elif trig > c.trigger_threshold:
+        elif trig > c.vr.trigger_threshold:
             want, reason = True, "help_request" if self._help_at is not None else "trigger"
         else:
             want, reason = False, "trigger_released"

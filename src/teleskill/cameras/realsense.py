@@ -8,13 +8,34 @@ supports it) converted to seconds.
 from __future__ import annotations
 
 import importlib
+from dataclasses import dataclass
 from types import ModuleType
 
 import numpy as np
 
 from teleskill.cameras.base import Camera, Frame
+from teleskill.config import Config, num
 from teleskill.errors import ConnectionLostError
-from teleskill.workcell_config import CameraConfig
+
+
+@dataclass
+class RealSenseConfig(Config):
+    """The RealSense colour camera (the paper: D435, 640x480 at 30 fps): the ``[camera]`` section of the
+    workcell file.
+
+    Attributes:
+        serial: camera serial number; empty = the first camera found.
+        width: image width [px].
+        height: image height [px].
+        fps: frame rate [Hz].
+        timeout_s: longest wait for one frame [s].
+    """
+
+    serial: str = ""
+    width: int = num(640, ge=1, le=8192)
+    height: int = num(480, ge=1, le=8192)
+    fps: int = num(30, ge=1, le=1000)
+    timeout_s: float = num(1.0, gt=0.0, le=60.0)
 
 
 def _import_rs() -> ModuleType:
@@ -35,7 +56,7 @@ class RealSenseCamera(Camera):
 
     Args:
         serial: camera serial number ("" = the first camera found), or a whole ``[camera]`` section
-            (:class:`teleskill.workcell_config.CameraConfig`).
+            (:class:`RealSenseConfig`).
         width: image width [px].
         height: image height [px].
         fps: frame rate [Hz].
@@ -44,13 +65,13 @@ class RealSenseCamera(Camera):
 
     def __init__(
         self,
-        serial: str | CameraConfig = "",
+        serial: str | RealSenseConfig = "",
         width: int = 640,
         height: int = 480,
         fps: int = 30,
         timeout_s: float = 1.0,
     ) -> None:
-        if isinstance(serial, CameraConfig):
+        if isinstance(serial, RealSenseConfig):
             c = serial
             serial, width, height, fps, timeout_s = c.serial, c.width, c.height, c.fps, c.timeout_s
         self.serial, self.width, self.height, self.fps, self.timeout_s = serial, width, height, fps, timeout_s

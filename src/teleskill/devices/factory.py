@@ -25,7 +25,7 @@ DEVICES: Registry[Device] = Registry("device")
 def _vive(wcfg: WorkcellConfig, **options: Any) -> Device:
     from teleskill.devices.vive import ViveDevice
 
-    return ViveDevice()
+    return ViveDevice(wcfg.vr)
 
 
 @DEVICES.register("keyboard")

@@ -19,8 +19,10 @@ from types import ModuleType
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from teleskill.config import Config, num
 from teleskill.devices.base import ControllerSample, Device
-from teleskill.errors import ConnectionLostError
+from teleskill.errors import ConfigError, ConnectionLostError
+from teleskill.geometry.frames import VRCalibration
 
 BIT_MENU = 1
 BIT_GRIP = 2
@@ -33,16 +35,41 @@ _STEAMVR_HINT = (
 
 
 @dataclass
-class ViveConfig:
-    """VIVE settings.
+class ViveConfig(Config):
+    """The VIVE controller, its calibration to the robot base frame and its dead-man trigger: the ``[vr]``
+    section of the workcell file.
+
+    ``trigger_threshold`` is the one dead-man threshold: the teleop step (``TeleopConfig.vr``) and the
+    takeover supervisor (``TakeoverConfig.vr``) read it from here.
 
     Attributes:
+        calibration_a: 3x3 rotation from the tracking frame to the robot base frame (row-major; default
+            ``robot = (vr_z, vr_x, vr_y)``, :mod:`teleskill.geometry.frames`).
+        calibration_b: 3x3 fixed controller-to-tool rotation (row-major); ``R_tool = A @ R_vr @ B``.
+        trigger_threshold: trigger value (0..1) above which the dead man is held.
         predicted_s: pose prediction horizon passed to OpenVR [s] (0 = now).
         haptic_max_us: pulse length at full haptic strength [us] (OpenVR's legacy limit is 3999).
     """
 
-    predicted_s: float = 0.0
-    haptic_max_us: int = 3999
+    calibration_a: list[list[float]] = num(VRCalibration().A, ge=-1.0, le=1.0)
+    calibration_b: list[list[float]] = num(VRCalibration().B, ge=-1.0, le=1.0)
+    trigger_threshold: float = num(0.5, ge=0.0, lt=1.0)
+    predicted_s: float = num(0.0, ge=0.0, le=1.0)
+    haptic_max_us: int = num(3999, ge=1, le=3999)
+
+    def check(self) -> None:
+        for name in ("calibration_a", "calibration_b"):
+            m = getattr(self, name)
+            if len(m) != 3 or any(len(row) != 3 for row in m):
+                raise ConfigError(f"vr.{name} must be a 3x3 matrix (three rows of three numbers)")
+        try:  # a proper rotation each: finite, orthonormal, det +1 (what teleop needs)
+            self.calibration()
+        except ConfigError as e:
+            raise ConfigError(f"vr.calibration_a/b: {e}") from None
+
+    def calibration(self) -> VRCalibration:
+        """The tracking-frame -> base-frame calibration of these matrices."""
+        return VRCalibration(self.calibration_a, self.calibration_b)
 
 
 def _rows(matrix: object) -> list[list[float]]:

@@ -12,7 +12,9 @@ import math
 import socket
 import threading
 import time
+from dataclasses import dataclass
 
+from teleskill.config import Config, num
 from teleskill.errors import ConnectionLostError
 
 #: raw position of the fully open fingers (85 mm).
@@ -35,6 +37,25 @@ def raw_to_opening(raw: int) -> float:
     """Raw position -> normalised opening 0..1 (clipped); ``opening * STROKE_M`` is the gap [m]."""
     x = (RAW_CLOSED - int(raw)) / (RAW_CLOSED - RAW_OPEN)
     return min(max(x, 0.0), 1.0)
+
+
+@dataclass
+class RobotiqConfig(Config):
+    """The Robotiq 2F-85 driven through the URCap socket: the ``[gripper]`` section of the workcell file.
+
+    Attributes:
+        enabled: whether a gripper is attached.
+        speed: finger speed, normalised 0..1 (raw 0..255).
+        force: grip force, normalised 0..1 (raw 0..255).
+        timeout_s: socket timeout of one request [s].
+        activation_timeout_s: longest wait for activation to complete [s].
+    """
+
+    enabled: bool = True
+    speed: float = num(1.0, ge=0.0, le=1.0)
+    force: float = num(0.5, ge=0.0, le=1.0)
+    timeout_s: float = num(1.0, gt=0.0, le=60.0)
+    activation_timeout_s: float = num(5.0, gt=0.0, le=600.0)
 
 
 class RobotiqGripper:

@@ -31,16 +31,18 @@ import importlib
 import math
 import threading
 import time
+from dataclasses import dataclass
 from types import ModuleType
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from teleskill.errors import ConnectionLostError, SafetyStop, TeleskillError
+from teleskill.config import Config, num
+from teleskill.errors import ConfigError, ConnectionLostError, SafetyStop, TeleskillError
+from teleskill.kinematics.ur_params import UR_PARAMS
 from teleskill.robots.base import Robot, RobotState
-from teleskill.robots.robotiq import RobotiqGripper
-from teleskill.robots.ur_probe import rtde_handshake
-from teleskill.workcell_config import GripperConfig, RobotConfig
+from teleskill.robots.robotiq import RobotiqConfig, RobotiqGripper
+from teleskill.robots.ur_probe import RTDE_PORT, rtde_handshake
 
 _INSTALL_HINT = "pip install 'teleskill[ur]' (it provides ur_rtde's rtde_control and rtde_receive)"
 
@@ -52,6 +54,57 @@ def _import_rtde() -> tuple[ModuleType, ModuleType]:
         raise ConnectionLostError(f"ur_rtde is not installed: {_INSTALL_HINT}") from e
 
 
+@dataclass
+class UR3Config(Config):
+    """The UR arm and its controller: the ``[robot]`` section of the workcell file.
+
+    Attributes:
+        model: kinematic model name (``ur3``, ``ur3e``).
+        host: controller address; empty until set in the workcell file.
+        rtde_frequency_hz: RTDE rate [Hz]: 125 on CB-series, 500 on e-Series.
+        rtde_port: RTDE port: 30004, the only one ur_rtde connects to (its interfaces take no port), so any
+            other value is refused rather than silently ignored.
+        dashboard_port: dashboard server port (29999).
+        gripper_port: Robotiq URCap socket port (63352).
+        tcp_offset: TCP offset along the flange z axis [m] (the paper adds 127 mm).
+        command_timeout_s: a ``speed_j`` command older than this [s] is replaced by zero velocity.
+        max_joint_speed: clamp on every commanded joint speed [rad/s].
+        speedj_accel: joint acceleration passed to ``speedJ`` [rad/s^2].
+        watchdog_min_hz: RTDE watchdog rate [Hz]; the controller stops the arm when the host goes silent.
+        control_period_s: period of the caller's loop paced by ``Robot.sync`` [s] (1/30 for 30 Hz).
+        engage_margin_rad: largest joint difference [rad] accepted when teleoperation or autonomy starts.
+        ramp_step_rad: joint step per control tick [rad] of the engage ramp.
+        connect_timeout_s: deadline [s] of the RTDE handshake that ``connect`` runs before ur_rtde's own
+            (unbounded) connect, and of each ``teleskill doctor`` port conversation.
+    """
+
+    model: str = "ur3"
+    host: str = ""
+    rtde_frequency_hz: float = num(125.0, gt=0.0, le=500.0)
+    rtde_port: int = num(30004, ge=1, le=65535)
+    dashboard_port: int = num(29999, ge=1, le=65535)
+    gripper_port: int = num(63352, ge=1, le=65535)
+    tcp_offset: float = num(0.127, ge=0.0, le=1.0)
+    command_timeout_s: float = num(0.1, gt=0.0, le=10.0)
+    max_joint_speed: float = num(1.0, gt=0.0, le=3.2)
+    speedj_accel: float = num(1.2, gt=0.0, le=40.0)
+    watchdog_min_hz: float = num(10.0, gt=0.0, le=500.0)
+    control_period_s: float = num(1.0 / 30.0, gt=0.0, le=1.0)
+    engage_margin_rad: float = num(0.8, gt=0.0, le=6.3)
+    ramp_step_rad: float = num(0.01, gt=0.0, le=0.5)
+    connect_timeout_s: float = num(1.0, gt=0.0, le=60.0)
+
+    def check(self) -> None:
+        if self.model not in UR_PARAMS:
+            raise ConfigError(f"robot.model {self.model!r} is not a known arm; valid: {sorted(UR_PARAMS)}")
+        if self.rtde_port != RTDE_PORT:
+            raise ConfigError(
+                f"robot.rtde_port = {self.rtde_port}: ur_rtde connects RTDE to port {RTDE_PORT} only (its "
+                f"interfaces take no port); set robot.rtde_port = {RTDE_PORT}, forwarding that port to the controller "
+                "if it sits behind a NAT"
+            )
+
+
 class UR3Robot(Robot):
     """A UR arm over RTDE, commanded in joint velocity.
 
@@ -60,10 +113,10 @@ class UR3Robot(Robot):
         gripper: the ``[gripper]`` section; ``enabled = false`` runs without a gripper.
     """
 
-    def __init__(self, config: RobotConfig | None = None, gripper: GripperConfig | None = None) -> None:
+    def __init__(self, config: UR3Config | None = None, gripper: RobotiqConfig | None = None) -> None:
         super().__init__()
-        self.config = config or RobotConfig()
-        self.gripper_config = gripper or GripperConfig()
+        self.config = config or UR3Config()
+        self.gripper_config = gripper or RobotiqConfig()
         self.control_period_s = self.config.control_period_s
         self._ctrl = None
         self._recv = None

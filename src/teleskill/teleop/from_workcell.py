@@ -13,8 +13,7 @@ workcell                       teleop / executor
 ``robot.max_joint_speed``      ``ExecutorConfig.max_joint_speed_rad_s`` [rad/s]
 ``limits.yaw``                 ``ExecutorConfig.yaw_limits`` (``paper`` / ``code``)
 ``limits.forward/downward``    ``ExecutorConfig.forward_limits/downward_limits``
-``vr.calibration_a/b``         ``TeleopConfig.calibration``
-``vr.trigger_threshold``       ``TeleopConfig.trigger_threshold``
+``vr`` (calibration, trigger)  ``TeleopConfig.vr`` (the one dead-man threshold)
 =============================  =====================================================
 
 On the simulator (``hardware=False``) the arm model and TCP offset stay those of the MuJoCo
@@ -25,7 +24,6 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from teleskill.geometry.frames import VRCalibration
 from teleskill.teleop.execute import ExecutorConfig, LimitsOverride
 from teleskill.teleop.step import TeleopConfig
 from teleskill.workcell_config import WorkcellConfig
@@ -69,6 +67,5 @@ def teleop_config(wcfg: WorkcellConfig, *, hardware: bool = True) -> TeleopConfi
     """
     return TeleopConfig(
         executor=executor_config(wcfg, hardware=hardware),
-        calibration=VRCalibration(wcfg.vr.calibration_a, wcfg.vr.calibration_b),
-        trigger_threshold=wcfg.vr.trigger_threshold,
+        vr=wcfg.vr,
     )

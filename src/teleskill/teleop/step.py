@@ -28,7 +28,7 @@ import numpy as np
 
 from teleskill.constraints.rotation import CLIP_NAMES
 from teleskill.devices.base import ControllerSample
-from teleskill.geometry.frames import VRCalibration
+from teleskill.devices.vive import ViveConfig
 from teleskill.robots.base import RobotState
 from teleskill.teleop.buttons import ButtonConfig, ButtonLogic
 from teleskill.teleop.execute import ActionExecutor, ExecutorConfig
@@ -48,16 +48,15 @@ class TeleopConfig:
 
     Attributes:
         executor: action execution (IK, gains, limits).
-        calibration: VR tracking frame -> robot base frame.
-        trigger_threshold: trigger value (0..1) above which the dead man counts as held.
+        vr: the controller's calibration (VR tracking frame -> robot base frame) and the dead-man
+            ``trigger_threshold`` (trigger value 0..1 above which the dead man counts as held).
         stale_timeout_s: hold when the sample is older than this [s].
         menu_long_press_s: menu hold time [s] that discards the episode.
         debounce_s: button debounce time [s].
     """
 
     executor: ExecutorConfig = field(default_factory=ExecutorConfig)
-    calibration: VRCalibration = field(default_factory=VRCalibration)
-    trigger_threshold: float = 0.5
+    vr: ViveConfig = field(default_factory=ViveConfig)
     stale_timeout_s: float = 0.1
     menu_long_press_s: float = 3.0
     debounce_s: float = 0.03
@@ -94,7 +93,7 @@ class TeleopStep:
     def __init__(self, config: TeleopConfig | None = None):
         self.config = config or TeleopConfig()
         self.executor = ActionExecutor(self.config.executor)
-        self.calibration = self.config.calibration
+        self.calibration = self.config.vr.calibration()
         self.buttons = ButtonLogic(
             ButtonConfig(menu_long_press_s=self.config.menu_long_press_s, debounce_s=self.config.debounce_s)
         )
@@ -144,7 +143,7 @@ class TeleopStep:
         trigger = float(s.trigger)
         if not math.isfinite(trigger):
             return self._hold("non_finite", episode_event)
-        if trigger <= cfg.trigger_threshold:
+        if trigger <= cfg.vr.trigger_threshold:
             return self._hold("deadman_released", episode_event)
         vx, vy, vz = np.asarray(s.linear_velocity, dtype=float).tolist()
         ox, oy, oz, ow = np.asarray(s.orientation, dtype=float).tolist()
