@@ -31,3 +31,26 @@ def test_replay_reproduces_recorded_motion_and_writes_video(tmp_path):
     assert moved > 0.005
     assert res.max_error_m < 0.1 * moved
     assert res.video_frames == 20 and count_frames(tmp_path / "replay.mp4") == 20
+
+
+def test_schema_1_file_without_hold_reads_as_never_held(tmp_path):
+    """A file written before per-step ``hold`` (schema 1) still loads; every step reads as not held."""
+    import h5py
+
+    from teleskill.data.episode_file import read_episode
+    from teleskill.data.synthetic import synthetic_steps
+
+    repo = Repository(tmp_path / "repo")
+    with repo.begin_episode("pouring", "teleop", seed=1) as w:
+        steps = list(synthetic_steps(4, cameras=()))
+        steps[2].hold = True
+        for s in steps:
+            w.append(s)
+        eid = w.save(True)
+    path = repo.path_of(eid)
+    assert read_episode(path).hold.tolist() == [False, False, True, False]
+    with h5py.File(path, "a") as f:  # make it a schema-1 file
+        del f["hold"]
+        f.attrs["schema_version"] = 1
+    ep = read_episode(path)
+    assert ep.info.schema_version == 1 and ep.hold.dtype == bool and ep.hold.tolist() == [False] * 4

@@ -120,8 +120,11 @@ def test_saved_episode_replays_through_executor(tmp_path):
     assert res.outcome == "saved" and res.reason == "operator"
     ep = repo.load(res.episode_id)
     actions, states, done = ep.action, ep.state, ep.done
-    assert len(actions) == res.steps == 61  # 60 engaged ticks + the final done step
+    # 60 engaged ticks, the first released tick (the arm still moved when the hold was commanded), the done step
+    assert len(actions) == res.steps == 62
     assert done[-1] and not done[:-1].any()
+    assert ep.hold.tolist() == [False] * 60 + [True, False]
+    np.testing.assert_allclose(actions[60], [0, 0, 0, 0, 0, 0, 1, -1, 0])  # hold: no motion, gripper kept open
     np.testing.assert_allclose(actions[-1], null_action())
     assert np.linalg.norm(states[-1, 6:9] - states[0, 6:9]) > 0.05  # the arm really moved
 
@@ -130,10 +133,10 @@ def test_saved_episode_replays_through_executor(tmp_path):
     replay.q = states[0, :6].copy()
     ex = ActionExecutor(ExecutorConfig())
     path = []
-    for a in actions[:-1]:
+    for a, hold in zip(actions[:-1], ep.hold[:-1], strict=True):
         st = replay.state()
         path.append(st.tcp_pos)
-        replay.speed_j(ex.command(a, st).qd)
+        replay.speed_j(np.zeros(6) if hold else ex.command(a, st).qd)
         replay.sync()
     err = np.linalg.norm(np.array(path) - states[:-1, 6:9], axis=1)
     assert err.max() < 0.003
@@ -234,11 +237,15 @@ def test_replay_device_session_in_the_simulator_reproduces_its_motion(tmp_path):
                          reset_fn=wc.reset)
     res = sess.run_episode(seed=5)
     wc.close()
-    assert res.outcome == "saved" and res.steps == 46
     ep = repo.load(res.episode_id)
+    n_hold = int(ep.hold.sum())
+    # 45 engaged ticks, the released ticks while the arm decelerated (held, recorded), the done step
+    assert res.outcome == "saved" and res.steps == 46 + n_hold and n_hold >= 1
+    assert ep.hold[45:45 + n_hold].all() and np.all(np.diff(ep.sim_time[:-1]) < 1.5 / 30)  # no tick of motion left out
     moved = np.linalg.norm(ep.state[-1, 6:9] - ep.state[0, 6:9])
     assert moved > 0.03  # the simulated arm really moved
     rep = replay_episode(repo, res.episode_id)
-    # physics (acceleration limits, servo lag) makes the replay close, not bit-exact: within 10 % of the motion
-    assert rep.max_error_m < 0.1 * moved, f"replayed TCP path deviates by {rep.max_error_m * 1000:.1f} mm"
-    assert rep.mean_error_m < 0.05 * moved
+    # same build, seed, executor config and every tick of motion: the replay is exact (the session stored its
+    # executor config; the sim config is not the session's to know, so the default one was used, as recorded)
+    assert rep.defaults == ("sim",)
+    assert rep.max_error_m < 1e-9, f"replayed TCP path deviates by {rep.max_error_m * 1000:.3f} mm"

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from teleskill.data.schema import ACTORS, CHANNEL_ORDER, SCHEMA_VERSION, STEP_FIELDS
+from teleskill.data.schema import ACTORS, CHANNEL_ORDER, SCHEMA_VERSION, STEP_FIELD_DEFAULTS, STEP_FIELDS
 from teleskill.errors import DataError
 
 PARTIAL_SUFFIX = ".partial"
@@ -68,6 +68,7 @@ class Episode:
     xi_hat: np.ndarray
     speed_factor: np.ndarray
     intervention: np.ndarray
+    hold: np.ndarray
 
     def __len__(self) -> int:
         return int(self.state.shape[0])
@@ -152,7 +153,9 @@ class PartialEpisodeFile:
                                 "the episode cannot be saved, discard it")
             ds.resize(n, axis=0)
         for name, dtype in STEP_FIELDS.items():
-            self._f.create_dataset(name, data=np.asarray(arrays[name], dtype=dtype))
+            data = arrays[name] if name in arrays or name not in STEP_FIELD_DEFAULTS else \
+                np.full(n, STEP_FIELD_DEFAULTS[name])
+            self._f.create_dataset(name, data=np.asarray(data, dtype=dtype))
         for k, v in attrs.items():
             self._f.attrs[k] = v
         self._f.attrs["actor_names"] = json.dumps(list(ACTORS))
@@ -246,7 +249,9 @@ def read_episode(path: Path, cameras: list[str] | None = None) -> Episode:
     try:
         with h5py.File(path, "r") as f:
             info = read_info(f, path, read_labels(path).get("success"))
-            arrays = {name: f[name][()] for name in STEP_FIELDS}
+            n_steps = len(f["state"])
+            arrays = {name: f[name][()] if name in f or name not in STEP_FIELD_DEFAULTS else
+                      np.full(n_steps, STEP_FIELD_DEFAULTS[name], dtype=dtype) for name, dtype in STEP_FIELDS.items()}
             names = json.loads(f.attrs["actor_names"])
             wanted = list(f["images"].keys()) if cameras is None else cameras
             images = {}

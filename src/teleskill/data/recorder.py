@@ -161,7 +161,7 @@ class EpisodeWriter:
         self._gzip_level = gzip_level
         self.config = config or RecorderConfig()
         self._rows: dict[str, list] = {k: [] for k in ("state", "action", "done", "timestamp", "sim_time", "actor",
-                                                       "clipped", "xi", "xi_hat", "speed_factor", "intervention")}
+                                                       "clipped", "xi", "xi_hat", "speed_factor", "intervention", "hold")}
         self._cameras: dict[str, tuple[int, int, int]] | None = None
         # to the writer: ("step", index, {camera: frame}) | ("gzip", index, camera, frame, payload) | None = stop
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
@@ -239,6 +239,7 @@ class EpisodeWriter:
         r["xi_hat"].append(float(step.xi_hat))
         r["speed_factor"].append(float(step.speed_factor))
         r["intervention"].append(bool(step.intervention))
+        r["hold"].append(bool(step.hold))
 
     def cadence(self) -> Cadence:
         """The cadence of the steps recorded so far."""

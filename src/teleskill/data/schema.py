@@ -17,6 +17,10 @@ HDF5 layout of ``ep_NNNNNN.h5`` (schema version :data:`SCHEMA_VERSION`), T steps
     /xi, /xi_hat, /speed_factor (T,) float64 skill uncertainty, normalised uncertainty, speed factor
                                               (NaN where the robot did not act)
     /intervention          (T,)    bool      the step belongs to a human intervention
+    /hold                  (T,)    bool      the teleop step held (zero velocity commanded; ``action`` is the hold
+                                              action: zero dpos, identity rotation, the gripper kept, no mode
+                                              change). Added in schema version 2; a version-1 file reads as
+                                              all False (version-1 files recorded no held ticks)
 
 The success label is not in the file (the file is immutable once saved, so its checksum stays
 valid): it lives in the catalog and in a sidecar ``ep_NNNNNN.labels.json`` written atomically.
@@ -31,7 +35,7 @@ import numpy as np
 from teleskill.errors import DataError
 from teleskill.spaces import ACTION_DIM, STATE_DIM, STATE_SLICES, mode_from_one_hot
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 #: who produced a step's action.
 ACTORS: tuple[str, ...] = ("operator", "robot", "correction")
 #: how an episode was produced.
@@ -54,7 +58,10 @@ STEP_FIELDS: dict[str, np.dtype] = {
     "xi_hat": np.dtype(np.float64),
     "speed_factor": np.dtype(np.float64),
     "intervention": np.dtype(bool),
+    "hold": np.dtype(bool),
 }
+#: per-step datasets added after schema version 1 -> the value of every step of a file without them.
+STEP_FIELD_DEFAULTS: dict[str, object] = {"hold": False}
 
 
 @dataclass
@@ -74,6 +81,8 @@ class Step:
         speed_factor: action scale ``1 / (1 + xi_hat)`` when the robot acts, NaN otherwise.
         intervention: the step belongs to a human intervention (takeover).
         sim_time: simulation time [s], or None on hardware.
+        hold: the teleop step held this tick (zero joint velocity commanded, e.g. ``ik_jump`` or a released
+            dead man while the arm still decelerates); ``action`` is then the hold action.
     """
 
     images: dict[str, np.ndarray]
@@ -88,6 +97,7 @@ class Step:
     speed_factor: float = float("nan")
     intervention: bool = False
     sim_time: float | None = None
+    hold: bool = False
 
     def validate(self) -> None:
         """Raise DataError if the step cannot be recorded faithfully (shapes, dtypes, NaN)."""
@@ -114,7 +124,6 @@ class Step:
                 raise DataError(
                     f"camera {name!r} image must be uint8 (H, W, 3) RGB, got {img.dtype} {img.shape}"
                 )
-
 
 
 def state_mode(state: np.ndarray) -> str:

@@ -173,10 +173,13 @@ class EpisodeRunner:
         self.operator.reset(int(seed or 0))
 
     def run(self, seed: int) -> EpisodeSummary:
-        """Run and (when a repository is set) record the episode of ``seed``."""
+        """Run and (when a repository is set) record the episode of ``seed`` (its metadata holds the sim config)."""
+        from teleskill.config import to_dict
+
         t0 = time.perf_counter()
         res = self.session.run_episode(seed=seed, metadata={"seed": seed, "dynamic": self.config.dynamic,
-                                                            "sub_task": getattr(self.workcell, "task_name", None)})
+                                                            "sub_task": getattr(self.workcell, "task_name", None),
+                                                            "sim": to_dict(self.config.sim)})
         info = res.metadata.get("evaluation", {})
         mistake = self.operator.log.mistake
         return EpisodeSummary(

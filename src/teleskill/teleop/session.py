@@ -5,8 +5,12 @@ One :class:`TeleopSession` drives one robot from one device at a fixed control r
 
 1. reads the robot state and the device sample at loop time ``now``;
 2. runs the pure teleop step (frames -> constraints -> IK -> ``qd``);
-3. records a :class:`teleskill.data.schema.Step` with the camera images while the dead-man trigger
-   is held (the state *before* the command, the 9-d action of this tick);
+3. records a :class:`teleskill.data.schema.Step` with the camera images (the state *before* the command,
+   the 9-d action of this tick) while the operator is engaged, and also on a held tick (the step held:
+   released dead man, ``ik_jump``, ...) while the arm still moves (it decelerates through the hold):
+   such a step has ``hold = True`` and the hold action (zero dpos, identity rotation, the gripper target
+   kept, no mode change), so the episode records every tick of motion with what was commanded. Held
+   ticks with the arm at rest are not recorded (nothing moves; ``sim_time`` says how long they lasted);
 4. switches the configuration mode through its base joint pose (ModeToJoint: ``move_j`` then
    ``robot.set_mode``) when the operator asks for the other mode;
 5. commands ``speed_j`` and the gripper, then waits for the next tick (``robot.sync``).
@@ -127,6 +131,8 @@ class SessionConfig:
         ramp_step_rad: joint step per control tick of the engage ramp [rad].
         ramp_tol_rad: the ramp has arrived when every joint is within this of the start pose [rad].
         console_frame_period_s: loop time between two camera frames published to the console [s].
+        hold_motion_rad_s: a held tick is recorded (``hold = True``) while some joint's measured speed
+            exceeds this [rad/s] (the arm still moves); below it the arm counts as at rest.
     """
 
     control_hz: float = 30.0
@@ -145,6 +151,7 @@ class SessionConfig:
     ramp_step_rad: float = 0.01
     ramp_tol_rad: float = 0.01
     console_frame_period_s: float = 0.2
+    hold_motion_rad_s: float = 1e-3
 
 
 @dataclass
@@ -154,7 +161,7 @@ class TickResult:
     Attributes:
         output: the teleop step's output (``qd``, ``action``, ``engaged``, ``clipped``, ...).
         state: the robot state the tick started from.
-        recorded: a step was appended to the episode.
+        recorded: a step was appended to the episode (an engaged tick, or a held tick while the arm moved).
         event: ``"save"``, ``"discard"`` or None (from the operator's menu button).
         mode_switched: the robot moved to another configuration mode's base pose this tick.
         paused: the console had paused motion: zero velocity was commanded, the step did not run
@@ -193,6 +200,14 @@ class EpisodeResult:
     duration_s: float = 0.0
     cadence: CadenceReport | None = None
     metadata: dict = field(default_factory=dict)
+
+
+def hold_action(gripper_target: float) -> np.ndarray:
+    """The 9-d action recorded on a held tick: zero dpos, identity rotation, ``grip`` keeping
+    ``gripper_target`` (0 = closed .. 1 = open: +1 close below 0.5, else -1 open), no mode change."""
+    a = null_action()
+    a[7] = 1.0 if gripper_target < 0.5 else -1.0
+    return a
 
 
 def base_pose_with_noise(mode: str, noise_deg: float, rng: np.random.Generator) -> np.ndarray:
@@ -300,8 +315,17 @@ class TeleopSession:
         self.cadence.reset()
         if self.repository is not None:
             self.writer = self.repository.begin_episode(
-                self.task, self.config.source, seed=seed, metadata=metadata or {}, control_hz=self.config.control_hz
+                self.task, self.config.source, seed=seed, metadata={**self.recording_config(), **(metadata or {})},
+                control_hz=self.config.control_hz,
             )
+
+    def recording_config(self) -> dict[str, Any]:
+        """What a replay needs to command the arm as this session did, stored in each episode's metadata:
+        ``{"teleop": {"executor": ExecutorConfig as a dict, "move_speed": rad/s, "move_accel": rad/s^2}}``."""
+        from teleskill.config import to_dict
+
+        return {"teleop": {"executor": to_dict(self.step.config.executor), "move_speed": self.config.move_speed,
+                           "move_accel": self.config.move_accel}}
 
     def _images(self) -> dict[str, np.ndarray]:
         if self.camera_source is None or not self.config.record_images:
@@ -406,6 +430,9 @@ class TeleopSession:
         if out.engaged and out.action is not None:
             self.record(state, out.action, clipped=out.clipped)
             result.recorded = True
+        elif self._steps > 0 and self._moving(state):
+            self.record(state, hold_action(out.gripper_target), clipped=out.clipped, hold=True)
+            result.recorded = True
         result.mode_switched = apply_command(self.robot, out.qd, out.gripper_target, out.mode_request,
                                              move_speed=self.config.move_speed, move_accel=self.config.move_accel)
         if result.mode_switched:
@@ -415,6 +442,11 @@ class TeleopSession:
         self._publish(state, "operator" if out.engaged else "idle")
         self.robot.sync()
         return result
+
+    def _moving(self, state: RobotState) -> bool:
+        """Some joint's measured speed is above ``hold_motion_rad_s`` (NaN counts as moving)."""
+        qd = np.asarray(state.qd, dtype=float)
+        return bool(not np.all(np.abs(qd) <= self.config.hold_motion_rad_s))
 
     def _publish(self, state: RobotState, controller: str) -> None:
         """Feed the console: one tick, and a camera frame every ``console_frame_period_s``."""
