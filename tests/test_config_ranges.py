@@ -1,19 +1,26 @@
-"""Every numeric field of every config tree a CLI verb builds has a declared range, and a hostile value set
-through the verb's loader (``--set``) is either a valid config or a one-line ConfigError, never a traceback.
+"""Every numeric field of every config tree a CLI verb builds, and of every other config dataclass of the
+package (teleop step, executor, session, takeover, planner, recorder, devices, gym env, ...), has a declared
+range, and a hostile value set through the loader (``--set``) is either a valid config or a one-line
+ConfigError, never a traceback.
 
 The sweep validates through :func:`teleskill.config.load_config` (what the verbs call); a handful of real
 CLI invocations (issue 19 item 4) check that the verbs stop with that one line before doing any work.
 """
 
+import ast
 import dataclasses
+import importlib
 import json
 import math
+import typing
+from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
+import teleskill
 from teleskill import jsonio
 from teleskill.autonomy.config import RunConfig, SapConfig
 from teleskill.cli import app
@@ -28,6 +35,42 @@ from teleskill.workcell_config import WorkcellConfig
 #: the config trees behind --config/--set of train, collect, eval, run, sap, demo, experiment paper, teleop/doctor
 TREES = (TrainConfig, CollectConfig, EvalConfig, RunConfig, SapConfig, DemoConfig, PaperExperimentConfig,
          WorkcellConfig)
+#: config dataclasses not validated yet, each with the work that adds them (keep this empty)
+KNOWN_UNCHECKED = {
+    "teleskill.inference.novelty.RNDConfig": "issue 16 (in progress)",
+    "teleskill.evaluation.curves.CurvesConfig": "the lead (in progress): demos and steps want num(..., ge=1)",
+}
+
+
+def config_classes_in_source():
+    """``module.Class`` of every dataclass of the package that is a config: named ``*Config`` or deriving
+    from ``Config`` (found in the source, so a new one cannot be left out of the sweep)."""
+    root = Path(teleskill.__file__).parent
+    out = []
+    for path in sorted(root.rglob("*.py")):
+        module = ".".join(("teleskill", *path.relative_to(root).with_suffix("").parts))
+        for node in ast.parse(path.read_text()).body:
+            if isinstance(node, ast.ClassDef) and any("dataclass" in ast.unparse(d) for d in node.decorator_list):
+                if node.name.endswith("Config") or any(ast.unparse(b) == "Config" for b in node.bases):
+                    out.append(f"{module}.{node.name}")
+    return out
+
+
+def _buildable(cls):
+    try:
+        cls()
+    except ConfigError:  # a required setting (e.g. a repository path) has no default
+        return False
+    return True
+
+
+_FOUND = [getattr(importlib.import_module(name.rsplit(".", 1)[0]), name.rsplit(".", 1)[1])
+          for name in config_classes_in_source() if name not in KNOWN_UNCHECKED]
+#: every other config dataclass of the package: teleop step, executor, session, takeover, planner, recorder,
+#: devices, gym env, console feeder, ... (their sub-configs are found by ``classes``)
+OTHERS = tuple(c for c in _FOUND if _buildable(c))
+#: configs whose defaults alone are refused (a required setting): their fields' ranges are checked, not swept
+NEED_VALUES = tuple(c for c in _FOUND if not _buildable(c))
 HOSTILE = (math.nan, math.inf, -math.inf, -1, 0, 1e300, 10**18)
 
 
@@ -56,7 +99,18 @@ def classes(cls):
     return out
 
 
-CLASSES = list(dict.fromkeys(c for t in TREES for c in classes(t)))
+CLASSES = list(dict.fromkeys(c for t in TREES + OTHERS for c in classes(t)))
+
+
+def _sample(cls, name, default):
+    """``default``, or for a None default an example of the field's container type (``(0.0, 0.0)`` for a
+    ``tuple[float, float] | None``), so the sweep puts hostile numbers where the numbers go."""
+    if default is not None:
+        return default
+    for arg in typing.get_args(typing.get_type_hints(cls)[name]):
+        if typing.get_origin(arg) in (tuple, list):
+            return tuple(0.0 for _ in typing.get_args(arg))
+    return default
 
 
 def numeric_fields(cls):
@@ -65,7 +119,7 @@ def numeric_fields(cls):
     for f in dataclasses.fields(inst):
         v = getattr(inst, f.name)
         if not dataclasses.is_dataclass(v) and (_numeric_leaves(v) or field_range(f) is not None):
-            yield f.name, f, v
+            yield f.name, f, _sample(cls, f.name, v)
 
 
 def _like(default, x):
@@ -105,14 +159,26 @@ def _check(cls, name, f, default, x):
             assert rng.ok(float(y)), f"{name} = {value!r} accepted outside {rng}"
 
 
+def _field_default(f):
+    return f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+
+
 def test_every_numeric_field_of_every_tree_declares_a_range():
     missing = [f"{cls.__name__}.{name}" for cls, name, f, _ in ALL if field_range(f) is None]
+    missing += [f"{cls.__name__}.{f.name}" for cls in NEED_VALUES for f in dataclasses.fields(cls)
+                if _numeric_leaves(_field_default(f)) and field_range(f) is None]
     assert not missing, f"numeric config fields without num(..., ge/gt/le/lt): {missing}"
 
 
 def test_every_config_in_the_trees_is_validated_on_construction():
     plain = sorted(c.__name__ for c in CLASSES if not issubclass(c, Config))
     assert not plain, f"config dataclasses that do not derive from teleskill.config.Config: {plain}"
+
+
+def test_the_source_scan_finds_the_configs_outside_the_cli_trees():
+    names = {c.__name__ for c in OTHERS}
+    assert {"TeleopConfig", "ExecutorConfig", "SessionConfig", "TakeoverConfig", "PlannerConfig", "EnvConfig",
+            "RecorderConfig", "ViveConfig", "KeyboardConfig", "FeederConfig", "HandConfig"} <= names, names
 
 
 @pytest.mark.parametrize("x", HOSTILE, ids=repr)

@@ -17,8 +17,9 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Any, TextIO
 
-BLOCKS = "▁▂▃▄▅▆▇█"
+from teleskill.config import Config, num
 
+BLOCKS = "▁▂▃▄▅▆▇█"
 
 def sparkline(values: list[float], lo: float = 0.0, hi: float = 1.0) -> str:
     """One block character per value, scaled from ``lo`` to ``hi``; a space for NaN / missing."""
@@ -33,7 +34,7 @@ def sparkline(values: list[float], lo: float = 0.0, hi: float = 1.0) -> str:
 
 
 @dataclass
-class DisplayConfig:
+class DisplayConfig(Config):
     """Settings of :class:`LiveDisplay`.
 
     Attributes:
@@ -42,8 +43,8 @@ class DisplayConfig:
         use_rerun: also log to rerun when the ``rerun`` package is installed.
     """
 
-    width: int = 60
-    refresh_hz: float = 5.0
+    width: int = num(60, ge=1, le=1000)
+    refresh_hz: float = num(5.0, gt=0.0, le=1e9)
     use_rerun: bool = True
 
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from teleskill.config import Config, num
 from teleskill.devices.base import Device
 from teleskill.devices.vive import ViveConfig
 from teleskill.operator.supervisor import SupervisorDecision, SupervisorEvent
@@ -25,7 +26,7 @@ from teleskill.teleop.buttons import ButtonConfig, ButtonLogic
 
 
 @dataclass
-class TakeoverConfig:
+class TakeoverConfig(Config):
     """Thresholds of the trigger takeover.
 
     Attributes:
@@ -39,9 +40,9 @@ class TakeoverConfig:
     """
 
     vr: ViveConfig = field(default_factory=ViveConfig)
-    stale_timeout_s: float = 0.1
-    help_haptic_strength: float = 1.0
-    help_haptic_s: float = 0.2
+    stale_timeout_s: float = num(0.1, gt=0.0, le=10.0)
+    help_haptic_strength: float = num(1.0, ge=0.0, le=1.0)
+    help_haptic_s: float = num(0.2, gt=0.0, le=10.0)
     help_haptic: bool = True
 
 

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from teleskill.autonomy.alerts import AlertPolicy
+from teleskill.config import Config, num
 from teleskill.console.hub import ConsoleHub
 from teleskill.devices.base import Device
 from teleskill.protocols import Workcell
@@ -32,7 +33,7 @@ log = logging.getLogger(__name__)
 
 
 @dataclass
-class FeederConfig:
+class FeederConfig(Config):
     """The scripted demo run.
 
     Attributes:
@@ -55,21 +56,21 @@ class FeederConfig:
     """
 
     task: str = "pouring"
-    seed: int = 0
+    seed: int = num(0, ge=0)
     use_sim: bool = True
     realtime: bool = True
-    episode_s: float = 12.0
-    episodes: int = 0
-    frame_period_s: float = 0.2
-    frame_height: int = 240
-    frame_width: int = 320
+    episode_s: float = num(12.0, gt=0.0, le=3600.0)
+    episodes: int = num(0, ge=0)
+    frame_period_s: float = num(0.2, gt=0.0, le=60.0)
+    frame_height: int = num(240, ge=16, le=4096)
+    frame_width: int = num(320, ge=16, le=4096)
     camera: str = "rear"
-    help_threshold: float = 0.6
-    rise_at: float = 0.35
-    takeover_delay_s: float = 0.8
-    operator_s: float = 2.0
-    joint_speed: float = 0.25
-    round: int = 0
+    help_threshold: float = num(0.6, ge=0.0, le=1.0)
+    rise_at: float = num(0.35, ge=0.0, le=1.0)
+    takeover_delay_s: float = num(0.8, ge=0.0, le=60.0)
+    operator_s: float = num(2.0, gt=0.0, le=600.0)
+    joint_speed: float = num(0.25, ge=0.0, le=3.2)
+    round: int = num(0, ge=0)
 
 
 def make_demo_workcell(task: str, seed: int, use_sim: bool = True) -> Workcell:

@@ -31,11 +31,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 import teleskill
+from teleskill.config import Config, num
 from teleskill.data.catalog import EpisodeRow
 from teleskill.data.checksum import atomic_write_text, fsync_path, sha256_file
 from teleskill.data.episode_file import LOCK_SUFFIX, PartialEpisodeFile, compress_frame, labels_path
 from teleskill.data.schema import ACTORS, OVER_BUDGET_TOLERANCE, SCHEMA_VERSION, Step, state_mode
-from teleskill.errors import ConfigError, DataError
+from teleskill.errors import DataError
 
 if TYPE_CHECKING:
     from teleskill.data.repository import Repository
@@ -44,7 +45,7 @@ log = logging.getLogger(__name__)
 
 
 @dataclass
-class RecorderConfig:
+class RecorderConfig(Config):
     """How an :class:`EpisodeWriter` writes images in the background.
 
     One writer thread (at the process's priority) takes the frames in order; it hands a frame to a gzip
@@ -63,19 +64,11 @@ class RecorderConfig:
             step [s].
     """
 
-    gzip_threads: int = 1
-    gzip_nice: int = 10
-    compress_backlog_steps: int = 2
-    max_pending_mb: float = 256.0
-    full_wait_s: float = 0.1
-
-    def __post_init__(self) -> None:
-        if self.gzip_threads < 0 or self.gzip_nice < 0 or self.compress_backlog_steps < 0:
-            raise ConfigError(f"RecorderConfig: gzip_threads, gzip_nice and compress_backlog_steps must be >= 0, "
-                              f"got {self.gzip_threads}, {self.gzip_nice}, {self.compress_backlog_steps}")
-        if not (self.max_pending_mb > 0 and self.full_wait_s >= 0):
-            raise ConfigError(f"RecorderConfig: max_pending_mb must be > 0 and full_wait_s >= 0, got "
-                              f"{self.max_pending_mb}, {self.full_wait_s}")
+    gzip_threads: int = num(1, ge=0, le=64)
+    gzip_nice: int = num(10, ge=0, le=19)
+    compress_backlog_steps: int = num(2, ge=0, le=100_000)
+    max_pending_mb: float = num(256.0, gt=0.0, le=65536.0)
+    full_wait_s: float = num(0.1, ge=0.0, le=60.0)
 
 
 @dataclass

@@ -16,12 +16,13 @@ import sys
 import termios
 import tty
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import IO
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from teleskill.config import Config, num
 from teleskill.devices.base import ControllerSample, Device
 from teleskill.devices.keymap import KEY_HELP  # noqa: F401 - re-exported: the key bindings
 from teleskill.errors import ConnectionLostError
@@ -39,7 +40,7 @@ MOVE_KEYS: dict[str, tuple[float, float, float]] = {
 
 
 @dataclass
-class KeyboardConfig:
+class KeyboardConfig(Config):
     """Keyboard device settings.
 
     Attributes:
@@ -52,13 +53,13 @@ class KeyboardConfig:
         calibration_b: VR calibration ``B`` (3x3).
     """
 
-    speed: float = 0.05
-    hold_s: float = 0.25
-    long_press_s: float = 3.2
-    forward_rpy_deg: tuple[float, float, float] = (90.0, 0.0, 90.0)
-    downward_rpy_deg: tuple[float, float, float] = (180.0, 0.0, 90.0)
-    calibration_a: list[list[float]] = field(default_factory=lambda: VRCalibration().A)
-    calibration_b: list[list[float]] = field(default_factory=lambda: VRCalibration().B)
+    speed: float = num(0.05, gt=0.0, le=1.0)
+    hold_s: float = num(0.25, gt=0.0, le=10.0)
+    long_press_s: float = num(3.2, gt=0.0, le=60.0)
+    forward_rpy_deg: tuple[float, float, float] = num((90.0, 0.0, 90.0), ge=-360.0, le=360.0)
+    downward_rpy_deg: tuple[float, float, float] = num((180.0, 0.0, 90.0), ge=-360.0, le=360.0)
+    calibration_a: list[list[float]] = num(VRCalibration().A, ge=-1.0, le=1.0)
+    calibration_b: list[list[float]] = num(VRCalibration().B, ge=-1.0, le=1.0)
 
 
 class TerminalKeySource:

@@ -52,7 +52,7 @@ class SeedRange(Config):
 class DelaySweep(Config):
     """Reaction-delay sweep with the supervisor on (``delays_s`` empty: skipped)."""
 
-    delays_s: list[float] = field(default_factory=lambda: [0.3, 0.6])
+    delays_s: list[float] = num([0.3, 0.6], ge=0.0, le=60.0)
     seed: int = num(60000, ge=0)
     trials: int = num(20, ge=1)
     dynamic: bool = True
@@ -93,7 +93,7 @@ class UncertaintyExperimentConfig(Config):
     alpha: float = num(0.05, gt=0.0, lt=1.0)
     window_s: float = num(1.0, ge=0.0, le=60.0)
     floor_quantile: float = num(0.5, ge=0.0, lt=1.0)
-    horizons_s: list[float] = field(default_factory=lambda: [1.0, 3.0])
+    horizons_s: list[float] = num([1.0, 3.0], gt=0.0, le=600.0)
     select_horizon_s: float = num(1.0, gt=0.0, le=60.0)
     early_s: float = num(3.0, gt=0.0, le=60.0)
     n_boot: int = num(1000, ge=0)
@@ -233,9 +233,10 @@ class UncertaintyExperiment:
         measures = _measures_logged(cal_trials)
         res["calibration"] = {"seeds": [cal.seed, cal.seed + cal.trials - 1], "onsets": onset_table(cal_trials)["labels"],
                               **self._calibrate(cal_trials)}
-        winner, sel = self._select(cal_trials, [m for m in measures if m in res["calibration"]["thresholds"]])
-        if not res["calibration"]["thresholds"]:
-            log.warning("no successful calibration rollout: no conformal threshold; xi_hat stays 1 - exp(-eps xi)")
+        winner, sel = self._select(cal_trials, measures)
+        if winner not in res["calibration"]["thresholds"]:
+            log.warning("%s has no conformal calibration (too few successful calibration rollouts): its xi_hat "
+                        "stays 1 - exp(-eps xi)", winner)
         res["selection"] = {"winner": winner, "horizon_s": c.select_horizon_s, "calibration_auroc": sel}
         rep = c.report
         arms: dict[str, list[TrialResult]] = {}

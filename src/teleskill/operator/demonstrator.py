@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from teleskill.config import Config, num
 from teleskill.devices.base import ControllerSample, Device
 from teleskill.geometry.frames import VRCalibration
 from teleskill.geometry.rotations import axis_angle_to_quat, normalize_quat, quat_angle, quat_mul, quat_slerp
@@ -25,7 +26,7 @@ from teleskill.operator.planner import Observation, PlannerConfig, Target, TaskP
 
 
 @dataclass
-class HandConfig:
+class HandConfig(Config):
     """How the simulated hand moves and presses buttons.
 
     Attributes:
@@ -42,15 +43,15 @@ class HandConfig:
         control_period_s: the loop period the operator is read at [s].
     """
 
-    position_gain: float = 3.0
-    max_angular_speed: float = 1.2
-    max_lead_rad: float = 0.8
-    press_ticks: int = 3
-    release_ticks: int = 3
-    retry_s: float = 1.0
-    grip_settle_s: float = 1.0
-    stall_ticks: int = 3
-    control_period_s: float = 1.0 / 30.0
+    position_gain: float = num(3.0, gt=0.0, le=100.0)
+    max_angular_speed: float = num(1.2, gt=0.0, le=20.0)
+    max_lead_rad: float = num(0.8, gt=0.0, le=3.15)
+    press_ticks: int = num(3, ge=1, le=1000)
+    release_ticks: int = num(3, ge=1, le=1000)
+    retry_s: float = num(1.0, gt=0.0, le=60.0)
+    grip_settle_s: float = num(1.0, ge=0.0, le=60.0)
+    stall_ticks: int = num(3, ge=1, le=1000)
+    control_period_s: float = num(1.0 / 30.0, gt=0.0, le=1.0)
 
 
 @dataclass

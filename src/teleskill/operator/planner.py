@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from teleskill.config import Config, num
 from teleskill.operator.human_factors import Mistake
 
 #: nominal tool orientations (xyzw) of the two configuration modes.
@@ -84,7 +85,7 @@ class Target:
 
 
 @dataclass
-class PouringGeometry:
+class PouringGeometry(Config):
     """Where to hold and tilt the bottle, relative to object origins (base frame) [m, rad].
 
     Attributes:
@@ -103,21 +104,21 @@ class PouringGeometry:
         pour_speed_mps: hand speed cap while the bottle is full and moving.
     """
 
-    grasp_height_m: float = 0.07
-    approach_back_m: float = 0.10
-    approach_up_m: float = 0.02
-    approach_tol_m: float = 0.008
-    final_speed_mps: float = 0.06
-    lift_m: float = 0.10
-    mouth_above_tcp_m: float = 0.085
-    mouth_above_cup_m: float = 0.145
-    pour_angle_rad: float = math.radians(125.0)
-    pour_hold_s: float = 1.5
-    pour_speed_mps: float = 0.12
+    grasp_height_m: float = num(0.07, ge=0.0, le=0.5)
+    approach_back_m: float = num(0.10, ge=0.0, le=0.5)
+    approach_up_m: float = num(0.02, ge=-0.2, le=0.5)
+    approach_tol_m: float = num(0.008, gt=0.0, le=0.2)
+    final_speed_mps: float = num(0.06, gt=0.0, le=2.0)
+    lift_m: float = num(0.10, ge=0.0, le=0.5)
+    mouth_above_tcp_m: float = num(0.085, ge=0.0, le=0.5)
+    mouth_above_cup_m: float = num(0.145, ge=0.0, le=0.5)
+    pour_angle_rad: float = num(math.radians(125.0), ge=0.0, le=3.15)
+    pour_hold_s: float = num(1.5, ge=0.0, le=60.0)
+    pour_speed_mps: float = num(0.12, gt=0.0, le=2.0)
 
 
 @dataclass
-class PickPlaceGeometry:
+class PickPlaceGeometry(Config):
     """Heights of the pick-and-place motion (TCP z in the base frame) [m].
 
     Attributes:
@@ -127,14 +128,14 @@ class PickPlaceGeometry:
         release_dz: TCP height above the basket origin at release.
     """
 
-    hover_z: float = 0.12
-    grasp_dz: float = 0.0
-    carry_z: float = 0.13
-    release_dz: float = 0.10
+    hover_z: float = num(0.12, ge=-0.5, le=1.0)
+    grasp_dz: float = num(0.0, ge=-0.2, le=0.5)
+    carry_z: float = num(0.13, ge=-0.5, le=1.0)
+    release_dz: float = num(0.10, ge=-0.2, le=0.5)
 
 
 @dataclass
-class PlannerConfig:
+class PlannerConfig(Config):
     """Geometry of both tasks and the names of the objects in the simulator.
 
     Attributes:
@@ -161,14 +162,14 @@ class PlannerConfig:
     cup: str = "cup"
     basket: str = "basket"
     fruit_prefix: str = "fruit"
-    grasp_dwell_s: float = 0.5
-    box_margin_m: float = 0.004
+    grasp_dwell_s: float = num(0.5, ge=0.0, le=60.0)
+    box_margin_m: float = num(0.004, ge=0.0, le=0.2)
     recover: bool = False
-    hold_tol_m: float = 0.04
-    empty_grip: float = 0.04
-    retarget_m: float = 0.03
-    recover_after_s: float = 0.3
-    reach_tol_m: float = 0.015
+    hold_tol_m: float = num(0.04, gt=0.0, le=0.5)
+    empty_grip: float = num(0.04, ge=0.0, le=1.0)
+    retarget_m: float = num(0.03, gt=0.0, le=0.5)
+    recover_after_s: float = num(0.3, ge=0.0, le=60.0)
+    reach_tol_m: float = num(0.015, ge=0.0, le=0.5)
 
 
 def roll_about_base_x(quat: np.ndarray, angle: float) -> np.ndarray:

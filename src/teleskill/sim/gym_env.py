@@ -18,6 +18,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from teleskill.config import Config, num
 from teleskill.errors import SafetyStop
 from teleskill.sim.config import SimConfig
 from teleskill.spaces import ACTION_DIM, STATE_DIM
@@ -34,7 +35,7 @@ _STATE_LOW = np.array([-2 * np.pi] * 6 + [-2.0] * 3 + [-1.0] * 4 + [-1.0] * 3, d
 
 
 @dataclass
-class EnvConfig:
+class EnvConfig(Config):
     """Settings of :class:`WorkcellEnv`.
 
     Attributes:
@@ -45,9 +46,9 @@ class EnvConfig:
         sim: simulator settings.
     """
 
-    image_size: int = 64
+    image_size: int = num(64, ge=8, le=1024)
     camera: str = "rear"
-    max_steps: int = 900
+    max_steps: int = num(900, ge=1, le=1_000_000)
     dynamic: bool = False
     sim: SimConfig = field(default_factory=SimConfig)
 

@@ -18,9 +18,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from teleskill.config import Config, num
+
 
 @dataclass
-class ButtonConfig:
+class ButtonConfig(Config):
     """Button thresholds.
 
     Attributes:
@@ -30,10 +32,10 @@ class ButtonConfig:
         trackpad_y_min: ``|y|`` must exceed this for a mode press (up = forward, down = downward).
     """
 
-    menu_long_press_s: float = 3.0
-    debounce_s: float = 0.03
-    trackpad_x_max: float = 0.3
-    trackpad_y_min: float = 0.6
+    menu_long_press_s: float = num(3.0, gt=0.0, le=60.0)
+    debounce_s: float = num(0.03, ge=0.0, le=1.0)
+    trackpad_x_max: float = num(0.3, gt=0.0, le=1.0)
+    trackpad_y_min: float = num(0.6, ge=0.0, lt=1.0)
 
 
 @dataclass

@@ -35,11 +35,12 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any, Literal, Protocol
 
 import numpy as np
 
 from teleskill.cameras.base import Camera
+from teleskill.config import Config, num
 from teleskill.devices.base import ControllerSample, Device
 from teleskill.errors import TeleskillError
 from teleskill.protocols import Hub, Workcell
@@ -107,7 +108,7 @@ class CameraImageSource:
 
 
 @dataclass
-class SessionConfig:
+class SessionConfig(Config):
     """Settings of the session loop (the teleop step has its own ``TeleopConfig``).
 
     Attributes:
@@ -135,22 +136,22 @@ class SessionConfig:
             exceeds this [rad/s] (the arm still moves); below it the arm counts as at rest.
     """
 
-    control_hz: float = 30.0
-    max_episode_s: float = 0.0
-    reset_noise_deg: float = 5.0
-    start_mode: str = "forward"
-    move_speed: float = 1.05
-    move_accel: float = 1.4
+    control_hz: float = num(30.0, gt=0.0, le=1000.0)
+    max_episode_s: float = num(0.0, ge=0.0, le=86400.0)
+    reset_noise_deg: float = num(5.0, ge=0.0, le=180.0)
+    start_mode: Literal["forward", "downward"] = "forward"
+    move_speed: float = num(1.05, gt=0.0, le=3.2)
+    move_accel: float = num(1.4, gt=0.0, le=40.0)
     record_images: bool = True
     source: str = "teleop"
     keep_failed: bool = True
     status_line: bool = True
-    finish_grace_s: float = 1.0
+    finish_grace_s: float = num(1.0, ge=0.0, le=60.0)
     engage_ramp: bool = True
-    engage_margin_rad: float = 0.8
-    ramp_step_rad: float = 0.01
-    ramp_tol_rad: float = 0.01
-    console_frame_period_s: float = 0.2
+    engage_margin_rad: float = num(0.8, gt=0.0, le=6.3)
+    ramp_step_rad: float = num(0.01, gt=0.0, le=0.5)
+    ramp_tol_rad: float = num(0.01, gt=0.0, le=0.5)
+    console_frame_period_s: float = num(0.2, gt=0.0, le=60.0)
     hold_motion_rad_s: float = 1e-3
 
 

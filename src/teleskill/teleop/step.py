@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from teleskill.config import Config, num
 from teleskill.constraints.rotation import CLIP_NAMES
 from teleskill.devices.base import ControllerSample
 from teleskill.devices.vive import ViveConfig
@@ -43,7 +44,7 @@ _QUAT_NORM_TOL = 1e-3
 
 
 @dataclass
-class TeleopConfig:
+class TeleopConfig(Config):
     """Settings of :class:`TeleopStep`.
 
     Attributes:
@@ -57,9 +58,9 @@ class TeleopConfig:
 
     executor: ExecutorConfig = field(default_factory=ExecutorConfig)
     vr: ViveConfig = field(default_factory=ViveConfig)
-    stale_timeout_s: float = 0.1
-    menu_long_press_s: float = 3.0
-    debounce_s: float = 0.03
+    stale_timeout_s: float = num(0.1, gt=0.0, le=10.0)
+    menu_long_press_s: float = num(3.0, gt=0.0, le=60.0)
+    debounce_s: float = num(0.03, ge=0.0, le=1.0)
 
 
 @dataclass
