@@ -21,6 +21,7 @@ from teleskill.config import Config, num
 
 BLOCKS = "▁▂▃▄▅▆▇█"
 
+
 def sparkline(values: list[float], lo: float = 0.0, hi: float = 1.0) -> str:
     """One block character per value, scaled from ``lo`` to ``hi``; a space for NaN / missing."""
     out = []
