@@ -77,10 +77,7 @@ def group(mod: str) -> str:
 
 
 #: arrows known to point the wrong way, each with the work that removes it (keep this list empty).
-KNOWN: dict[str, str] = {
-    "teleskill.inference.calibrate -> teleskill.evaluation.uncertainty_quality":
-        "issue 16 (in progress): decision_scores belongs in inference, beside the measures it scores",
-}
+KNOWN: dict[str, str] = {}
 
 
 def upward_arrows(g: dict[str, set[str]]) -> list[str]:

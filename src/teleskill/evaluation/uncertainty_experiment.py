@@ -233,9 +233,10 @@ class UncertaintyExperiment:
         measures = _measures_logged(cal_trials)
         res["calibration"] = {"seeds": [cal.seed, cal.seed + cal.trials - 1], "onsets": onset_table(cal_trials)["labels"],
                               **self._calibrate(cal_trials)}
-        winner, sel = self._select(cal_trials, [m for m in measures if m in res["calibration"]["thresholds"]])
-        if not res["calibration"]["thresholds"]:
-            log.warning("no successful calibration rollout: no conformal threshold; xi_hat stays 1 - exp(-eps xi)")
+        winner, sel = self._select(cal_trials, measures)
+        if winner not in res["calibration"]["thresholds"]:
+            log.warning("%s has no conformal calibration (too few successful calibration rollouts): its xi_hat "
+                        "stays 1 - exp(-eps xi)", winner)
         res["selection"] = {"winner": winner, "horizon_s": c.select_horizon_s, "calibration_auroc": sel}
         rep = c.report
         arms: dict[str, list[TrialResult]] = {}

@@ -86,11 +86,9 @@ def shift_auroc(static: list[TrialResult], dynamic: list[TrialResult]) -> dict:
 def decision_scores(trial: TrialResult, measure: str, window_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """``(times [s], scores)`` of a trial's skill decisions under ``measure`` (running mean over ``window_s``
     when > 0; see :func:`teleskill.inference.measures.running_score`)."""
-    from teleskill.inference.measures import running_score
+    from teleskill.inference.measures import decision_series
 
-    t = np.array([float(d["time"]) for d in trial.decisions], dtype=float)
-    s = np.array([float(d.get(measure, math.nan)) for d in trial.decisions], dtype=float)
-    return t, running_score(t, s, window_s) if window_s > 0 else s
+    return decision_series(trial.decisions, measure, window_s)
 
 
 def decision_labels(trial: TrialResult, measure: str, kind: str, horizon_s: float,
@@ -196,3 +194,20 @@ def operating_point(trials: list[TrialResult], measure: str, threshold: float, w
         "median_lead_s": float(np.median(leads)) if leads else math.nan,
         "timeouts_no_event": nt, "timeouts_no_event_alarmed": nt_alarm,
     }
+
+
+def measure_rows(trials: list[TrialResult], horizons_s: tuple[float, ...] = (1.0, 3.0), early_s: float = 3.0,
+                 n_boot: int = 1000, seed: int = 0) -> list[dict]:
+    """Per logged measure (the paper's first): AUROC for failure within each horizon and for eventual failure
+    from the first ``early_s`` seconds, with bootstrap intervals."""
+    from teleskill.inference.measures import MEASURES
+
+    seen = {k for t in trials for d in t.decisions for k, v in d.items() if isinstance(v, float) and math.isfinite(v)}
+    rows = []
+    for m in (m for m in MEASURES if m in seen):
+        row: dict = {"measure": m}
+        for h in horizons_s:
+            row[f"failure_{h:g}s"] = measure_auroc(trials, m, "failure", h, n_boot, seed)
+        row[f"eventual_first_{early_s:g}s"] = eventual_failure_auroc(trials, m, early_s, n_boot, seed)
+        rows.append(row)
+    return rows

@@ -312,13 +312,13 @@ def conformal_entry(trials: list, measure: str, alpha: float, window_s: float, f
         the held-out per-decision scores that sets ``xi_hat`` (0 below ``floor_quantile``, rising to 1 at
         the held-out maximum).
     """
-    from teleskill.evaluation.uncertainty_quality import decision_scores
+    from teleskill.inference.measures import decision_series
 
     ok = [t for t in trials if t.success and t.decisions]
     maxima, scores = [], []
     for t in ok:
-        _, raw = decision_scores(t, measure)
-        _, run = decision_scores(t, measure, window_s)
+        _, raw = decision_series(t.decisions, measure)
+        _, run = decision_series(t.decisions, measure, window_s)
         if np.isfinite(run).any():
             maxima.append(float(np.nanmax(run)))
             scores.append(raw)

@@ -154,6 +154,14 @@ def running_score(times: npt.ArrayLike, scores: npt.ArrayLike, window_s: float) 
     return out
 
 
+def decision_series(decisions: list[dict], measure: str, window_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """``(times [s], scores)`` of logged skill decisions (dicts with ``time`` and the measures by name) under
+    ``measure``; the running mean over ``window_s`` (:func:`running_score`) when > 0. A missing value is NaN."""
+    t = np.array([float(d["time"]) for d in decisions], dtype=float)
+    s = np.array([float(d.get(measure, math.nan)) for d in decisions], dtype=float)
+    return t, running_score(t, s, window_s) if window_s > 0 else s
+
+
 def quantile_normalise(xi: float, values: npt.ArrayLike, probs: npt.ArrayLike, floor: float) -> float:
     """``xi_hat`` from an empirical CDF ``F`` of held-out scores: ``(F(xi) - floor) / (1 - floor)`` in [0, 1).
 
