@@ -7,7 +7,7 @@ import pytest
 
 from teleskill.constraints import mode_base_joints
 from teleskill.errors import ConfigError
-from teleskill.geometry.rotations import matrix_to_quat
+from teleskill.geometry.rotations import matrix_to_quat, quat_to_matrix
 from teleskill.kinematics import ur_model
 from teleskill.robots.base import RobotState
 from teleskill.spaces import null_action
@@ -97,7 +97,8 @@ def test_grip_and_mode_change_mapping():
         (lambda a, s: a.__setitem__(slice(3, 7), 0.0), "bad_quaternion"),
         (lambda a, s: setattr(s, "q", np.full(6, np.inf)), "non_finite"),
         (lambda a, s: setattr(s, "mode", "sideways"), "bad_mode"),
-        (lambda a, s: a.__setitem__(slice(3, 7), [1.0, 0.0, 0.0, 0.0]), "ik_jump"),
+        # joints 2 rad off the TCP's solution on wrist 3: the first small path step would turn it 2 rad
+        (lambda a, s: setattr(s, "q", s.q + [0.0, 0.0, 0.0, 0.0, 0.0, 2.0]), "ik_jump"),
     ],
 )
 def test_holds_give_zero_velocity_and_reason(mutate, reason):
@@ -147,3 +148,22 @@ def test_random_actions_never_raise_and_respect_clamp():
         assert 0.0 <= cmd.gripper_target <= 1.0
         assert (cmd.hold_reason is None) or np.all(cmd.qd == 0.0)
         assert math.isfinite(cmd.gripper_target)
+
+
+def test_fast_smooth_approach_is_no_ik_jump():
+    """Issue 15: the pouring approach (seed 4 of `collect --task pouring --seed 0`, t = 0.27 s) held on ik_jump
+    with every Table I angle within 3 deg of 0: the goal 1 s ahead (0.17 m/s down) needs wrist 1 to turn
+    58 deg = 1.01 rad, above max_ik_jump_rad, though the move is smooth. It is no jump: the arm moves."""
+    st = state_at([0.06562062526537137, -1.428006380815766, -1.9689053601912387, -2.9086993886443446,
+                   -1.5526435206346914, -0.01764851697722447])
+    a = np.array([0.00374573163090499, -0.03976634785279545, -0.17375592310909163,  # dpos [m/s]
+                  0.00727260922372314, -0.01181492758484878, -0.02134246978664486, 0.9996759553098444,  # dquat
+                  -1.0, 0.0])
+    cmd = ActionExecutor().command(a, st)
+    assert cmd.hold_reason is None and not any(cmd.clipped.values())
+    q_goal = ur_model("ur3", 0.127).ik(np.block([[quat_to_matrix(cmd.goal_quat), cmd.goal_pos[:, None]],
+                                                 [np.zeros((1, 3)), np.ones((1, 1))]]), st.q)
+    assert np.abs(q_goal - st.q).max() > 1.0  # the plain joint distance the old check held on
+    v = ur_model("ur3", 0.127).jacobian(st.q) @ cmd.qd
+    assert v[2] < -0.1  # the TCP heads down, as commanded
+

@@ -93,3 +93,34 @@ def test_jacobian_matches_finite_differences(q):
         w = np.array([dR[2, 1], dR[0, 2], dR[1, 0]])
         assert np.allclose(J[:3, i], v, atol=1e-7)
         assert np.allclose(J[3:, i], w, atol=1e-7)
+
+
+def test_ik_track_tells_a_smooth_far_move_from_a_near_singular_flip():
+    """ik_track follows the nearest solution along the TCP path: a far goal reached smoothly has small steps;
+    a path past the wrist singularity (q5 = 0) flips wrists 1 and 3 within one 2-cm step, although the goal's
+    nearest solution is only 0.5 rad away (the plain distance cannot tell these apart)."""
+    from teleskill.geometry.rotations import matrix_to_quat
+    from teleskill.kinematics.ur_model import ik_track
+
+    m = ur_model("ur3", 0.127)
+
+    def pose(q):
+        T = m.fk(q)
+        return tuple(T[:3, 3]), tuple(matrix_to_quat(T[:3, :3]))
+
+    q = np.array([0.0, -1.4, -2.0, -1.6, -1.4, 0.0])
+    far = q + [0.3, -0.4, 0.5, 0.6, -0.3, 0.2]  # 0.6 rad away, no singularity between
+    sol, worst = ik_track(m, pose(q), pose(far), list(q), 0.02, 0.1)
+    np.testing.assert_allclose(sol, far, atol=1e-9)
+    assert worst < 0.25
+    q = np.array([0.0, -1.4, -2.0, -1.6, 0.04, 0.0])
+    flip = q + [0.0, 0.0, 0.0, 0.5, -0.08, -0.5]
+    assert np.abs(m.ik(m.fk(flip), q) - q).max() < 0.51
+    sol, worst = ik_track(m, pose(q), pose(flip), list(q), 0.02, 0.1)
+    assert worst > 1.0
+    # one step (a goal closer than step_m and step_rad) is the plain nearest solution
+    near = q + [0.0, 0.0, 0.0, 0.0, 0.0, 0.01]
+    sol, worst = ik_track(m, pose(q), pose(near), list(q), 0.02, 0.1)
+    np.testing.assert_allclose(sol, m.ik(m.fk(near), q), atol=1e-12)
+    assert worst == pytest.approx(0.01, abs=1e-9)
+    assert ik_track(m, ((50.0, 0.0, 0.0), pose(q)[1]), pose(q), list(q), 0.02, 0.1) == (None, math.inf)

@@ -66,11 +66,13 @@ def test_hold_reasons():
             ControllerSample(timestamp=0.0, orientation=np.array([0, 0, 0, 0.9]), trigger=1.0),
             0.0,
         ),
-        "ik_jump": (sample_for(step, st, rot=axis_angle_to_quat([0, 0, 1.5])), 0.0),
+        "ik_jump": (sample_for(step, st), 0.0),  # with joints 2 rad off the TCP's solution on wrist 3, below
     }
+    jumped = state_at("forward", FWD_OFFSET)
+    jumped.q = jumped.q + [0.0, 0.0, 0.0, 0.0, 0.0, 2.0]
     for reason, (s, now) in cases.items():
         step.reset()
-        out = step.step(s, st, now)
+        out = step.step(s, jumped if reason == "ik_jump" else st, now)
         assert out.hold_reason == reason and not out.engaged and out.action is None
         assert np.all(out.qd == 0.0)
     step.reset()

@@ -16,6 +16,11 @@ Inverse kinematics (derived for the UR's geometry: three parallel axes 2-4, wris
 
 Up to 8 solutions; angles are wrapped to (-pi, pi]. ``ik`` then lifts each joint to the 2*pi-equivalent
 inside the joint limits closest to ``q_near`` and returns the nearest solution (Euclidean in joint space).
+
+``ik_track`` follows that nearest solution along a straight TCP path (position lerp, orientation slerp) in
+steps of at most ``step_m`` / ``step_rad``, each step seeded by the previous one: it reports the largest
+joint change of one step, so a far goal reached continuously (large, smooth joint motion) is told apart
+from a branch flip or a pass near a singularity (a large change within one small step).
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ from teleskill.kinematics.ur_params import UR_PARAMS, URParams
 _TWO_PI = 2.0 * math.pi
 _ACOS_SLACK = 1e-10
 _WRIST_SINGULAR = 1e-9
+_MAX_PATH_STEPS = 1000
 
 
 def _wrap(a: float) -> float:
@@ -279,6 +285,73 @@ class URModel:
             else:
                 best_d, best = dist, tuple(lifted)
         return best
+
+
+def _pose_flat(px: float, py: float, pz: float, qx: float, qy: float, qz: float, qw: float) -> tuple[float, ...]:
+    """Flat row-major 3x4 pose of position [m] and unit quaternion xyzw."""
+    xx, yy, zz = 2.0 * qx * qx, 2.0 * qy * qy, 2.0 * qz * qz
+    xy, xz, yz = 2.0 * qx * qy, 2.0 * qx * qz, 2.0 * qy * qz
+    wx, wy, wz = 2.0 * qw * qx, 2.0 * qw * qy, 2.0 * qw * qz
+    return (
+        1.0 - yy - zz, xy - wz, xz + wy, px,
+        xy + wz, 1.0 - xx - zz, yz - wx, py,
+        xz - wy, yz + wx, 1.0 - xx - yy, pz,
+    )  # fmt: skip
+
+
+def ik_track(
+    model: URModel,
+    start: tuple[tuple[float, ...], tuple[float, ...]],
+    goal: tuple[tuple[float, ...], tuple[float, ...]],
+    q_near: list[float],
+    step_m: float,
+    step_rad: float,
+) -> tuple[tuple[float, ...] | None, float]:
+    """Follow the IK solution nearest ``q_near`` along the straight TCP path from ``start`` to ``goal``.
+
+    Args:
+        model: the arm.
+        start, goal: ``(position [m] (3,), unit quaternion xyzw (4,))`` in the base frame; ``start`` is the
+            pose of ``q_near`` (the current TCP).
+        q_near: joint angles [rad] (6,) at ``start``.
+        step_m, step_rad: largest TCP translation [m] / rotation [rad] of one path step (> 0).
+
+    Returns:
+        ``(q_goal, max_step_rad)``: the joints [rad] reached at ``goal`` by tracking, and the largest change
+        of one joint within one step [rad]; ``(None, inf)`` when a pose on the path has no IK solution or the
+        path needs more than 1000 steps (a start pose metres from the goal is no arm's TCP). A
+        path of one step (a goal closer than ``step_m`` and ``step_rad``) is :meth:`URModel.ik_flat_near`.
+    """
+    (p0, q0), (p1, q1) = start, goal
+    dx, dy, dz = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
+    dot = q0[0] * q1[0] + q0[1] * q1[1] + q0[2] * q1[2] + q0[3] * q1[3]
+    sign = 1.0 if dot >= 0.0 else -1.0  # the shorter arc
+    theta = math.acos(min(1.0, abs(dot)))  # half the rotation angle
+    steps = max(1.0, math.sqrt(dx * dx + dy * dy + dz * dz) / step_m, 2.0 * theta / step_rad)
+    if not steps <= _MAX_PATH_STEPS:  # a start pose metres away (or non-finite) is no arm's TCP
+        return None, math.inf
+    n = math.ceil(steps)
+    s_theta = math.sin(theta)
+    q_prev = list(q_near)
+    worst = 0.0
+    for k in range(1, n + 1):
+        f = k / n
+        if k == n:
+            pose = _pose_flat(*p1, *q1)
+        else:
+            if s_theta < 1e-9:
+                w0, w1 = 1.0 - f, f
+            else:
+                w0, w1 = math.sin((1.0 - f) * theta) / s_theta, math.sin(f * theta) / s_theta
+            qi = [w0 * a + w1 * sign * b for a, b in zip(q0, q1, strict=True)]
+            ni = math.sqrt(sum(c * c for c in qi))
+            pose = _pose_flat(p0[0] + f * dx, p0[1] + f * dy, p0[2] + f * dz, *(c / ni for c in qi))
+        sol = model.ik_flat_near(pose, q_prev)
+        if sol is None:
+            return None, math.inf
+        worst = max(worst, max(abs(a - b) for a, b in zip(sol, q_prev, strict=True)))
+        q_prev = list(sol)
+    return tuple(q_prev), worst
 
 
 def ur_model(name: str, tcp_offset: float = 0.0) -> URModel:

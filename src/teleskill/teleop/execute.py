@@ -5,12 +5,20 @@ The one path every actor's action goes through (Algorithm 1 lines 18-21)::
     goal_pos  = tcp_pos + dpos * position_lookahead_s          (dpos: TCP velocity [m/s], base frame)
     goal_quat = dquat ⊗ tcp_quat                                (xyzw)
     goal      = constrain_pose(goal, mode)                      (Table I box + projected angles)
-    q_goal    = ik(goal, q)                                     (analytic, nearest to q)
+    q_goal    = ik(goal, q)                                     (analytic, tracked from q along the TCP path)
     qd        = (q_goal - q) * gain, scaled down uniformly so no joint exceeds its speed limit
 
+``q_goal`` is found by :func:`teleskill.kinematics.ur_model.ik_track`: the IK solution nearest ``q`` is
+followed along the straight path from the current TCP pose to the goal, in steps of at most
+:data:`IK_PATH_STEP_M` / :data:`IK_PATH_STEP_RAD`. An IK jump is a joint turning by more than
+``max_ik_jump_rad`` within one such step (a branch flip, or a pass near a singularity), never the size of
+the move itself: the goal lies ``position_lookahead_s`` ahead of the TCP, so a fast, smooth operator move
+(0.17 m/s down in the pouring approach: wrist 1 turns 58 deg on the way to a goal 1 s ahead) must not
+count as a jump. A goal closer than one step gives the plain nearest solution.
+
 Fail-safe: :meth:`ActionExecutor.command` never raises. A non-finite action or state, a zero
-quaternion, an unknown mode, an unreachable goal or an IK branch jump larger than
-``max_ik_jump_rad`` gives ``qd = 0`` and a ``hold_reason`` code.
+quaternion, an unknown mode, an unreachable goal (or path pose) or an IK jump gives ``qd = 0`` and a
+``hold_reason`` code.
 """
 
 from __future__ import annotations
@@ -26,10 +34,13 @@ from teleskill.constraints.limits import ModeLimits, mode_limits
 from teleskill.constraints.position import clip_scalar
 from teleskill.constraints.rotation import CLIP_NAMES, constrain_orientation_flat
 from teleskill.errors import ConfigError
-from teleskill.kinematics.ur_model import ur_model
+from teleskill.kinematics.ur_model import ik_track, ur_model
 from teleskill.spaces import ACTION_DIM, MODES
 
 _NO_CLIP = dict.fromkeys(CLIP_NAMES, False)
+#: largest TCP translation [m] and rotation [rad] of one step of the IK path check.
+IK_PATH_STEP_M = 0.02
+IK_PATH_STEP_RAD = 0.1
 
 
 @dataclass
@@ -69,7 +80,8 @@ class ExecutorConfig(Config):
         position_lookahead_s: goal position = TCP + dpos * this [s] (the authors: 1 s).
         gain: joint-space proportional gain [1/s]: ``qd = (q_goal - q) * gain``.
         max_joint_speed_rad_s: per-joint speed clamp [rad/s] (never above the model's ``qd_max``).
-        max_ik_jump_rad: hold when any joint of ``q_goal`` differs from ``q`` by more [rad].
+        max_ik_jump_rad: hold when a joint turns by more than this [rad] within one step of the IK path
+            (see the module docstring).
         yaw_limits: forward gamma range, ``"paper"`` (Table I, ±45 deg) or ``"code"`` (±50 deg).
         forward_limits, downward_limits: per-mode overrides of the Table I limits.
     """
@@ -214,21 +226,13 @@ class ActionExecutor:
         flags = (cx != gx, cy != gy, cz != gz, *rot_flags)
         clipped = dict(zip(CLIP_NAMES, flags, strict=True))
         goal = (np.array([cx, cy, cz]), np.array(cq))
-        qx, qy, qz, qw = cq
-        xx, yy, zz = 2.0 * qx * qx, 2.0 * qy * qy, 2.0 * qz * qz
-        xy, xz, yz = 2.0 * qx * qy, 2.0 * qx * qz, 2.0 * qy * qz
-        wx, wy, wz = 2.0 * qw * qx, 2.0 * qw * qy, 2.0 * qw * qz
-        flat = (
-            1.0 - yy - zz, xy - wz, xz + wy, cx,
-            xy + wz, 1.0 - xx - zz, yz - wx, cy,
-            xz - wy, yz + wx, 1.0 - xx - yy, cz,
-        )  # fmt: skip
-        q_goal = self.model.ik_flat_near(flat, q)
+        q_goal, max_step = ik_track(self.model, ((p[0], p[1], p[2]), (tx, ty, tz, tw)), ((cx, cy, cz), cq), q,
+                                    IK_PATH_STEP_M, IK_PATH_STEP_RAD)
         if q_goal is None:
             return self._hold("no_ik", gripper, mode_request, clipped, goal)
-        delta = [g - c for g, c in zip(q_goal, q, strict=True)]
-        if max(abs(d) for d in delta) > self.config.max_ik_jump_rad:
+        if max_step > self.config.max_ik_jump_rad:
             return self._hold("ik_jump", gripper, mode_request, clipped, goal)
+        delta = [g - c for g, c in zip(q_goal, q, strict=True)]
         gain = self.config.gain
         qd = [d * gain for d in delta]
         scale = 1.0
