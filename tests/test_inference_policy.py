@@ -8,6 +8,7 @@ import torch
 from teleskill.errors import CheckpointError
 from teleskill.inference import ConservativeSkillPolicy, InferenceConfig, skill_uncertainty
 from teleskill.inference.calibrate import CALIBRATION_FILE, summarise, write_calibration
+from teleskill.inference.config import DEFAULT_EPS
 from teleskill.inference.conservative import rotation_angle
 from teleskill.skills.checkpoint import save_checkpoint
 from teleskill.skills.config import HSNConfig
@@ -180,7 +181,7 @@ def test_from_checkpoint_uses_calibration(tmp_path):
     model = make_model()
     ckpt = save_checkpoint(tmp_path / "ckpt", model)
     meta = json.loads((ckpt / "config.json").read_text())
-    assert ConservativeSkillPolicy.from_checkpoint(ckpt).cfg.eps == InferenceConfig().eps
+    assert ConservativeSkillPolicy.from_checkpoint(ckpt).cfg.eps == DEFAULT_EPS  # no calibration: the paper's
     res = summarise(np.linspace(1.0, 2.0, 50), "det_std", 64, 0.95, 0.5, None, meta["sha256"])
     write_calibration(ckpt, res)
     policy = ConservativeSkillPolicy.from_checkpoint(ckpt, ["k=8"])
@@ -200,10 +201,11 @@ def test_from_checkpoint_uses_calibration(tmp_path):
 def test_bad_config_is_refused():
     from teleskill.errors import ConfigError
 
-    for bad in (InferenceConfig(k=1), InferenceConfig(measure="var"), InferenceConfig(z_source="x"),
-                InferenceConfig(eps=-1.0), InferenceConfig(execute_steps=-1), InferenceConfig(execute_steps=H + 1)):
+    bad = ({"k": 1}, {"measure": "var"}, {"z_source": "x"}, {"eps": -1.0}, {"execute_steps": -1},
+           {"execute_steps": H + 1})
+    for kw in bad:  # refused by the config (ranges) or by the policy (execute_steps > H)
         with pytest.raises(ConfigError):
-            ConservativeSkillPolicy(make_model(), bad)
+            ConservativeSkillPolicy(make_model(), InferenceConfig(**kw))
 
 
 def test_policy_switches_a_training_model_to_eval():

@@ -86,3 +86,54 @@ def test_conformal_calibration_sets_xi_hat_map_and_help_threshold(tmp_path):
     (ckpt / CALIBRATION_FILE).write_text(json.dumps(data))
     with pytest.raises(CheckpointError, match="corrupt"):
         ConservativeSkillPolicy.from_checkpoint(ckpt, cfg=InferenceConfig(k=16, measure="tcp_spread"))
+
+
+def _rollouts_file(path):
+    """A results.json of 20 successes and 5 failures whose tcp_spread rises 1 s before a drop."""
+    from dataclasses import asdict
+
+    from teleskill.evaluation.results import EvalResult, TrialResult, write_json
+    from teleskill.evaluation.summary import summarise
+
+    rng = np.random.default_rng(0)
+    trials = []
+    for i in range(25):
+        fail = i >= 20
+        n = 12
+        dec = []
+        for j in range(n):
+            d = {"time": 0.5 * j, "xi_hat": 0.0, "score": 0.0, **{m: float(rng.uniform(0, 1)) for m in MEASURES}}
+            if fail and j >= 8:
+                d["tcp_spread"] = 5.0
+            dec.append(d)
+        trials.append(TrialResult(
+            index=i, seed=500 + i, task="pick_place", start_mode="downward", required_mode="downward",
+            transition_needed=False, transition_ok=None, success=not fail, failure="fruit_dropped" if fail else None,
+            diverged=False, safety_events=[], duration_s=6.0, steps=n, robot_steps=n, correction_steps=0, takeovers=0,
+            handbacks=0, help_requests=0, mode_sequence=["downward"], events=[], tick_time=[0.5 * (j + 1) for j in range(n)],
+            xi=[0.0] * n, xi_hat=[0.0] * n, speed_factor=[1.0] * n, tcp_speed=[0.0] * (n - 1), actor=["robot"] * n,
+            onsets={"fruit_dropped": 5.0} if fail else {}, decisions=dec))
+    res = EvalResult(config={}, software={}, trials=trials, summary=summarise(trials), wall_s=1.0, trials_per_minute=1.0)
+    return write_json(path, asdict(res))
+
+
+def test_calibrate_alpha_from_rollouts_selects_and_auto_uses_it(tmp_path):
+    from typer.testing import CliRunner
+
+    from teleskill.cli import app
+
+    ckpt = save_checkpoint(tmp_path / "ckpt", make_model())
+    assert ConservativeSkillPolicy.from_checkpoint(ckpt, cfg=InferenceConfig(k=8)).cfg.measure == "det_std"
+    rollouts = _rollouts_file(tmp_path / "results.json")
+    out = CliRunner().invoke(app, ["calibrate", "--policy", str(ckpt), "--alpha", "0.05", "--rollouts", str(rollouts),
+                                   "--measures", "det_std,tcp_spread,mixture_mi"])
+    assert out.exit_code == 0, out.output
+    data = json.loads((ckpt / CALIBRATION_FILE).read_text())
+    assert sorted(data["conformal"]) == ["det_std", "mixture_mi", "tcp_spread"]
+    e = data["conformal"]["tcp_spread"]
+    assert e["alpha"] == 0.05 and e["n_calibration_episodes"] == 20 and e["measure"] == "tcp_spread"
+    assert data["selected_measure"] == "tcp_spread" and data["selection"]["auroc"]["tcp_spread"] == 1.0
+    auto = ConservativeSkillPolicy.from_checkpoint(ckpt, cfg=InferenceConfig(k=8))
+    assert auto.cfg.measure == "tcp_spread" and auto.conformal["threshold"] == e["threshold"]
+    paper = ConservativeSkillPolicy.from_checkpoint(ckpt, cfg=InferenceConfig(k=8), overrides=["measure=det_std"])
+    assert paper.cfg.measure == "det_std" and paper.conformal["measure"] == "det_std"  # one --set away

@@ -238,6 +238,10 @@ class UncertaintyExperiment:
             log.warning("%s has no conformal calibration (too few successful calibration rollouts): its xi_hat "
                         "stays 1 - exp(-eps xi)", winner)
         res["selection"] = {"winner": winner, "horizon_s": c.select_horizon_s, "calibration_auroc": sel}
+        if winner in res["calibration"]["thresholds"]:  # InferenceConfig.measure = "auto" now picks it
+            from teleskill.inference.calibrate import write_conformal
+
+            write_conformal(self.ckpt, {}, selected=winner, selection=res["selection"])
         rep = c.report
         arms: dict[str, list[TrialResult]] = {}
         for cond in ("static", "dynamic"):

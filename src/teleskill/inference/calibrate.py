@@ -330,9 +330,11 @@ def conformal_entry(trials: list, measure: str, alpha: float, window_s: float, f
             "values": values, "probs": probs, "seeds": [int(t.seed) for t in ok]}
 
 
-def write_conformal(ckpt_dir: str | Path, entries: dict[str, dict], weights_sha256: str = "", source: str = "") -> Path:
+def write_conformal(ckpt_dir: str | Path, entries: dict[str, dict], weights_sha256: str = "", source: str = "",
+                    selected: str = "", selection: dict | None = None) -> Path:
     """Merge conformal entries (measure -> entry) into ``ckpt_dir/calibration.json`` (atomically); an
-    existing ``eps`` calibration is kept."""
+    existing ``eps`` calibration is kept. ``selected`` (with the ``selection`` facts) becomes the measure
+    ``InferenceConfig.measure = "auto"`` uses."""
     d = Path(ckpt_dir)
     p = d / CALIBRATION_FILE
     data = json.loads(p.read_text()) if p.exists() else {}
@@ -341,6 +343,9 @@ def write_conformal(ckpt_dir: str | Path, entries: dict[str, dict], weights_sha2
         data["weights_sha256"] = weights_sha256
     if source:
         data["conformal_source"] = source
+    if selected:
+        data["selected_measure"] = selected
+        data["selection"] = selection or {}
     fd, tmp = tempfile.mkstemp(dir=d, prefix=".calibration.", suffix=".json")
     with os.fdopen(fd, "w") as f:
         json.dump(data, f, indent=1)

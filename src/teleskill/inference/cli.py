@@ -34,7 +34,13 @@ def _conformal(policy: Path, alpha: float, rollouts: list[Path], task: str, epis
             skipped[name] = str(e)
     if not entries:
         raise ValueError(f"no measure could be calibrated: {skipped}")
-    path = write_conformal(policy, entries, str(read_meta(policy).get("sha256", "")), source)
+    from teleskill.evaluation.uncertainty_quality import measure_auroc
+
+    aurocs = {m: measure_auroc(trials, m, "failure", 1.0, n_boot=0)["auroc"] for m in entries}
+    ranked = {m: a for m, a in aurocs.items() if a == a}  # NaN without failure onsets
+    selected = max(ranked, key=ranked.get) if ranked else ""
+    path = write_conformal(policy, entries, str(read_meta(policy).get("sha256", "")), source, selected,
+                           {"label": "failure within 1 s", "auroc": aurocs, "rollouts": source})
     n_ok = sum(bool(t.success) for t in trials)
     typer.echo(f"{n_ok}/{len(trials)} calibration rollouts succeeded ({source})")
     for name, e in entries.items():
@@ -42,6 +48,7 @@ def _conformal(policy: Path, alpha: float, rollouts: list[Path], task: str, epis
                    f"(alpha {alpha:g}, {e['n_calibration_episodes']} episodes)")
     for name, why in skipped.items():
         typer.echo(f"{name:>12}: not calibrated ({why})")
+    typer.echo(f"selected (AUROC, failure within 1 s, on these rollouts): {selected or 'none: no failure onsets'}")
     typer.echo(f"wrote {path}")
 
 
@@ -86,7 +93,7 @@ def register(app: typer.Typer) -> None:
         from teleskill.skills.checkpoint import observation_camera
 
         if alpha > 0.0:
-            if task == "":
+            if task == "" and not rollouts:
                 raise typer.BadParameter("--alpha needs --task (pouring, pick_place or multi_skill) or --rollouts")
             try:
                 _conformal(policy, alpha, rollouts, task, episodes, seed, measures, window, floor_quantile, set_)

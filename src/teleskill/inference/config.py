@@ -20,9 +20,11 @@ class InferenceConfig(Config):
         eps: normalisation scale of ``xi_hat = 1 - exp(-eps * xi)`` (paper 2e-3, authors' code 5e-3);
             None (the default) = the checkpoint's ``calibration.json`` when it has one, else :data:`DEFAULT_EPS`.
             A number given here wins over the calibration.
-        measure: the uncertainty that drives blending, slow-down and help requests, one of
-            :data:`teleskill.inference.measures.MEASURES` (``"det_std"`` = the paper's std of the K covariance
-            determinants; ``"rnd"`` needs ``teleskill novelty``). Every measure is logged per decision anyway.
+        measure: the uncertainty that drives blending, slow-down and help requests: ``"auto"`` (the default) =
+            the measure ``calibration.json`` selected on held-out rollouts (``teleskill calibrate --alpha``,
+            ``teleskill experiment uncertainty``), else the paper's ``"det_std"`` (std of the K covariance
+            determinants); or one of :data:`teleskill.inference.measures.MEASURES` (``"rnd"`` needs
+            ``teleskill novelty``). Every measure is logged per decision anyway.
         csi: conservative skill inference on (blend towards the previous skill, slow down). Off: the
             executed actions equal the decoder's; ``xi`` is still computed and reported.
         z_source: ``"sample_mean"`` = mean of the K samples ``mu_k + sigma_k * noise`` (the authors'
@@ -41,7 +43,8 @@ class InferenceConfig(Config):
 
     k: int = num(64, ge=2, le=4096)
     eps: float | None = num(None, ge=0.0, le=1e6)
-    measure: Literal["det_std", "logdet_std", "mean_spread", "mixture_mi", "tcp_spread", "chunk_shift", "rnd"] = "det_std"
+    measure: Literal["auto", "det_std", "logdet_std", "mean_spread", "mixture_mi", "tcp_spread", "chunk_shift",
+                     "rnd"] = "auto"
     csi: bool = True
     z_source: Literal["sample_mean", "mu_mean"] = "sample_mean"
     seed: int = num(0, ge=0)

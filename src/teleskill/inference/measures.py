@@ -31,6 +31,8 @@ from scipy.spatial.distance import cdist
 
 from teleskill.inference.uncertainty import logdet_spread, skill_uncertainty
 
+#: the paper's measure (``InferenceConfig.measure = "auto"`` without a calibration that selected another).
+PAPER_MEASURE = "det_std"
 #: every measure name, the paper's first.
 MEASURES: tuple[str, ...] = ("det_std", "logdet_std", "mean_spread", "mixture_mi", "tcp_spread", "chunk_shift", "rnd")
 #: the measures that need the K decoded chunks.

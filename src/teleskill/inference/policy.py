@@ -39,7 +39,14 @@ from teleskill.inference.calibrate import CALIBRATION_FILE
 from teleskill.inference.config import DEFAULT_EPS, InferenceConfig
 from teleskill.inference.conservative import blend_skill, scale_action, speed_factor
 from teleskill.inference.help_request import HelpMonitor
-from teleskill.inference.measures import MEASURES, chunk_shift, prior_measures, quantile_normalise, tcp_spread
+from teleskill.inference.measures import (
+    MEASURES,
+    PAPER_MEASURE,
+    chunk_shift,
+    prior_measures,
+    quantile_normalise,
+    tcp_spread,
+)
 from teleskill.inference.uncertainty import normalise_uncertainty
 from teleskill.spaces import ACTION_DIM, ACTION_SLICES, STATE_DIM, null_action
 
@@ -103,6 +110,8 @@ class ConservativeSkillPolicy:
             self.cfg = replace(self.cfg, eps=DEFAULT_EPS)
         if self.cfg.k < 2:
             raise ConfigError(f"k = {self.cfg.k}: MC-dropout needs at least 2 passes (the paper uses 64)")
+        if self.cfg.measure == "auto":  # no calibration chose one: the paper's
+            self.cfg = replace(self.cfg, measure=PAPER_MEASURE)
         if self.cfg.measure not in MEASURES:
             raise ConfigError(f"measure = {self.cfg.measure!r}: use one of {', '.join(MEASURES)} (det_std: the paper)")
         if self.cfg.z_source not in ("sample_mean", "mu_mean"):
@@ -172,6 +181,9 @@ class ConservativeSkillPolicy:
                     f"{Path(path) / CALIBRATION_FILE} was made for other weights; re-run "
                     f"`teleskill calibrate --policy {path} --repo DIR` or pass --set eps=VALUE"
                 )
+            if base.measure == "auto":  # the measure the calibration selected on held-out rollouts
+                selected = calib.get("selected_measure")
+                base = replace(base, measure=selected if selected in calib.get("conformal", {}) else PAPER_MEASURE)
             conformal = calib.get("conformal", {}).get(base.measure)
             eps_measure = calib.get("measure", base.measure) if "eps" in calib else None
             if conformal is None and eps_measure != base.measure:
