@@ -224,3 +224,33 @@ def test_invalid_inputs_raise_value_error():
         constrain_pose([0, 0, 0], [0, 0, 0, 0], "forward")
     with pytest.raises(ValueError):
         pose_angles([0, 0, 0, 1], "sideways")
+
+
+def _oriented(alpha, beta, gamma, mode="forward"):
+    """An orientation xyzw measuring exactly (alpha, beta, gamma) [deg] (a zero-width range rebuilds it)."""
+    exact = ModeLimits(x=(-1, 1), y=(-1, 1), z=(-1, 1), alpha=(alpha, alpha), beta=(beta, beta), gamma=(gamma, gamma))
+    return constrain_pose_with_status([0.45, 0.0, 0.2], [0.0, 0.0, 0.0, 1.0], mode, exact)[1]
+
+
+def test_forward_alpha_hysteresis_near_180_keeps_the_side_and_table_i():
+    """Issue 17 s5: a hand held at alpha ~ 180 deg sends goals at +179 / -179; the plain clip flips them
+    between +135 and -135 (a 90-deg jump); with the arm's alpha as reference they stay on its side."""
+    p = [0.45, 0.0, 0.2]
+    goals = [_oriented(179.0, 5.0, 10.0), _oriented(-179.0, 5.0, 10.0)] * 3
+    assert [round(pose_angles(g, "forward")[0]) for g in goals[:2]] == [179, -179]
+    plain = [pose_angles(constrain_pose(p, g, "forward")[1], "forward")[0] for g in goals]
+    np.testing.assert_allclose(plain, [135.0, -135.0] * 3, atol=1e-9)  # the flip, without a reference
+    lim = MODE_LIMITS["forward"]
+    for ref, side in ((135.0, 135.0), (90.0, 135.0), (-135.0, -135.0), (-20.0, -135.0), (170.0, 135.0)):
+        for g in goals:
+            q = constrain_pose_with_status(p, g, "forward", alpha_ref_deg=ref)[1]
+            a, b, c = pose_angles(q, "forward")
+            assert a == pytest.approx(side, abs=1e-9), (ref, a)
+            assert lim.beta[0] - 1e-9 <= b <= lim.beta[1] + 1e-9 and lim.gamma[0] - 1e-9 <= c <= lim.gamma[1] + 1e-9
+            assert (b, c) == (pytest.approx(5.0, abs=1e-9), pytest.approx(10.0, abs=1e-9))
+    # outside the band round ±180 deg the nearer bound wins whatever the reference (the hand turned clearly past)
+    q = constrain_pose_with_status(p, _oriented(-140.0, 5.0, 10.0), "forward", alpha_ref_deg=135.0)[1]
+    assert pose_angles(q, "forward")[0] == pytest.approx(-135.0, abs=1e-9)
+    # inside the range nothing changes
+    g = _oriented(100.0, 5.0, 10.0)
+    np.testing.assert_array_equal(constrain_pose_with_status(p, g, "forward", alpha_ref_deg=-130.0)[1], g)

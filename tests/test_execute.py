@@ -167,3 +167,32 @@ def test_fast_smooth_approach_is_no_ik_jump():
     v = ur_model("ur3", 0.127).jacobian(st.q) @ cmd.qd
     assert v[2] < -0.1  # the TCP heads down, as commanded
 
+
+
+def test_hand_held_at_alpha_180_gives_a_steady_arm():
+    """Issue 17 s5, closed loop: the hand held at alpha ~ 180 deg (jittering between +179 and -179) with the arm
+    at alpha 135: every constrained goal keeps alpha 135, no tick holds on ik_jump, and the arm stays still."""
+    from teleskill.constraints import constrain_pose_with_status, pose_angles
+    from teleskill.constraints.limits import ModeLimits
+    from teleskill.geometry.rotations import quat_conj, quat_mul
+
+    def oriented(alpha):
+        exact = ModeLimits(x=(-1, 1), y=(-1, 1), z=(-1, 1), alpha=(alpha, alpha), beta=(5, 5), gamma=(10, 10))
+        return constrain_pose_with_status([0.45, 0.0, 0.2], [0.0, 0.0, 0.0, 1.0], "forward", exact)[1]
+
+    m = ur_model("ur3", 0.127)
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = quat_to_matrix(oriented(135.0)), [0.45, 0.0, 0.2]
+    q = m.ik(T, mode_base_joints("forward"))
+    ex = ActionExecutor()
+    alphas, q_start = [], q.copy()
+    for k in range(30):
+        st = state_at(q)
+        a = null_action()
+        a[3:7] = quat_mul(oriented(179.0 if k % 2 else -179.0), quat_conj(st.tcp_quat))
+        cmd = ex.command(a, st)
+        assert cmd.hold_reason is None, (k, cmd.hold_reason)
+        alphas.append(pose_angles(cmd.goal_quat, "forward")[0])
+        q = q + cmd.qd / 30.0
+    np.testing.assert_allclose(alphas, 135.0, atol=1e-6)
+    assert np.abs(q - q_start).max() < 1e-6  # the goal is where the arm is: it does not move

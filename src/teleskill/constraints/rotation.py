@@ -34,6 +34,14 @@ returned untouched (bit-identical), and a pose with only alpha out of range keep
 beta/gamma used for rebuilding are kept ``REBUILD_MARGIN_DEG`` inside ±90 deg so ``v_x`` stays away from
 0 (where beta is ill-conditioned); every rebuilt pose still measures inside the limits.
 
+**Alpha hysteresis.** Alpha's range does not wrap (forward -135..135 deg), so the bound a goal alpha
+outside it is clipped to flips where the goal crosses ±180 deg: a hand held there would send goals that
+alternate between +135 and -135 deg (a 90-deg jump of the goal orientation) from tick to tick. Given the
+alpha the arm is at now (``alpha_ref_deg``: the TCP's, where the previous constrained goals brought it), a
+goal alpha outside the range and within :data:`ALPHA_HYSTERESIS_DEG` of ±180 deg is clipped to the bound
+on the side of that reference instead, so the constrained goal keeps its side until the hand turns back
+clearly past the flip. Either bound is a limit, so the constrained goal stays inside Table I.
+
 The authors' code recombines ``R = Rz(gamma + base_z) · Ry(alpha + base_y) · Rx(beta + base_x)``
 with base rpy forward (89.9, 0, 89.9) deg, downward (179.9, 0, 89.9) deg. The projected angles are not
 Euler angles, so that recombination does not measure back to the clipped angles in general (e.g.
@@ -58,6 +66,9 @@ CLIP_NAMES: tuple[str, ...] = ("x", "y", "z", "alpha", "beta", "gamma")
 
 #: Rebuilt beta/gamma stay this far inside ±90 deg [deg].
 REBUILD_MARGIN_DEG = 1e-3
+
+#: A goal alpha outside its range and within this of ±180 deg is clipped to the reference's side [deg].
+ALPHA_HYSTERESIS_DEG = 30.0
 
 _RAD2DEG = 180.0 / math.pi
 _DEG2RAD = math.pi / 180.0
@@ -152,10 +163,35 @@ def _rebuild(alpha: float, beta: float, gamma: float, forward: bool) -> tuple[fl
     return (xx, yx, zx, xy, yy, zy, xz, yz, zz)
 
 
+def alpha_deg_flat(q: tuple[float, float, float, float], forward: bool) -> float:
+    """Alpha [deg] of a unit xyzw quaternion tuple (the teleop hot path; :func:`pose_angles` in general)."""
+    return _angles_rad(_quat_to_axes(*q), forward)[0] * _RAD2DEG
+
+
+def _on_high_side(ref: float, lo: float, hi: float) -> bool:
+    """Whether angle ``ref`` [deg] is on ``hi``'s side of the range [lo, hi]: inside it, the upper half;
+    outside it, nearer ``hi`` than ``lo`` around the circle."""
+    if lo <= ref <= hi:
+        return ref >= 0.5 * (lo + hi)
+    return (ref - hi) % 360.0 <= (lo - ref) % 360.0
+
+
+def clip_alpha(alpha_deg: float, lo: float, hi: float, alpha_ref_deg: float | None = None) -> float:
+    """Alpha [deg] clipped to [lo, hi], with the hysteresis near ±180 deg (module docstring) when the
+    reference ``alpha_ref_deg`` [deg] (the arm's alpha now) is given."""
+    c = clip_scalar(alpha_deg, lo, hi)
+    if alpha_ref_deg is not None and c != alpha_deg and abs(alpha_deg) >= 180.0 - ALPHA_HYSTERESIS_DEG:
+        c = hi if _on_high_side(alpha_ref_deg, lo, hi) else lo
+    return c
+
+
 def constrain_orientation_flat(
-    q: tuple[float, float, float, float], forward: bool, limits: ModeLimits
+    q: tuple[float, float, float, float], forward: bool, limits: ModeLimits, alpha_ref_deg: float | None = None
 ) -> tuple[tuple[float, float, float, float], tuple[bool, bool, bool]]:
     """Rotation constraint on a unit xyzw quaternion tuple (the teleop hot path).
+
+    Args:
+        alpha_ref_deg: the arm's alpha now [deg] (the TCP's), for the alpha hysteresis; None: plain clip.
 
     Returns:
         ``(q_out, (alpha_clipped, beta_clipped, gamma_clipped))``; ``q_out is q`` when nothing was clipped.
@@ -164,7 +200,7 @@ def constrain_orientation_flat(
     a_deg, b_deg, g_deg = a * _RAD2DEG, b * _RAD2DEG, g * _RAD2DEG
     (a_lo, a_hi), (b_lo, b_hi), (g_lo, g_hi) = limits.alpha, limits.beta, limits.gamma
     ca, cb, cg = (
-        clip_scalar(a_deg, a_lo, a_hi),
+        clip_alpha(a_deg, a_lo, a_hi, alpha_ref_deg),
         clip_scalar(b_deg, b_lo, b_hi),
         clip_scalar(g_deg, g_lo, g_hi),
     )
@@ -182,7 +218,8 @@ def constrain_orientation_flat(
 
 
 def constrain_pose_with_status(
-    position: ArrayLike, quat_xyzw: ArrayLike, mode: str, limits: ModeLimits | None = None
+    position: ArrayLike, quat_xyzw: ArrayLike, mode: str, limits: ModeLimits | None = None,
+    alpha_ref_deg: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray, tuple[bool, ...]]:
     """Apply the box and rotation constraints of ``mode`` to a goal TCP pose.
 
@@ -191,6 +228,8 @@ def constrain_pose_with_status(
         quat_xyzw: goal TCP orientation, base frame, quaternion xyzw (4,).
         mode: ``"forward"`` or ``"downward"``.
         limits: override of ``MODE_LIMITS[mode]``.
+        alpha_ref_deg: the arm's alpha now [deg], for the alpha hysteresis near ±180 deg (module
+            docstring); None: plain clip.
 
     Returns:
         ``(position, quat_xyzw, clipped)``: the constrained position [m] (3,), the constrained
@@ -209,7 +248,7 @@ def constrain_pose_with_status(
     cx, cy, cz = clip_scalar(px, x_lo, x_hi), clip_scalar(py, y_lo, y_hi), clip_scalar(pz, z_lo, z_hi)
     q_in = np.asarray(quat_xyzw, dtype=float)
     q_unit = _unit_quat(q_in)
-    q, rot_flags = constrain_orientation_flat(q_unit, forward, lim)
+    q, rot_flags = constrain_orientation_flat(q_unit, forward, lim, alpha_ref_deg)
     if q is q_unit and abs(float(q_in @ q_in) - 1.0) < 1e-12:
         q_out = np.array(q_in)  # untouched: bit-identical to the input
     else:

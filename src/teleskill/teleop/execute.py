@@ -4,7 +4,8 @@ The one path every actor's action goes through (Algorithm 1 lines 18-21)::
 
     goal_pos  = tcp_pos + dpos * position_lookahead_s          (dpos: TCP velocity [m/s], base frame)
     goal_quat = dquat ⊗ tcp_quat                                (xyzw)
-    goal      = constrain_pose(goal, mode)                      (Table I box + projected angles)
+    goal      = constrain_pose(goal, mode)                      (Table I box + projected angles, alpha
+                                                                 hysteresis on the TCP's alpha)
     q_goal    = ik(goal, q)                                     (analytic, tracked from q along the TCP path)
     qd        = (q_goal - q) * gain, scaled down uniformly so no joint exceeds its speed limit
 
@@ -32,7 +33,7 @@ import numpy as np
 from teleskill.config import Config, num
 from teleskill.constraints.limits import ModeLimits, mode_limits
 from teleskill.constraints.position import clip_scalar
-from teleskill.constraints.rotation import CLIP_NAMES, constrain_orientation_flat
+from teleskill.constraints.rotation import CLIP_NAMES, alpha_deg_flat, constrain_orientation_flat
 from teleskill.errors import ConfigError
 from teleskill.kinematics.ur_model import ik_track, ur_model
 from teleskill.spaces import ACTION_DIM, MODES
@@ -222,7 +223,9 @@ class ActionExecutor:
             return self._hold("non_finite", gripper, mode_request)
         lim = self.limits[mode]
         cx, cy, cz = clip_scalar(gx, *lim.x), clip_scalar(gy, *lim.y), clip_scalar(gz, *lim.z)
-        cq, rot_flags = constrain_orientation_flat(gq, mode == "forward", lim)
+        forward = mode == "forward"
+        # the TCP's alpha: the side the previous constrained goals brought the arm to (alpha hysteresis)
+        cq, rot_flags = constrain_orientation_flat(gq, forward, lim, alpha_deg_flat((tx, ty, tz, tw), forward))
         flags = (cx != gx, cy != gy, cz != gz, *rot_flags)
         clipped = dict(zip(CLIP_NAMES, flags, strict=True))
         goal = (np.array([cx, cy, cz]), np.array(cq))
