@@ -80,10 +80,17 @@ def group(mod: str) -> str:
 KNOWN: dict[str, str] = {}
 
 
+#: what the package root imports to register plugins on ``import teleskill`` (the Gymnasium ids, as Gymnasium
+#: plugin packages do): the one arrow from layer 0 upward, to a module that only registers names.
+ROOT_HOOKS = {"teleskill.sim.gym_ids"}
+
+
 def upward_arrows(g: dict[str, set[str]]) -> list[str]:
     bad = []
     for src, targets in g.items():
         for dst in targets:
+            if src == "teleskill" and dst in ROOT_HOOKS:
+                continue
             if is_entry_point(dst) and not is_entry_point(src):
                 bad.append(f"{src} -> {dst} (imports a command-line module)")
             if is_entry_point(src) or group(src) == group(dst):

@@ -3,7 +3,8 @@
 State (16): ``q`` joint angles [rad] (6), ``tcp_pos`` base frame [m] (3), ``tcp_quat`` xyzw (4),
 ``gripper`` opening normalised 0 = closed .. 1 = open (1), ``mode`` one-hot ``[forward, downward]`` (2).
 
-Action (9): ``dpos`` TCP position step in the base frame [m per control tick] (3),
+Action (9): ``dpos`` commanded TCP linear velocity in the base frame [m/s] (3) (the executor's goal is
+``tcp_pos + dpos * position_lookahead_s``, :mod:`teleskill.teleop.execute`),
 ``dquat`` rotation action xyzw, ``q_act = q_vr (x) conj(q_tcp)`` (4), ``grip`` +1 close / -1 open (1),
 ``mode_change`` +1 switch to downward, -1 switch to forward, 0 none (1).
 """

@@ -28,10 +28,11 @@ from typing import Any
 from teleskill.autonomy.config import SapConfig
 from teleskill.config import to_dict
 from teleskill.errors import ConfigError
-from teleskill.evaluation.harness import TASKS, EvalConfig, evaluate
+from teleskill.evaluation.harness import EvalConfig, evaluate
 from teleskill.evaluation.results import EvalResult, read_json, software_info, write_json
 from teleskill.evaluation.rotation_validation import RotationSweepConfig
 from teleskill.evaluation.stats import wilson_interval
+from teleskill.sim.tasks.registry import SCENE_TASKS, TASK_NAMES
 
 log = logging.getLogger(__name__)
 
@@ -128,7 +129,7 @@ class Table2Section:
     """Table II: trials per cell, the tasks, and whether a supervisor watches (paper: fully autonomous)."""
 
     trials: int = 50
-    tasks: list[str] = field(default_factory=lambda: list(TASKS))
+    tasks: list[str] = field(default_factory=lambda: list(TASK_NAMES))
     supervisor: bool = False
 
 
@@ -235,7 +236,7 @@ class PaperExperiment:
         c = self.cfg.collect
         cc = CollectConfig(task=task, episodes=c.episodes, workers=self.cfg.eval.workers,
                            backend=self.cfg.eval.backend, ray_address=self.cfg.eval.ray_address,
-                           seed=c.seed + 10000 * TASKS.index(task), image_size=c.image_size,
+                           seed=c.seed + 10000 * TASK_NAMES.index(task), image_size=c.image_size,
                            max_episode_s=c.max_episode_s, sim=list(self.cfg.scene.sim))
         t0 = time.perf_counter()
         rep = collect(self.repo_dir, cc, progress=self.progress)
@@ -257,7 +258,7 @@ class PaperExperiment:
         from teleskill.skills.config import PRESETS
         from teleskill.skills.train import train
 
-        for sub in (("pouring", "pick_place") if task == "multi_skill" else (task,)):
+        for sub in (tuple(SCENE_TASKS) if task == "multi_skill" else (task,)):
             self._collect(sub)
         if task == "multi_skill":
             self._collect("multi_skill")

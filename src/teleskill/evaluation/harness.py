@@ -18,8 +18,8 @@ from typing import Any
 from teleskill.errors import ConfigError
 from teleskill.evaluation.results import EvalResult, TrialResult, software_info, write_json
 from teleskill.evaluation.summary import summarise
+from teleskill.sim.tasks.registry import check_task_name
 
-TASKS = ("pouring", "pick_place", "multi_skill")
 VIDEO_KINDS = ("first_success", "first_failure")
 
 
@@ -76,8 +76,7 @@ class EvalConfig:
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` for values that cannot run."""
-        if self.task not in TASKS:
-            raise ConfigError(f"task {self.task!r} is unknown; use one of {', '.join(TASKS)}")
+        check_task_name(self.task)
         if not self.policy:
             raise ConfigError("no policy checkpoint given; pass --policy CKPT (a `teleskill train` output directory)")
         if not Path(self.policy).is_dir():

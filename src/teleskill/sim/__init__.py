@@ -18,7 +18,7 @@ API::
     wc.task_info() -> dict  # object, target, grasp_height [m] (TCP height above the table to grasp at), sizes
     wc.time, wc.safety_events (list[SafetyEvent(kind, time, detail)]), wc.episode_over, wc.close()
 
-Gymnasium ids (registered on ``import teleskill.sim.gym_env``): ``teleskill/Pouring-v0``,
+Gymnasium ids (registered on ``import teleskill``, :mod:`teleskill.sim.gym_ids`): ``teleskill/Pouring-v0``,
 ``teleskill/PickPlace-v0``, ``teleskill/MultiSkill-v0``.
 
 Importing this package sets ``MUJOCO_GL`` for headless rendering (see :mod:`teleskill.sim.backend`);

@@ -1,5 +1,6 @@
 """Gymnasium environments over the simulated workcell: ``teleskill/Pouring-v0``, ``teleskill/PickPlace-v0``,
-``teleskill/MultiSkill-v0`` (registered when this module is imported).
+``teleskill/MultiSkill-v0`` (registered on ``import teleskill``, :mod:`teleskill.sim.gym_ids`; this module is
+imported by ``gymnasium.make``).
 
 Observation: ``{"image": uint8 (H, W, 3) RGB from the rear camera, "state": float32 (16,)}`` (the paper's
 state, :mod:`teleskill.spaces`). Action: the recorded 9-d action (``dpos`` m/s base frame, ``dquat`` xyzw,
@@ -23,12 +24,6 @@ from teleskill.errors import SafetyStop
 from teleskill.sim.config import SimConfig
 from teleskill.spaces import ACTION_DIM, STATE_DIM
 from teleskill.teleop.tick import apply_command
-
-ENV_IDS: dict[str, str] = {
-    "teleskill/Pouring-v0": "pouring",
-    "teleskill/PickPlace-v0": "pick_place",
-    "teleskill/MultiSkill-v0": "multi_skill",
-}
 
 #: state bounds: joints +-2 pi, TCP within 2 m, quaternion and gripper/mode within +-1 (symmetric).
 _STATE_LOW = np.array([-2 * np.pi] * 6 + [-2.0] * 3 + [-1.0] * 4 + [-1.0] * 3, dtype=np.float32)
@@ -123,12 +118,3 @@ class WorkcellEnv(gym.Env):
     def close(self) -> None:
         self.workcell.close()
 
-
-def register_envs() -> None:
-    """Register the three env ids with Gymnasium (idempotent)."""
-    for env_id, task in ENV_IDS.items():
-        if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point="teleskill.sim.gym_env:WorkcellEnv", kwargs={"task": task})
-
-
-register_envs()

@@ -28,7 +28,7 @@ from teleskill.sim.safety import SafetyEvent
 from teleskill.sim.scene import CAMERA_NAMES, build_scene_xml
 from teleskill.sim.tasks.base import Task, TaskStatus
 from teleskill.sim.tasks.multi_skill import choose_episode
-from teleskill.sim.tasks.registry import TASKS, check_task_name, make_task
+from teleskill.sim.tasks.registry import SCENE_TASKS, check_task_name, make_task
 
 #: open workcells, closed at interpreter exit so GL contexts are freed before the GL library unloads.
 _LIVE: weakref.WeakSet[SimWorkcell] = weakref.WeakSet()
@@ -89,7 +89,7 @@ class SimWorkcell:
         self.config = config or SimConfig()
         if dynamic:
             self.config.disturbance.enabled = True
-        names = list(TASKS) if self.name == "multi_skill" else [self.name]
+        names = list(SCENE_TASKS) if self.name == "multi_skill" else [self.name]
         self._scenes = {n: _Scene(make_task(n, self.config), self.config) for n in names}
         first = self._scenes[names[0]]
         self.robot = SimRobot(first.model, first.data, self.config)

@@ -10,8 +10,6 @@ from pathlib import Path
 
 import typer
 
-TASKS = ("pouring", "pick_place", "all")
-
 
 def register(app: typer.Typer) -> None:
     """Add the ``train`` verb to ``app``."""
@@ -33,11 +31,12 @@ def register(app: typer.Typer) -> None:
         from teleskill import jsonio
         from teleskill.config import load_config
         from teleskill.errors import ConfigError, TeleskillError
+        from teleskill.sim.tasks.registry import SCENE_TASKS
         from teleskill.skills.config import PRESETS
 
         try:
-            if task not in TASKS:
-                raise ConfigError(f"--task {task!r}: choose one of {TASKS}")
+            if task not in (*SCENE_TASKS, "all"):
+                raise ConfigError(f"--task {task!r}: choose one of {', '.join((*SCENE_TASKS, 'all'))}")
             if preset not in PRESETS:
                 raise ConfigError(f"--preset {preset!r}: choose one of {sorted(PRESETS)}")
             cfg = load_config(PRESETS[preset](), config, set_, values={"task": task})

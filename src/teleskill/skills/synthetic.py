@@ -25,7 +25,8 @@ class SyntheticSkillDataset(Dataset):
         horizon: H, actions per item (padded with the null action past the episode end).
         image_size: (h, w) of the images [pixels].
         seed: random seed.
-        dt: control period [s]; ``dpos`` is a step [m per tick].
+        dt: control period [s]; ``dpos`` is the TCP velocity [m/s] (the step of one period / ``dt``), as in
+            :mod:`teleskill.spaces`.
     """
 
     def __init__(
@@ -52,7 +53,7 @@ class SyntheticSkillDataset(Dataset):
                 step[:2] = np.clip(target - pos[:2], -0.004, 0.004)
                 closed = closed or bool(np.linalg.norm(target - pos[:2]) < 0.01)
                 a = null_action()
-                a[0:3] = step
+                a[0:3] = step / dt
                 a[7] = 1.0 if closed else -1.0
                 s = np.zeros(STATE_DIM)
                 s[0] = np.arctan2(pos[1], pos[0])

@@ -7,10 +7,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from teleskill.sim.tasks.registry import SCENE_TASKS
 from teleskill.spaces import MODES
 
-#: the sub-tasks a multi-skill episode draws from.
-SUB_TASKS: tuple[str, str] = ("pouring", "pick_place")
+#: the sub-tasks a multi-skill episode draws from (the registry's single-scene tasks).
+SUB_TASKS: tuple[str, ...] = tuple(SCENE_TASKS)
 
 
 @dataclass(frozen=True)
@@ -23,4 +24,4 @@ class EpisodeChoice:
 
 def choose_episode(rng: np.random.Generator) -> EpisodeChoice:
     """Draw the sub-task and the start mode uniformly."""
-    return EpisodeChoice(task=SUB_TASKS[int(rng.integers(2))], start_mode=MODES[int(rng.integers(2))])
+    return EpisodeChoice(task=SUB_TASKS[int(rng.integers(len(SUB_TASKS)))], start_mode=MODES[int(rng.integers(2))])
