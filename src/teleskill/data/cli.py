@@ -171,6 +171,9 @@ def register(app: typer.Typer) -> None:
         typer.echo(f"replayed {len(res.replayed_tcp)} steps; TCP vs recorded: mean {res.mean_error_m * 1e3:.1f} mm, "
                    f"max {res.max_error_m * 1e3:.1f} mm" + (f"; video {res.video} ({res.video_frames} frames)"
                                                            if res.video else ""))
+        if res.defaults:
+            typer.echo(f"note: the episode stores no {' / '.join(res.defaults)} config (recorded before they were "
+                       "stored); the defaults were used, so the replay may differ from the recording")
 
     @data.command("export")
     def export(
