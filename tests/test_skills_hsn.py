@@ -124,3 +124,22 @@ def test_augment_changes_training_images_only_when_enabled():
     assert torch.equal(Augmenter(AugmentConfig(enabled=False))(img), img)
     with pytest.raises(ConfigError):
         Augmenter(AugmentConfig(crop="zoom"))
+
+
+def test_prior_action_weight_adds_the_robot_path_error_to_the_training_loss():
+    from dataclasses import replace
+
+    torch.manual_seed(0)
+    b = 4
+    args = (torch.randn(b, 16), torch.randn(b, 5, 9), torch.ones(b, 5), torch.ones(b))
+    feat = torch.randn(b, 16)
+    plain = HSN(TINY).train()
+    terms = plain(*args, feat=feat, sample=False)
+    assert "prior_recon" not in terms  # SPiRL's objective alone: no decoder pass on the prior path
+    torch.manual_seed(0)
+    weighted = HSN(replace(TINY, prior_action_weight=2.0)).train()
+    t = weighted(*args, feat=feat, sample=False)
+    expected = t["recon"] + TINY.kl_weight * t["kl"] + t["prior"] + 2.0 * t["prior_recon"]
+    assert torch.allclose(t["loss"], expected)
+    t["loss"].backward()  # the prior gets a gradient from the action-space term
+    assert weighted.skill_prior.hidden[0].weight.grad.abs().sum() > 0

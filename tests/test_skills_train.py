@@ -11,7 +11,7 @@ from teleskill.skills.checkpoint import load_checkpoint
 from teleskill.skills.config import AugmentConfig, HSNConfig, TrainConfig, demo_config
 from teleskill.skills.events import read_scalars
 from teleskill.skills.synthetic import SyntheticSkillDataset
-from teleskill.skills.train import learning_rate, split_episodes, train
+from teleskill.skills.train import learning_rate, split_items, train
 
 TINY = HSNConfig(
     horizon=5, nz=4, image_size=(16, 16), feature_dim=16, prior_hidden=32, decoder_hidden=32, encoder_rnn_hidden=32
@@ -106,9 +106,9 @@ def test_split_holds_out_whole_episodes():
     import numpy as np
 
     eps = np.repeat(np.arange(10), 5)
-    tr, va = split_episodes(eps, 0.2, seed=0)
+    tr, va = split_items(eps, 0.2, seed=0)
     assert len(va) == 10 and not set(eps[tr]) & set(eps[va])
-    assert len(split_episodes(eps, 0.0, 0)[1]) == 0
+    assert len(split_items(eps, 0.0, 0)[1]) == 0
 
 
 def test_cli_train_verb_registered_and_reports_errors(tmp_path):

@@ -21,6 +21,7 @@ VERB_MODULES = (
     "teleskill.inference.cli",
     "teleskill.autonomy.cli",
     "teleskill.evaluation.cli",
+    "teleskill.evaluation.diagnose_cli",
     "teleskill.console.cli",
     "teleskill.doctor",
 )

@@ -25,11 +25,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from teleskill.config import Config, num
+from teleskill.errors import ConfigError
+from teleskill.sim.config import PickPlaceConfig, SimConfig
 from teleskill.skills.config import TrainConfig, demo_config
 
 
 @dataclass
-class DemoConfig:
+class DemoConfig(Config):
     """Every number the demo uses (override with ``--set key=value``; ``--config paper`` for the paper scale).
 
     Attributes:
@@ -59,44 +62,52 @@ class DemoConfig:
         sap_rollouts: supervised rollouts per shared-autonomy round.
         sap_finetune_steps: fine-tuning steps after each round.
         reaction_delay_s: the simulated supervisor's reaction delay [s].
-        sim: simulator overrides for every stage (``SimConfig`` dotted keys). The default narrows the
-            pick-and-place start region of the apple to 10 x 8 cm and parks the distractor orange at one spot,
-            so that a few dozen demonstrations cover the task at 64x64 pixels; ``--set 'sim=[]'`` uses the full
-            manipulable region with the orange anywhere.
+        sim: simulator settings for every stage (:class:`SimConfig`). The default narrows the pick-and-place
+            start region of the apple to 10 x 8 cm and parks the distractor orange at one spot, so that a few
+            dozen demonstrations cover the task at 64x64 pixels (:func:`narrow_pick_place`); ``--config paper``
+            uses the full manipulable region with the orange anywhere (``SimConfig()``).
         seed: base seed (demonstrations use ``seed``.., evaluation ``seed + 10000``.., SAP ``seed + 20000``..).
         video: film a successful autonomous episode with the uncertainty overlay.
     """
 
     tasks: list[str] = field(default_factory=lambda: ["pick_place", "pouring"])
-    demos_per_task: dict[str, int] = field(default_factory=lambda: {"pick_place": 80, "pouring": 20})
-    default_demos: int = 30
-    collect_workers: int = 2
+    demos_per_task: dict[str, int] = num({"pick_place": 80, "pouring": 20}, ge=1, le=1_000_000)
+    default_demos: int = num(30, ge=1, le=1_000_000)
+    collect_workers: int = num(2, ge=1, le=256)
     backend: str = "local"
     ray_address: str = ""
-    image_size: int = 64
+    image_size: int = num(64, ge=8, le=4096)
     camera: str = "front"
     task_cameras: dict[str, str] = field(default_factory=lambda: {"pick_place": "wrist"})
-    max_episode_s: float = 20.0
-    trial_max_s: float = 30.0
+    max_episode_s: float = num(20.0, gt=0.0, le=86400.0)
+    trial_max_s: float = num(30.0, gt=0.0, le=86400.0)
     train: TrainConfig = field(default_factory=lambda: dataclasses.replace(demo_config(), threads=1))
-    train_steps: dict[str, int] = field(default_factory=lambda: {"pick_place": 3000, "pouring": 800})
-    calibrate_quantile: float = 0.95
-    calibrate_level: float = 0.5
-    eval_trials: int = 10
-    sap_rounds: int = 1
-    sap_rollouts: int = 4
-    sap_finetune_steps: int = 300
-    reaction_delay_s: float = 0.3
-    sim: list[str] = field(default_factory=lambda: [
-        "pick_place.fruit_x=[0.28, 0.38]", "pick_place.fruit_y=[-0.14, -0.06]", "pick_place.distractor_xy=[0.50, -0.22]",
-        "pick_place.basket_x=[0.30, 0.34]", "pick_place.basket_y=[0.11, 0.14]",
-    ])
-    seed: int = 0
+    train_steps: dict[str, int] = num({"pick_place": 3000, "pouring": 800}, ge=1)
+    calibrate_quantile: float = num(0.95, gt=0.0, lt=1.0)
+    calibrate_level: float = num(0.5, gt=0.0, lt=1.0)
+    eval_trials: int = num(10, ge=1, le=1_000_000)
+    sap_rounds: int = num(1, ge=1, le=1000)
+    sap_rollouts: int = num(4, ge=1, le=1_000_000)
+    sap_finetune_steps: int = num(300, ge=1)
+    reaction_delay_s: float = num(0.3, ge=0.0, le=60.0)
+    sim: SimConfig = field(default_factory=lambda: narrow_pick_place())
+    seed: int = num(0, ge=0)
     video: bool = True
+
+    def check(self) -> None:
+        if not self.tasks:
+            raise ConfigError("tasks is empty: name at least one task (e.g. tasks=[\"pick_place\"])")
 
     def camera_for(self, task: str) -> str:
         """The policy camera of ``task``: ``task_cameras[task]``, else ``camera``."""
         return self.task_cameras.get(task, self.camera)
+
+
+def narrow_pick_place() -> SimConfig:
+    """The demo's simulator: apple in 10 x 8 cm, the orange parked at (0.50, -0.22) m, a narrower basket region."""
+    return SimConfig(pick_place=PickPlaceConfig(fruit_x=(0.28, 0.38), fruit_y=(-0.14, -0.06),
+                                                distractor_xy=(0.50, -0.22), basket_x=(0.30, 0.34),
+                                                basket_y=(0.11, 0.14)))
 
 
 def paper_config() -> DemoConfig:
@@ -105,7 +116,7 @@ def paper_config() -> DemoConfig:
 
     return DemoConfig(
         tasks=["pouring", "pick_place"], demos_per_task={"pouring": 300, "pick_place": 300}, image_size=96,
-        eval_trials=50, sap_rollouts=50, train_steps={"pouring": 20000, "pick_place": 20000}, sim=[],
+        eval_trials=50, sap_rollouts=50, train_steps={"pouring": 20000, "pick_place": 20000}, sim=SimConfig(),
         sap_finetune_steps=2000,
         train=TrainConfig(model=HSNConfig(image_size=(96, 96)), steps=20000, epochs=0, lr=3e-4, batch_size=64),
     )
@@ -189,7 +200,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
                                                   ray_address=cfg.ray_address, seed=seed, image_size=cfg.image_size,
                                                   cameras=tuple(dict.fromkeys(("rear", "front", cfg.camera_for(task)))),
                                                   keep_failed=False, max_episode_s=cfg.max_episode_s,
-                                                  sim=list(cfg.sim)))
+                                                  sim=cfg.sim))
             reports.append(rep.as_dict())
             seed += wanted + 1000
             console.print(f"{task}: {sum(e.success for e in rep.episodes)}/{len(rep.episodes)} demonstrations "
@@ -228,7 +239,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
     for task in cfg.tasks:
         for arm, csi in (("csi_on", True), ("csi_off", False)):
             ecfg = EvalConfig(policy=str(ckpts[task]), task=task, trials=cfg.eval_trials, seed=eval_seed, csi=csi,
-                              camera=cfg.camera_for(task), sim=list(cfg.sim),
+                              camera=cfg.camera_for(task), sim=cfg.sim,
                               supervisor=False, help_requests=False, workers=cfg.collect_workers,
                               backend=cfg.backend, ray_address=cfg.ray_address,
                               max_duration_s=cfg.trial_max_s, record_size=(cfg.image_size, cfg.image_size),
@@ -243,7 +254,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
     stages.start("shared autonomy", f"{cfg.sap_rounds} round(s) of Algorithm 2 on {task}: {cfg.sap_rollouts} "
                  "supervised rollouts, corrections, fine-tuning")
     sap_cfg = SapConfig(run=RunConfig(task=task, operator="expert", seed=cfg.seed + 20000, display=False,
-                                      sim=list(cfg.sim)),
+                                      sim=cfg.sim),
                         rounds=cfg.sap_rounds, rollouts=cfg.sap_rollouts, finetune_steps=cfg.sap_finetune_steps)
     sap_cfg.run.rollout = dataclasses.replace(sap_cfg.run.rollout, max_duration_s=cfg.trial_max_s, camera=cfg.camera_for(task),
                                               record_size=(cfg.image_size, cfg.image_size))
@@ -253,7 +264,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
     results["sap"] = [dataclasses.asdict(r) for r in rounds]
     tuned = Path(rounds[-1].checkpoint)
     ecfg = EvalConfig(policy=str(tuned), task=task, trials=cfg.eval_trials, seed=eval_seed, csi=True, camera=cfg.camera_for(task),
-                      sim=list(cfg.sim),
+                      sim=cfg.sim,
                       supervisor=False, help_requests=False, workers=cfg.collect_workers,
                       backend=cfg.backend, ray_address=cfg.ray_address,
                       max_duration_s=cfg.trial_max_s, record_size=(cfg.image_size, cfg.image_size))

@@ -12,6 +12,9 @@ Item ``i`` is step ``t`` of an episode::
     episode  int64 ()           catalog episode id
     t        int64 ()           step index in the episode
 
+With ``privileged`` (episode id -> a fixed observation vector, see :mod:`teleskill.skills.privileged`) an item
+holds ``priv`` float32 (D,) instead of ``image``, and no images are loaded.
+
 Preprocessed episodes (resized images, float32 arrays) are cached as one ``.npz`` per episode under
 ``cache_dir``, keyed by the file's SHA-256 and the image size, so later runs never decode HDF5 again.
 Every episode file read is first checked against its catalog SHA-256, so a cache entry holds only a
@@ -35,7 +38,6 @@ from teleskill.cameras.resize import resize_frames
 from teleskill.data.catalog import EpisodeRow
 from teleskill.data.repository import Repository
 from teleskill.data.schema import ACTORS
-from teleskill.data.split import split_episodes  # noqa: F401 - part of this module's API
 from teleskill.errors import DataError
 from teleskill.spaces import ACTION_DIM, null_action
 
@@ -75,6 +77,8 @@ class SkillDataset(Dataset):
         correction_weight: loss weight of frames whose actor is ``"correction"``.
         exclude_actors: actors whose frames get weight 0 (their windows are no training targets).
         cache_dir: folder of preprocessed ``.npz`` episodes (None = preprocess in memory each time).
+        privileged: episode id -> observation vector (D,) returned as ``priv`` instead of the image (every
+            selected episode must have one).
         on_corrupt: ``"refuse"`` (DataError naming the episode) or ``"skip"`` (leave it out, log a warning)
             for an episode whose file fails its checksum or cannot be read.
     """
@@ -92,6 +96,7 @@ class SkillDataset(Dataset):
         correction_weight: float = 1.0,
         cache_dir: str | Path | None = None,
         exclude_actors: tuple[str, ...] = (),
+        privileged: dict[int, np.ndarray] | None = None,
         on_corrupt: str = "refuse",
     ) -> None:
         self.repo = repo if isinstance(repo, Repository) else Repository(repo, create=False)
@@ -111,6 +116,12 @@ class SkillDataset(Dataset):
             raise DataError(f"no episodes in {self.repo.root} match task={task} sources={sources} rounds={rounds} "
                             f"episode_ids={episode_ids}; list them with `teleskill data ls`")
         self.rows: list[EpisodeRow] = rows
+        self.privileged = None
+        if privileged is not None:
+            missing = [r.id for r in rows if r.id not in privileged]
+            if missing:
+                raise DataError(f"no privileged observation for episodes {missing[:10]}")
+            self.privileged = {r.id: np.asarray(privileged[r.id], np.float32) for r in rows}
         self.cache_hits = 0
         self.cache_misses = 0
         self._episodes, self.rows = self._prepare_all(rows, on_corrupt)
@@ -145,6 +156,11 @@ class SkillDataset(Dataset):
         return episodes, kept
 
     def _prepare(self, row: EpisodeRow) -> dict[str, np.ndarray]:
+        if self.privileged is not None:  # no images: the arrays are cheap to read, nothing is cached
+            ep = self.repo.load(row.id, cameras=[], verify=True)
+            return {"state": ep.state.astype(np.float32), "action": ep.action.astype(np.float32),
+                    "correction": np.array([a == "correction" for a in ep.actor]),
+                    "actor": np.array([ACTORS.index(a) for a in ep.actor], np.int8)}
         if self.cache_dir is not None:
             path = self._cache_path(row)
             if path.exists():
@@ -201,8 +217,10 @@ class SkillDataset(Dataset):
         weight = self.correction_weight if ep["correction"][t] else 1.0
         if ACTORS[int(ep["actor"][t])] in self.exclude_actors:
             weight = 0.0
+        obs = ({"priv": torch.from_numpy(self.privileged[self.rows[k].id])} if self.privileged is not None else
+               {"image": torch.from_numpy(np.ascontiguousarray(ep["images"][t].transpose(2, 0, 1)))})
         return {
-            "image": torch.from_numpy(np.ascontiguousarray(ep["images"][t].transpose(2, 0, 1))),
+            **obs,
             "state": torch.from_numpy(ep["state"][t].copy()),
             "actions": torch.from_numpy(window),
             "mask": torch.from_numpy(mask),

@@ -37,8 +37,10 @@ def register(app: typer.Typer) -> None:
                                                 "worker; shared passes its path (it must exist on every node)."),
         seed: int = typer.Option(0, help="Seed of trial 0."),
         videos: str = typer.Option("", help="Trials to film: first_success,first_failure (comma separated)."),
+        allow_camera_mismatch: bool = typer.Option(False, "--allow-camera-mismatch",
+                                                   help="Evaluate on a camera other than the checkpoint's."),
         set_: list[str] = typer.Option([], "--set", help="Override an EvalConfig field, e.g. max_duration_s=10 "
-                                       "or 'inference=[\"k=16\"]'."),
+                                       "inference.k=16, camera=front, sim.pick_place.fruit_x=[0.3, 0.34]."),
     ) -> None:
         """Evaluate a policy on seeded simulated trials; writes results.json and a report.
 
@@ -46,6 +48,7 @@ def register(app: typer.Typer) -> None:
         """
         from dataclasses import asdict
 
+        from teleskill import jsonio
         from teleskill.config import apply_overrides
         from teleskill.errors import TeleskillError
         from teleskill.evaluation.harness import EvalConfig, evaluate
@@ -57,7 +60,8 @@ def register(app: typer.Typer) -> None:
                              supervisor=_on_off(supervisor, "--supervisor"),
                              help_requests=_on_off(help_requests, "--help-requests"), workers=workers, backend=backend,
                              ray_address=ray_address, checkpoint_via=checkpoint_via, seed=seed,
-                             videos=[v.strip() for v in videos.split(",") if v.strip()])
+                             videos=[v.strip() for v in videos.split(",") if v.strip()],
+                             allow_camera_mismatch=allow_camera_mismatch)
             cfg = apply_overrides(cfg, set_)
             res = evaluate(cfg, out)
             md, html = write_report(res.to_dict(), out)
@@ -70,14 +74,13 @@ def register(app: typer.Typer) -> None:
             raise typer.Exit(1) from e
         s = res.summary
         typer.echo(f"report: {md} and {html}")
-        typer.echo(json.dumps({"task": task, "dynamic": dynamic, "csi": cfg.csi, "trials": s.trials,
+        typer.echo(jsonio.dumps({"task": task, "dynamic": dynamic, "csi": cfg.csi, "trials": s.trials,
                                "success_rate": s.success_rate, "success_ci95": s.success_ci95,
                                "divergences": s.divergences, "slowdown": s.slowdown,
                                "failure_taxonomy": s.failure_taxonomy, "trials_per_minute": res.trials_per_minute,
                                "retries": res.retries,
                                "videos": {k: v["path"] for k, v in res.videos.items()},
-                               "high_uncertainty": asdict(s)["high_uncertainty"]["rule"]},
-                              default=str))
+                               "high_uncertainty": asdict(s)["high_uncertainty"]["rule"]}))
 
     experiment = typer.Typer(help="Reproduce the paper's experiments in simulation.", no_args_is_help=True, rich_markup_mode=None)
     app.add_typer(experiment, name="experiment")

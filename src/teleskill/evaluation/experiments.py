@@ -23,16 +23,18 @@ import logging
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from teleskill.autonomy.config import SapConfig
-from teleskill.config import to_dict
+from teleskill.config import Config, num, to_dict
 from teleskill.errors import ConfigError
 from teleskill.evaluation.harness import EvalConfig, evaluate
 from teleskill.evaluation.results import EvalResult, read_json, software_info, write_json
 from teleskill.evaluation.rotation_validation import RotationSweepConfig
 from teleskill.evaluation.stats import wilson_interval
+from teleskill.sim.config import SimConfig
 from teleskill.sim.tasks.registry import SCENE_TASKS, TASK_NAMES
+from teleskill.skills.config import TrainConfig, demo_config
 
 log = logging.getLogger(__name__)
 
@@ -40,7 +42,7 @@ PART_NAMES = ("table2", "csi", "delay", "uncertainty", "sap", "rotation")
 
 
 @dataclass
-class CollectSection:
+class CollectSection(Config):
     """Scripted demonstrations per task (seeds ``seed + 10000 * task_index + i``).
 
     Attributes:
@@ -50,27 +52,14 @@ class CollectSection:
         max_episode_s: time cap of a demonstration [s].
     """
 
-    episodes: int = 70
-    seed: int = 100000
-    image_size: int = 96
-    max_episode_s: float = 25.0
+    episodes: int = num(70, ge=1, le=1_000_000)
+    seed: int = num(100000, ge=0)
+    image_size: int = num(96, ge=8, le=4096)
+    max_episode_s: float = num(25.0, gt=0.0, le=86400.0)
 
 
 @dataclass
-class TrainSection:
-    """Policy training.
-
-    Attributes:
-        preset: ``teleskill.skills.config.PRESETS`` name (``demo`` or ``default``).
-        overrides: dotted :class:`TrainConfig` overrides (``steps=1500``, ``model.image_size=[48, 48]``, ...).
-    """
-
-    preset: str = "demo"
-    overrides: list[str] = field(default_factory=list)
-
-
-@dataclass
-class PoliciesSection:
+class PoliciesSection(Config):
     """Checkpoints to reuse instead of training (empty = train)."""
 
     pouring: str = ""
@@ -79,89 +68,59 @@ class PoliciesSection:
 
 
 @dataclass
-class CalibrateSection:
+class CalibrateSection(Config):
     """``eps`` calibration on the demonstrations (see :mod:`teleskill.inference.calibrate`)."""
 
     enabled: bool = True
-    quantile: float = 0.95
-    level: float = 0.5
-    median_max: float = 0.1
-    n_samples: int = 256
+    quantile: float = num(0.95, gt=0.0, lt=1.0)
+    level: float = num(0.5, gt=0.0, lt=1.0)
+    median_max: float = num(0.1, ge=0.0, le=1.0)
+    n_samples: int = num(256, ge=2, le=1_000_000)
 
 
 @dataclass
-class EvalSection:
-    """Settings shared by every evaluation arm.
-
-    Attributes:
-        seed: seed of trial 0 of every arm (trial i: ``seed + i``, the same in every arm).
-        workers: parallel worker processes (Ray: actors of one CPU), for collection and every arm.
-        backend: ``local`` or ``ray`` (:mod:`teleskill.parallel`), for collection and every arm.
-        ray_address: ``ray`` only: ``auto`` joins a running cluster; empty starts a local Ray runtime.
-        checkpoint_via: ``ray`` only: ``object_store`` ships checkpoints to the workers; ``shared`` passes paths.
-        inference: :class:`InferenceConfig` overrides (``k=64`` ...).
-        max_duration_s: episode time cap [s].
-        record_size: policy camera render size [px].
-        high_xi_hat_threshold: fixed high-uncertainty threshold (0 = use ``high_quantile``).
-        high_quantile: per-arm quantile of robot-tick xi_hat that defines "high uncertainty".
-        help_requests: the CSI-on policy may request help.
-        reaction_delay_s: supervisor reaction delay where a supervisor is used (outside the sweep) [s].
-        videos: trials to film per arm (``first_success``, ``first_failure``).
-    """
-
-    seed: int = 0
-    workers: int = 2
-    backend: str = "local"
-    ray_address: str = ""
-    checkpoint_via: str = "object_store"
-    inference: list[str] = field(default_factory=list)
-    max_duration_s: float = 25.0
-    record_size: tuple[int, int] = (96, 96)
-    high_xi_hat_threshold: float = 0.0
-    high_quantile: float = 0.8
-    help_requests: bool = True
-    reaction_delay_s: float = 0.15
-    videos: list[str] = field(default_factory=list)
-
-
-@dataclass
-class Table2Section:
+class Table2Section(Config):
     """Table II: trials per cell, the tasks, and whether a supervisor watches (paper: fully autonomous)."""
 
-    trials: int = 50
+    trials: int = num(50, ge=1, le=1_000_000)
     tasks: list[str] = field(default_factory=lambda: list(TASK_NAMES))
     supervisor: bool = False
 
+    def check(self) -> None:
+        bad = set(self.tasks) - set(TASK_NAMES)
+        if bad:
+            raise ConfigError(f"table2.tasks: unknown {sorted(bad)}; use {', '.join(TASK_NAMES)}")
+
 
 @dataclass
-class CsiSection:
+class CsiSection(Config):
     """CSI stability study: validation rollouts per arm on the task's policy."""
 
-    trials: int = 30
-    task: str = "pouring"
+    trials: int = num(30, ge=1, le=1_000_000)
+    task: Literal[TASK_NAMES] = "pouring"  # the task registry's names
     dynamic: bool = False
     supervisor: bool = False
 
 
 @dataclass
-class DelaySection:
+class DelaySection(Config):
     """Reaction-delay sweep with the supervisor on."""
 
-    delays_s: list[float] = field(default_factory=lambda: [0.0, 0.3, 0.6, 1.0])
-    trials: int = 20
-    task: str = "pick_place"
+    delays_s: list[float] = num([0.0, 0.3, 0.6, 1.0], ge=0.0, le=60.0)
+    trials: int = num(20, ge=1, le=1_000_000)
+    task: Literal[TASK_NAMES] = "pick_place"  # the task registry's names
     dynamic: bool = True
 
 
 @dataclass
-class UncertaintySection:
+class UncertaintySection(Config):
     """AUROC labels: trouble within the next ``horizon_s`` seconds."""
 
-    horizon_s: float = 1.0
+    horizon_s: float = num(1.0, gt=0.0, le=3600.0)
 
 
 @dataclass
-class SapSection:
+class SapSection(Config):
     """Shared-autonomy rounds (``enabled`` false skips the part); ``sap.run.task`` picks the policy."""
 
     enabled: bool = True
@@ -169,28 +128,36 @@ class SapSection:
 
 
 @dataclass
-class SceneSection:
+class SceneSection(Config):
     """What the policies see and where the objects start, for every part.
 
     Attributes:
         camera: the policy camera (``rear`` = the paper's observation camera; ``front`` = not occluded by the arm).
-        sim: simulator overrides (``SimConfig`` dotted keys) for collection, training data and every arm.
+        sim: simulator settings for collection, training data, every arm and sap (``[scene.sim.pick_place]`` ...).
     """
 
     camera: str = "rear"
-    sim: list[str] = field(default_factory=list)
+    sim: SimConfig = field(default_factory=SimConfig)
 
 
 @dataclass
-class PaperExperimentConfig:
-    """Every number of ``teleskill experiment paper`` (see ``configs/experiment_paper.toml``)."""
+class PaperExperimentConfig(Config):
+    """Every number of ``teleskill experiment paper`` (see ``configs/experiment_paper.toml``).
+
+    Attributes:
+        train: the training of every policy (``task`` and ``camera`` are set per policy from the task and
+            ``scene.camera``); default: the 64x64 conv-encoder preset (:func:`teleskill.skills.config.demo_config`).
+        eval: the settings every evaluation arm shares (:class:`EvalConfig`); ``policy``, ``task``, ``trials``,
+            ``dynamic``, ``csi``, ``supervisor`` (and ``reaction_delay_s`` in the delay sweep) are set per arm by
+            the parts, ``camera`` and ``sim`` come from ``scene``.
+    """
 
     scene: SceneSection = field(default_factory=SceneSection)
     collect: CollectSection = field(default_factory=CollectSection)
-    train: TrainSection = field(default_factory=TrainSection)
+    train: TrainConfig = field(default_factory=demo_config)
     policies: PoliciesSection = field(default_factory=PoliciesSection)
     calibrate: CalibrateSection = field(default_factory=CalibrateSection)
-    eval: EvalSection = field(default_factory=EvalSection)
+    eval: EvalConfig = field(default_factory=EvalConfig)
     table2: Table2Section = field(default_factory=Table2Section)
     csi: CsiSection = field(default_factory=CsiSection)
     delay: DelaySection = field(default_factory=DelaySection)
@@ -237,7 +204,7 @@ class PaperExperiment:
         cc = CollectConfig(task=task, episodes=c.episodes, workers=self.cfg.eval.workers,
                            backend=self.cfg.eval.backend, ray_address=self.cfg.eval.ray_address,
                            seed=c.seed + 10000 * TASK_NAMES.index(task), image_size=c.image_size,
-                           max_episode_s=c.max_episode_s, sim=list(self.cfg.scene.sim))
+                           max_episode_s=c.max_episode_s, sim=self.cfg.scene.sim)
         t0 = time.perf_counter()
         rep = collect(self.repo_dir, cc, progress=self.progress)
         self.results["pipeline"][f"collect_{task}"] = {**rep.as_dict(), "wall_s": time.perf_counter() - t0}
@@ -254,19 +221,13 @@ class PaperExperiment:
         if done.exists():
             self._policies[task] = done.read_text().strip()
             return self._policies[task]
-        from teleskill.config import apply_overrides
-        from teleskill.skills.config import PRESETS
         from teleskill.skills.train import train
 
         for sub in (tuple(SCENE_TASKS) if task == "multi_skill" else (task,)):
             self._collect(sub)
         if task == "multi_skill":
             self._collect("multi_skill")
-        preset = PRESETS.get(self.cfg.train.preset)
-        if preset is None:
-            raise ConfigError(f"train.preset {self.cfg.train.preset!r} is unknown; use one of {sorted(PRESETS)}")
-        tcfg = apply_overrides(preset(), [*self.cfg.train.overrides, f"task={'all' if task == 'multi_skill' else task}",
-                                          f"camera={self.cfg.scene.camera}"])
+        tcfg = replace(self.cfg.train, task="all" if task == "multi_skill" else task, camera=self.cfg.scene.camera)
         t0 = time.perf_counter()
         res = train(tcfg, self.repo_dir, self.out / "policies" / task, progress=self.progress)
         info: dict[str, Any] = {"checkpoint": str(res.checkpoint), "steps": res.steps, "metrics": res.metrics,
@@ -275,9 +236,8 @@ class PaperExperiment:
             from teleskill.inference.calibrate import calibrate_checkpoint
 
             c = self.cfg.calibrate
-            k = next((int(o.split("=", 1)[1]) for o in self.cfg.eval.inference if o.split("=")[0].strip() == "k"), 64)
             cal, _ = calibrate_checkpoint(res.checkpoint, self.repo_dir, c.quantile, c.level, c.median_max,
-                                          c.n_samples, k=k, task=None if task == "multi_skill" else task,
+                                          c.n_samples, k=self.cfg.eval.inference.k, task=None if task == "multi_skill" else task,
                                           camera=self.cfg.scene.camera)
             info["eps"] = cal.eps
         self.results["pipeline"][f"train_{task}"] = info
@@ -292,15 +252,9 @@ class PaperExperiment:
         path = self.out / "arms" / name / "results.json"
         if path.exists():
             return EvalResult.from_dict(read_json(path))
-        e = self.cfg.eval
-        cfg = EvalConfig(policy=self.policy(task), task=task, seed=e.seed, workers=e.workers, backend=e.backend,
-                         ray_address=e.ray_address, checkpoint_via=e.checkpoint_via,
-                         inference=list(e.inference), max_duration_s=e.max_duration_s,
-                         record_size=tuple(e.record_size), high_xi_hat_threshold=e.high_xi_hat_threshold,
-                         high_quantile=e.high_quantile, help_requests=e.help_requests,
-                         reaction_delay_s=e.reaction_delay_s, videos=list(e.videos), progress=self.progress,
-                         camera=self.cfg.scene.camera, sim=list(self.cfg.scene.sim))
-        return evaluate(replace(cfg, **kw), path.parent)
+        cfg = replace(self.cfg.eval, policy=self.policy(task), task=task, progress=self.progress,
+                      camera=self.cfg.scene.camera, sim=self.cfg.scene.sim, **kw)
+        return evaluate(cfg, path.parent)
 
     def _arm_entry(self, name: str, res: EvalResult) -> dict:
         from dataclasses import asdict
@@ -329,7 +283,6 @@ class PaperExperiment:
             n, k = trans["needed"], trans["ok"]
             out["transition"] = {**trans, "rate": k / n if n else float("nan"), "ci95": wilson_interval(k, n)}
         return out
-        measures: dict[str, list[dict]] = {}  # every logged measure on the Table II rollouts (issue 16)
 
     def part_csi(self) -> dict:
         c = self.cfg.csi
@@ -376,6 +329,7 @@ class PaperExperiment:
                 r = predictive_auroc(trials, kind, h)
                 if r["positives"]:
                     rows.append({"source": name, **r})
+        measures: dict[str, list[dict]] = {}  # every logged measure on the Table II rollouts (issue 16)
         for task in self.cfg.table2.tasks:
             st, dy = load(f"table2_{task}_static"), load(f"table2_{task}_dynamic")
             if st is not None and dy is not None:
@@ -399,10 +353,10 @@ class PaperExperiment:
             if not self.repo_dir.exists():
                 self._collect("pouring" if task == "multi_skill" else task)
             shutil.copytree(self.repo_dir, sap_repo)
-        sap_cfg = replace(s.sap, run=replace(s.sap.run, sim=list(self.cfg.scene.sim),
+        sap_cfg = replace(s.sap, run=replace(s.sap.run, sim=self.cfg.scene.sim, inference=self.cfg.eval.inference,
                                              rollout=replace(s.sap.run.rollout, camera=self.cfg.scene.camera)))
         with Repository(sap_repo) as repo:
-            metrics = run_sap(sap_cfg, ckpt, repo, self.out / "sap", policy_overrides=list(self.cfg.eval.inference))
+            metrics = run_sap(sap_cfg, ckpt, repo, self.out / "sap")
         from dataclasses import asdict
 
         return {"rounds": [asdict(m) for m in metrics]}

@@ -2,8 +2,8 @@
 
 Trial ``i`` of an arm uses seed ``seed + i`` for the workcell, the policy's dropout masks and the
 supervisor, so two arms of a comparison (CSI on / off, static / dynamic, ...) face the same episodes.
-Each worker process (``multiprocessing`` *spawn*) builds its own workcell, policy and supervisor once and
-runs whole trials with one torch thread. Videos of selected trials are re-run with the same seed in
+Each worker (a local process or a Ray actor, :mod:`teleskill.parallel`) builds its own workcell, policy
+and supervisor once and runs whole trials with one torch thread; the checkpoint travels to it. Videos of selected trials are re-run with the same seed in
 the calling process with the front camera rendered (:mod:`teleskill.evaluation.video`).
 """
 
@@ -15,16 +15,19 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from teleskill.config import Config, num
 from teleskill.errors import ConfigError
 from teleskill.evaluation.results import EvalResult, TrialResult, software_info, write_json
 from teleskill.evaluation.summary import summarise
+from teleskill.inference.config import InferenceConfig
+from teleskill.sim.config import SimConfig
 from teleskill.sim.tasks.registry import check_task_name
 
 VIDEO_KINDS = ("first_success", "first_failure")
 
 
 @dataclass
-class EvalConfig:
+class EvalConfig(Config):
     """One evaluation arm.
 
     Attributes:
@@ -37,11 +40,17 @@ class EvalConfig:
         supervisor: a simulated human supervisor watches and takes over.
         help_requests: the policy may request help.
         reaction_delay_s: the supervisor's reaction delay [s].
-        workers: parallel worker processes.
-        inference: extra ``InferenceConfig`` overrides (e.g. ``["k=16"]``).
+        workers: parallel worker processes (Ray: actors of one CPU).
+        backend: ``local`` (processes on this machine) or ``ray`` (:mod:`teleskill.parallel`).
+        ray_address: ``ray`` only: ``auto`` joins a running cluster; empty starts a local Ray runtime.
+        checkpoint_via: ``ray`` only: ``object_store`` ships the checkpoint to the workers; ``shared``
+            passes its path (it must exist on every node).
+        inference: conservative skill inference settings (``csi`` and ``help_enabled`` follow ``csi`` and
+            ``help_requests``; ``eps`` from the checkpoint's calibration unless set).
         max_duration_s: episode time cap [s] (simulation time).
-        camera: the camera the policy sees (the one it was trained on).
-        sim: simulator overrides (``SimConfig`` dotted keys).
+        camera: the camera the policy sees; empty = the checkpoint's (the one it was trained on).
+        allow_camera_mismatch: run even when ``camera`` differs from the checkpoint's.
+        sim: simulator settings (``--set sim.pick_place.fruit_x=[0.3, 0.34]``).
         record_size: (height, width) at which the policy camera is rendered [px] (then resized to the model).
         high_xi_hat_threshold: fixed xi_hat threshold of "high uncertainty" (> 0), or 0 for the quantile rule.
         high_quantile: quantile of the arm's robot-tick xi_hat used as that threshold when the fixed one is 0.
@@ -52,42 +61,50 @@ class EvalConfig:
 
     policy: str = ""
     task: str = "pouring"
-    trials: int = 10
-    seed: int = 0
+    trials: int = num(10, ge=1, le=1_000_000)
+    seed: int = num(0, ge=0)
     dynamic: bool = False
     csi: bool = True
     supervisor: bool = False
     help_requests: bool = True
-    reaction_delay_s: float = 0.15
-    workers: int = 2
+    reaction_delay_s: float = num(0.15, ge=0.0, le=60.0)
+    workers: int = num(2, ge=1, le=256)
     backend: str = "local"
     ray_address: str = ""
     checkpoint_via: str = "object_store"
-    inference: list[str] = field(default_factory=list)
-    max_duration_s: float = 25.0
-    camera: str = "rear"
-    sim: list[str] = field(default_factory=list)
-    record_size: tuple[int, int] = (96, 96)
-    high_xi_hat_threshold: float = 0.0
-    high_quantile: float = 0.8
+    inference: InferenceConfig = field(default_factory=InferenceConfig)
+    max_duration_s: float = num(25.0, gt=0.0, le=86400.0)
+    camera: str = ""
+    allow_camera_mismatch: bool = False
+    sim: SimConfig = field(default_factory=SimConfig)
+    record_size: tuple[int, int] = num((96, 96), ge=8, le=4096)
+    high_xi_hat_threshold: float = num(0.0, ge=0.0, le=1.0)
+    high_quantile: float = num(0.8, gt=0.0, lt=1.0)
     videos: list[str] = field(default_factory=list)
-    video_size: tuple[int, int] = (240, 320)
+    video_size: tuple[int, int] = num((240, 320), ge=16, le=4096)
     progress: bool = True
 
-    def validate(self) -> None:
-        """Raise :class:`ConfigError` for values that cannot run."""
+    def check(self) -> None:
         check_task_name(self.task)
-        if not self.policy:
-            raise ConfigError("no policy checkpoint given; pass --policy CKPT (a `teleskill train` output directory)")
-        if not Path(self.policy).is_dir():
-            raise ConfigError(f"policy checkpoint {self.policy} does not exist; train one with `teleskill train`")
-        if self.trials < 1 or self.workers < 1:
-            raise ConfigError(f"trials ({self.trials}) and workers ({self.workers}) must be >= 1")
         bad = set(self.videos) - set(VIDEO_KINDS)
         if bad:
             raise ConfigError(f"unknown video selection {sorted(bad)}; use {', '.join(VIDEO_KINDS)}")
-        if not 0.0 < self.high_quantile < 1.0:
-            raise ConfigError(f"high_quantile {self.high_quantile} must be in (0, 1)")
+
+
+def resolve_policy(config: EvalConfig) -> EvalConfig:
+    """``config`` with the checkpoint checked and ``camera`` resolved from it (:func:`observation_camera`).
+
+    Raises:
+        ConfigError: no checkpoint, a missing one, or a camera other than the checkpoint's.
+    """
+    from teleskill.skills.checkpoint import observation_camera
+
+    if not config.policy:
+        raise ConfigError("no policy checkpoint given; pass --policy CKPT (a `teleskill train` output directory)")
+    if not Path(config.policy).is_dir():
+        raise ConfigError(f"policy checkpoint {config.policy} does not exist; train one with `teleskill train`")
+    camera = observation_camera(config.policy, config.camera, config.allow_camera_mismatch)
+    return dataclasses.replace(config, camera=camera)
 
 
 class TimedWorkcell:
@@ -100,12 +117,14 @@ class TimedWorkcell:
     def __init__(self, workcell: Any) -> None:
         self._wc = workcell
         self.tick_time: list[float] = []
+        self.onsets: dict[str, float] = {}  # the task's failure-event onsets [s] at the last evaluate
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._wc, name)
 
     def reset(self, seed: int | None = None) -> Any:
         self.tick_time = []
+        self.onsets = {}
         return self._wc.reset(seed)
 
     def evaluate(self) -> Any:
@@ -119,25 +138,23 @@ class TrialRunner:
     """One workcell + policy (+ supervisor): runs seeded trials of one arm back to back.
 
     Args:
-        self.onsets: dict[str, float] = {}  # the task's failure-event onsets [s] at the last evaluate
         config: the arm.
         hub: optional console-hub-like object handed to the rollout (used for videos).
     """
 
     def __init__(self, config: EvalConfig, hub: Any = None) -> None:
         from teleskill.autonomy.rollout import Rollout, RolloutConfig
-        self.onsets = {}
         from teleskill.evaluation.policies import build_policy
         from teleskill.sim import make_workcell
 
+        config = resolve_policy(config)
         self.config = config
-        from teleskill.sim.config import sim_config
-
-        self.workcell = make_workcell(config.task, config=sim_config(config.sim), seed=config.seed,
+        self.workcell = make_workcell(config.task, config=config.sim, seed=config.seed,
                                       dynamic=config.dynamic)
         self.timed = TimedWorkcell(self.workcell)
         control_hz = 1.0 / self.workcell.robot.control_period_s
-        self.policy = build_policy(config.policy, config.csi, config.help_requests, config.inference, control_hz)
+        self.policy = build_policy(config.policy, config.csi, config.help_requests, config.inference, control_hz,
+                                   workcell=self.workcell)
         self.supervisor = None
         if config.supervisor:
             from teleskill.operator.human_factors import HumanFactors
@@ -243,7 +260,7 @@ def evaluate(config: EvalConfig, out_dir: str | Path | None = None, backend: Any
     """
     from teleskill.parallel import TrialsInterrupted
 
-    config.validate()
+    config = resolve_policy(config)
     t0 = time.perf_counter()
     try:
         run = run_arm(config, backend=backend)

@@ -9,10 +9,12 @@ weights.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any
 
 import torch
+
+from teleskill.inference.config import InferenceConfig
 
 
 class DeterministicPrior:
@@ -39,22 +41,59 @@ class DeterministicPrior:
         return self._model.prior_mc(feat, state, k, masks=ones)
 
 
-def build_policy(checkpoint: str, csi: bool, help_requests: bool, overrides: Sequence[str] = (),
-                 control_hz: float = 30.0) -> Any:
+class PrivilegedObservationPolicy:
+    """A policy trained on the privileged observation (:mod:`teleskill.skills.privileged`), fed from the
+    simulated workcell: the object/target positions are read at the first tick after each ``reset`` (the
+    seeded start scene) and passed to every ``act``. Everything else delegates to the wrapped policy.
+
+    Args:
+        policy: a :class:`teleskill.inference.policy.ConservativeSkillPolicy` whose model has
+            ``observation="privileged"``.
+        workcell: the simulated workcell the policy runs in.
+    """
+
+    def __init__(self, policy: Any, workcell: Any) -> None:
+        self._policy = policy
+        self._workcell = workcell
+        self._start: Any = None
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._policy, name)
+
+    def reset(self, seed: int | None = None) -> None:
+        self._start = None
+        self._policy.reset(seed)
+
+    def act(self, image: Any, state: Any) -> Any:
+        if self._start is None:
+            from teleskill.skills.privileged import object_target_positions
+
+            self._start = object_target_positions(self._workcell)
+        return self._policy.act(image, state, privileged=self._start)
+
+
+def build_policy(checkpoint: str, csi: bool, help_requests: bool, inference: InferenceConfig | None = None,
+                 control_hz: float = 30.0, workcell: Any = None) -> Any:
     """A conservative skill policy for one arm.
 
     Args:
         checkpoint: checkpoint directory (``calibration.json`` beside it sets ``eps``).
         csi: True = CSI on (MC dropout, blending, slow-down); False = the CSI-off ablation.
         help_requests: raise help requests (always off with CSI off: it has no uncertainty).
-        overrides: extra :class:`teleskill.inference.config.InferenceConfig` overrides (``k=16``, ...).
+        inference: the inference settings (``k``, ``eps``, ...; defaults when None); ``csi`` and
+            ``help_enabled`` are set from the two flags above.
         control_hz: control rate [Hz].
+        workcell: the simulated workcell; required for a checkpoint trained on the privileged observation.
     """
+    from teleskill.errors import ConfigError
     from teleskill.inference.policy import ConservativeSkillPolicy
 
-    ov = [*overrides, f"csi={'true' if csi else 'false'}",
-          f"help_enabled={'true' if help_requests and csi else 'false'}"]
-    policy = ConservativeSkillPolicy.from_checkpoint(checkpoint, overrides=ov, control_hz=control_hz)
+    cfg = replace(inference or InferenceConfig(), csi=csi, help_enabled=help_requests and csi)
+    policy = ConservativeSkillPolicy.from_checkpoint(checkpoint, cfg=cfg, control_hz=control_hz)
     if not csi:
         policy.model = DeterministicPrior(policy.model)
+    if getattr(policy.model.cfg, "observation", "image") == "privileged":
+        if workcell is None:
+            raise ConfigError(f"{checkpoint} sees the privileged observation: it runs only in the simulator")
+        return PrivilegedObservationPolicy(policy, workcell)
     return policy

@@ -245,12 +245,14 @@ class ConservativeSkillPolicy:
         self.help.acknowledge()
 
     # -- one control tick -------------------------------------------------------------------------
-    def act(self, image: npt.ArrayLike, state: npt.ArrayLike) -> PolicyStep:
+    def act(self, image: npt.ArrayLike, state: npt.ArrayLike, privileged: npt.ArrayLike | None = None) -> PolicyStep:
         """Decide the action of this control tick.
 
         Args:
             image: camera image, uint8 RGB, shape (H, W, 3) (the model resizes it to its ``image_size``).
             state: robot state, shape (16,) (see :mod:`teleskill.spaces`).
+            privileged: the privileged observation (6,) [m] of a model trained with
+                ``observation="privileged"`` (:mod:`teleskill.skills.privileged`); the image is then unused.
 
         Returns:
             The :class:`PolicyStep` of this tick.
@@ -271,7 +273,7 @@ class ConservativeSkillPolicy:
         new_skill = not self._queue
         if new_skill:
             try:
-                fault = self._plan(image_tensor(img_np), s, timing)
+                fault = self._plan(image_tensor(img_np), s, timing, privileged)
             except RuntimeError as e:  # a torch failure must not leave the caller without an action
                 fault = f"the skill network failed ({e}): holding still; check the checkpoint and inputs"
             if fault:
@@ -307,14 +309,21 @@ class ConservativeSkillPolicy:
         )
 
     # -- internals --------------------------------------------------------------------------------
-    def _plan(self, img: torch.Tensor, state: np.ndarray, timing: dict[str, float]) -> str:
+    def _plan(self, img: torch.Tensor, state: np.ndarray, timing: dict[str, float],
+              privileged: npt.ArrayLike | None = None) -> str:
         """Plan one skill and fill the action queue; returns a fault message or ''."""
         model, cfg = self.model, self.cfg
         if model.training:  # someone fine-tuned the shared model: inference is always in eval mode
             model.eval()
         with torch.no_grad():
             t = time.perf_counter()
-            feat = model.encode_image(img)
+            if getattr(model.cfg, "observation", "image") == "privileged":
+                if privileged is None or not np.isfinite(np.asarray(privileged, float)).all():
+                    return "this policy needs the privileged observation (object/target positions): holding still"
+                feat = model.encode_privileged(torch.as_tensor(np.asarray(privileged, np.float32))[None],
+                                               torch.as_tensor(state, dtype=torch.float32)[None])
+            else:
+                feat = model.encode_image(img)
             timing["encode"] = (time.perf_counter() - t) * 1e3
             t = time.perf_counter()
             st = torch.as_tensor(state, dtype=torch.float32)[None]

@@ -1,11 +1,16 @@
 """Headless, parallel, resumable collection of scripted demonstrations into a repository.
 
-Each worker process (``multiprocessing`` with *spawn*) builds its own simulated workcell once and runs
-whole episodes: ``workcell.reset(seed)``, a :class:`ScriptedOperator` driving a
+Each worker (a local process or a Ray actor, :mod:`teleskill.parallel`) builds its own simulated
+workcell once and runs whole episodes: ``workcell.reset(seed)``, a :class:`ScriptedOperator` driving a
 :class:`teleskill.teleop.session.TeleopSession` (so every demonstration passes through the real
 teleop step), camera images rendered at record time. Episode ``i`` uses seed ``base_seed + i``, so a
 collection is deterministic for its seed; seeds already in the repository (same task, source
 ``scripted``) are skipped, so an interrupted run continues where it stopped.
+
+One writer per repository: a worker records each episode into a private scratch repository and sends
+the finished file back; the calling process (the driver) alone writes the repository and its catalog
+(:func:`teleskill.data.adopt.adopt_episode`), as each episode arrives, so Ctrl-C keeps every episode
+that finished and a worker that dies mid-episode leaves nothing behind (its episode is re-run).
 """
 
 from __future__ import annotations
@@ -19,17 +24,21 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from teleskill.config import Config, num
 from teleskill.operator.human_factors import HumanFactors
+from teleskill.sim.config import SimConfig
 
 
 @dataclass
-class CollectConfig:
+class CollectConfig(Config):
     """What to collect.
 
     Attributes:
         task: ``pouring``, ``pick_place`` or ``multi_skill``.
         episodes: episodes wanted (seeds ``seed .. seed + episodes - 1``).
-        workers: parallel worker processes.
+        workers: parallel worker processes (Ray: actors of one CPU).
+        backend: ``local`` (processes on this machine) or ``ray`` (:mod:`teleskill.parallel`).
+        ray_address: ``ray`` only: ``auto`` joins a running cluster; empty starts a local Ray runtime.
         seed: base seed.
         dynamic: moving-object disturbances on.
         image_size: side of the square rear and front camera images [px].
@@ -37,22 +46,22 @@ class CollectConfig:
         keep_failed: save failed episodes (success False, reason in metadata); False: skip them.
         max_episode_s: simulated time cap of one episode [s].
         factors: the operator's :class:`HumanFactors`.
-        sim: simulator overrides (``SimConfig`` dotted keys, e.g. ``pick_place.fruit_x=[0.3, 0.34]``).
+        sim: simulator settings (``--set sim.pick_place.fruit_x=[0.3, 0.34]``).
     """
 
     task: str = "pouring"
-    episodes: int = 10
-    workers: int = 2
+    episodes: int = num(10, ge=1, le=1_000_000)
+    workers: int = num(2, ge=1, le=256)
     backend: str = "local"
     ray_address: str = ""
-    seed: int = 0
+    seed: int = num(0, ge=0)
     dynamic: bool = False
-    image_size: int = 96
+    image_size: int = num(96, ge=8, le=4096)
     cameras: tuple[str, ...] = ("rear", "front")
     keep_failed: bool = True
-    max_episode_s: float = 25.0
+    max_episode_s: float = num(25.0, gt=0.0, le=86400.0)
     factors: HumanFactors = field(default_factory=HumanFactors)
-    sim: list[str] = field(default_factory=list)
+    sim: SimConfig = field(default_factory=SimConfig)
 
 
 @dataclass
@@ -86,7 +95,8 @@ class EpisodeSummary:
 
 @dataclass
 class CollectReport:
-    """A collection run: the episodes run now and the seeds found already present."""
+    """A collection run: the episodes run now, the seeds found already present, and the episodes re-run
+    because their worker died."""
 
     episodes: list[EpisodeSummary]
     skipped_seeds: list[int]
@@ -152,11 +162,10 @@ class EpisodeRunner:
     def __init__(self, config: CollectConfig, repository: Any = None):
         from teleskill.operator.demonstrator import ScriptedOperator
         from teleskill.sim import make_workcell
-        from teleskill.sim.config import sim_config
         from teleskill.teleop.session import SessionConfig, SimImageSource, TeleopSession
 
         self.config = config
-        self.workcell = make_workcell(config.task, config=sim_config(config.sim), seed=config.seed,
+        self.workcell = make_workcell(config.task, config=config.sim, seed=config.seed,
                                       dynamic=config.dynamic)
         self.operator = ScriptedOperator(self.workcell, config.task, config.factors, seed=config.seed)
         size = (config.image_size, config.image_size)
@@ -260,7 +269,6 @@ def collect(root: str | Path | None, config: CollectConfig, progress: bool = Tru
     """
     from teleskill.parallel import WorkerSpec, make_backend, run_trials
 
-    config.factors.validate()
     seeds = list(range(config.seed, config.seed + config.episodes))
     skipped: list[int] = []
     repo = None

@@ -10,9 +10,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+from teleskill.config import Config, num
+from teleskill.errors import ConfigError
+from teleskill.sim.config import SimConfig
+
 
 @dataclass
-class HSNConfig:
+class HSNConfig(Config):
     """Architecture of the HSN (SPiRL-style skill VAE with an image+state conditioned skill prior).
 
     Attributes:
@@ -22,6 +26,9 @@ class HSNConfig:
         action_dim: action size (9).
         image_size: (h, w) [pixels] the image encoder sees; larger inputs are down-sized.
         encoder: ``"conv"`` (small CPU encoder, default) or ``"resnet18"`` (the paper's).
+        observation: what the prior sees beside the state: ``"image"`` (the camera; default) or
+            ``"privileged"`` (the true start positions of the object and its target,
+            :mod:`teleskill.skills.privileged`; diagnosis only, static scenes).
         encoder_frozen: keep the image encoder fixed (eval mode, no gradient); features can be cached.
         pretrained_weights: optional local torchvision-format ResNet18 state dict file (safetensors);
             never downloaded.
@@ -40,35 +47,49 @@ class HSNConfig:
         log_std_max: upper clamp of predicted log standard deviations.
         kl_weight: beta, weight of KL(q || N(0, I)).
         prior_loss: ``"kl"`` (KL(sg q || p)) or ``"nll"`` (NLL of the stop-gradient posterior sample).
+        prior_action_weight: weight of an action-space loss on the prior path: the decoder's reconstruction of
+            the demonstrated chunk from the prior mean, the error of what runs on the robot (0 = SPiRL's
+            objective only, where the prior learns z from the KL alone).
     """
 
-    horizon: int = 10
-    nz: int = 12
-    state_dim: int = 16
-    action_dim: int = 9
-    image_size: tuple[int, int] = (64, 64)
-    encoder: str = "conv"
+    horizon: int = num(10, ge=1, le=1000)
+    nz: int = num(12, ge=1, le=4096)
+    state_dim: int = num(16, ge=1, le=4096)
+    action_dim: int = num(9, ge=1, le=4096)
+    image_size: tuple[int, int] = num((64, 64), ge=8, le=4096)
+    encoder: Literal["conv", "resnet18"] = "conv"
+    observation: Literal["image", "privileged"] = "image"
     encoder_frozen: bool = False
     pretrained_weights: str = ""
-    feature_dim: int = 128
-    conv_pool: str = "spatial_softmax"
-    conv_channels: tuple[int, ...] = (32, 64, 64, 64)
-    conv_strides: tuple[int, ...] = (2, 2, 1, 1)
-    prior_hidden: int = 256
-    prior_layers: int = 3
-    prior_dropout: float = 0.2
-    decoder_hidden: int = 256
-    decoder_layers: int = 3
+    feature_dim: int = num(128, ge=1, le=65536)
+    conv_pool: Literal["spatial_softmax", "avg"] = "spatial_softmax"
+    conv_channels: tuple[int, ...] = num((32, 64, 64, 64), ge=1, le=65536)
+    conv_strides: tuple[int, ...] = num((2, 2, 1, 1), ge=1, le=16)
+    prior_hidden: int = num(256, ge=1, le=65536)
+    prior_layers: int = num(3, ge=1, le=64)
+    prior_dropout: float = num(0.2, ge=0.0, lt=1.0)
+    decoder_hidden: int = num(256, ge=1, le=65536)
+    decoder_layers: int = num(3, ge=1, le=64)
     decoder_closed_loop: bool = False
-    encoder_rnn_hidden: int = 256
-    log_std_min: float = -10.0
-    log_std_max: float = 2.0
-    kl_weight: float = 5e-4
-    prior_loss: str = "kl"
+    encoder_rnn_hidden: int = num(256, ge=1, le=65536)
+    log_std_min: float = num(-10.0, ge=-50.0, le=50.0)
+    log_std_max: float = num(2.0, ge=-50.0, le=50.0)
+    kl_weight: float = num(5e-4, ge=0.0)
+    prior_loss: Literal["kl", "nll"] = "kl"
+    prior_action_weight: float = num(0.0, ge=0.0, le=1e6)
+
+    def check(self) -> None:
+        if not self.log_std_min < self.log_std_max:
+            raise ConfigError(f"model.log_std_min ({self.log_std_min}) must be < log_std_max ({self.log_std_max})")
+        if self.pretrained_weights and self.encoder != "resnet18":
+            raise ConfigError("model.pretrained_weights is a ResNet18 file: set model.encoder='resnet18' or clear it")
+        if len(self.conv_channels) != len(self.conv_strides) or not self.conv_channels:
+            raise ConfigError(f"model.conv_channels {list(self.conv_channels)} and conv_strides "
+                              f"{list(self.conv_strides)} need the same, non-zero length")
 
 
 @dataclass
-class AugmentConfig:
+class AugmentConfig(Config):
     """Training-time image augmentation (the paper's random crop, down-sizing and noise); off at eval.
 
     Images are always down-sized to ``HSNConfig.image_size`` first; then, in training only:
@@ -87,15 +108,15 @@ class AugmentConfig:
 
     enabled: bool = True
     crop: str = "shift"
-    max_shift: float = 0.0625
-    crop_scale: float = 0.85
-    lowres_prob: float = 0.2
-    lowres_factor: int = 2
-    noise_std: float = 0.02
+    max_shift: float = num(0.0625, ge=0.0, lt=0.5)
+    crop_scale: float = num(0.85, gt=0.0, le=1.0)
+    lowres_prob: float = num(0.2, ge=0.0, le=1.0)
+    lowres_factor: int = num(2, ge=1, le=64)
+    noise_std: float = num(0.02, ge=0.0, le=10.0)
 
 
 @dataclass
-class TrainConfig:
+class TrainConfig(Config):
     """HSN training run.
 
     Attributes:
@@ -127,34 +148,40 @@ class TrainConfig:
         cache_features: with a frozen image encoder, compute image features once and train on them.
         posterior_sample: reconstruct from a sample of q (SPiRL); False uses its mean (deterministic).
         threads: torch CPU threads (0 = leave torch's default).
+        sim: the simulator settings the episodes were recorded with (``--set sim.pick_place.fruit_x=[0.3, 0.34]``);
+            used only by ``model.observation = "privileged"`` to rebuild each episode's seeded start scene.
+        max_episodes: use only the first N matching episodes, by catalog id (0 = all); for learning curves
+            over the number of demonstrations.
     """
 
     model: HSNConfig = field(default_factory=HSNConfig)
     augment: AugmentConfig = field(default_factory=AugmentConfig)
-    lr: float = 3e-4
-    lr_schedule: str = "constant"
-    lr_min_ratio: float = 0.05
-    batch_size: int = 64
-    epochs: int = 50
-    steps: int = 0
-    val_fraction: float = 0.1
-    val_every: int = 200
-    seed: int = 0
-    num_workers: int = 0
+    lr: float = num(3e-4, gt=0.0, le=10.0)
+    lr_schedule: Literal["constant", "cosine"] = "constant"
+    lr_min_ratio: float = num(0.05, ge=0.0, le=1.0)
+    batch_size: int = num(64, ge=1, le=1 << 20)
+    epochs: int = num(50, ge=0)
+    steps: int = num(0, ge=0)
+    val_fraction: float = num(0.1, ge=0.0, lt=1.0)
+    val_every: int = num(200, ge=1)
+    seed: int = num(0, ge=0)
+    num_workers: int = num(0, ge=0, le=256)
     task: str = "all"
     sources: list[str] = field(default_factory=list)
-    rounds: list[int] = field(default_factory=list)
-    correction_weight: float = 2.0
+    rounds: list[int] = num([], ge=0)
+    correction_weight: float = num(2.0, ge=0.0, le=1e6)
     exclude_actors: list[str] = field(default_factory=lambda: ["robot"])
     camera: str = "rear"
     dataset_cache: str = ""
     on_corrupt: Literal["refuse", "skip"] = "refuse"
     device: str = "auto"
-    log_every: int = 20
-    ckpt_every: int = 0
+    log_every: int = num(20, ge=1)
+    ckpt_every: int = num(0, ge=0)
     cache_features: bool = True
     posterior_sample: bool = True
-    threads: int = 0
+    threads: int = num(0, ge=0, le=1024)
+    sim: SimConfig = field(default_factory=SimConfig)
+    max_episodes: int = num(0, ge=0)
 
 
 def demo_config() -> TrainConfig:

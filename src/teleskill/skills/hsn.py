@@ -22,16 +22,23 @@ from teleskill.skills.conv_encoder import ConvEncoder
 from teleskill.skills.decoder import SkillDecoder
 from teleskill.skills.normalizer import Normalizer
 from teleskill.skills.prior import SkillPrior
+from teleskill.skills.privileged import PrivilegedEncoder, privileged_features
 from teleskill.skills.resnet import IMAGENET_MEAN, IMAGENET_STD, ResNet18, load_pretrained
 from teleskill.skills.skill_encoder import SkillEncoder
 
 ENCODERS = ("conv", "resnet18")
+OBSERVATIONS = ("image", "privileged")
 PRIOR_LOSSES = ("kl", "nll")
 
 
 def _check(cfg: HSNConfig) -> None:
     if cfg.encoder not in ENCODERS:
         raise ConfigError(f"model.encoder={cfg.encoder!r}: choose one of {ENCODERS}")
+    if cfg.observation not in OBSERVATIONS:
+        raise ConfigError(f"model.observation={cfg.observation!r}: choose one of {OBSERVATIONS}")
+    if cfg.observation == "privileged" and (cfg.encoder_frozen or cfg.decoder_closed_loop):
+        raise ConfigError("model.observation='privileged' has no image encoder: set encoder_frozen and "
+                          "decoder_closed_loop to false")
     if cfg.prior_loss not in PRIOR_LOSSES:
         raise ConfigError(f"model.prior_loss={cfg.prior_loss!r}: choose one of {PRIOR_LOSSES}")
     if cfg.horizon < 1 or cfg.nz < 1 or min(cfg.image_size) < 8:
@@ -46,7 +53,7 @@ class HSN(nn.Module):
     Attributes:
         cfg: the architecture.
         normalizer: state/action statistics saved with the weights.
-        image_encoder: ``ConvEncoder`` or ``ResNet18``.
+        image_encoder: ``ConvEncoder`` or ``ResNet18`` (a ``PrivilegedEncoder`` with ``observation="privileged"``).
         feature_dim: F, the image feature size.
     """
 
@@ -55,7 +62,9 @@ class HSN(nn.Module):
         cfg = cfg or HSNConfig()
         _check(cfg)
         self.cfg = cfg
-        if cfg.encoder == "resnet18":
+        if cfg.observation == "privileged":
+            enc = PrivilegedEncoder(cfg.feature_dim)
+        elif cfg.encoder == "resnet18":
             enc = ResNet18()
             if cfg.pretrained_weights:
                 load_pretrained(enc, cfg.pretrained_weights)
@@ -99,11 +108,33 @@ class HSN(nn.Module):
 
     def encode_image(self, image: Tensor) -> Tensor:
         """(B, 3, h, w) uint8 RGB or float in [0, 1] -> image feature (B, F) (ImageNet normalisation inside)."""
+        if self.cfg.observation == "privileged":
+            raise ValueError("this HSN sees the privileged observation, not images: use encode_privileged")
         x = (self.preprocess(image) - self.img_mean) / self.img_std
         if self.cfg.encoder_frozen:
             with torch.no_grad():
                 return self.image_encoder(x)
         return self.image_encoder(x)
+
+    def encode_privileged(self, priv: Tensor, state: Tensor) -> Tensor:
+        """(B, 6) ``[object xyz, target xyz]`` [m] and the raw state (B, 16) (:mod:`teleskill.skills.privileged`)
+        -> feature (B, F)."""
+        if self.cfg.observation != "privileged":
+            raise ValueError("this HSN sees images (model.observation='image'), not the privileged observation")
+        dev = self.img_mean.device
+        return self.image_encoder(privileged_features(priv.to(dev).float(), state.to(dev).float()))
+
+    def encode_observation(self, image: Tensor | None = None, priv: Tensor | None = None,
+                           state: Tensor | None = None) -> Tensor:
+        """The prior's observation feature (B, F): from ``priv`` (with the raw ``state``) or ``image``, as
+        ``cfg.observation`` says."""
+        if self.cfg.observation == "privileged":
+            if priv is None or state is None:
+                raise ValueError("this HSN sees the privileged observation: pass priv (B, 6) and the raw state")
+            return self.encode_privileged(priv, state)
+        if image is None:
+            raise ValueError("pass the images or their precomputed features")
+        return self.encode_image(image)
 
     # ---- the three heads ----------------------------------------------------------------------
     def prior(self, feat: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
@@ -164,9 +195,11 @@ class HSN(nn.Module):
         image: Tensor | None = None,
         feat: Tensor | None = None,
         sample: bool = True,
+        priv: Tensor | None = None,
     ) -> dict[str, Tensor]:
         """Loss terms of one batch (scalars): ``loss`` (total), ``recon``, ``kl``, ``prior`` and, in eval
-        mode, ``prior_recon`` (reconstruction error when decoding the prior mean).
+        mode or with ``prior_action_weight``, ``prior_recon`` (reconstruction error when decoding the prior mean,
+        added to ``loss`` with that weight in training).
 
         Args:
             state: raw states (B, 16).
@@ -176,11 +209,10 @@ class HSN(nn.Module):
             image: images (B, 3, h, w) (already augmented, if at all); or give ``feat``.
             feat: precomputed image features (B, F) (frozen encoder with cached features).
             sample: decode a reparameterised sample of q (True) or its mean.
+            priv: privileged observations (B, 6) with ``cfg.observation == "privileged"`` (instead of images).
         """
         if feat is None:
-            if image is None:
-                raise ValueError("pass the images or their precomputed features")
-            feat = self.encode_image(image)
+            feat = self.encode_observation(image, priv, state)
         s = self.normalizer.normalize_state(state)
         a = self.normalizer.normalize_actions(actions)
         mu_q, ls_q = self.posterior(a, feat)
@@ -198,7 +230,10 @@ class HSN(nn.Module):
             "prior": losses.weighted_mean(prior_term, weight),
         }
         terms["loss"] = terms["recon"] + self.cfg.kl_weight * terms["kl"] + terms["prior"]
-        if not self.training:
+        w_act = self.cfg.prior_action_weight
+        if w_act > 0.0 or not self.training:
             pred_p = self.decode(mu_p, feat)
             terms["prior_recon"] = losses.weighted_mean(losses.masked_recon(pred_p, a, mask), weight)
+            if w_act > 0.0 and self.training:
+                terms["loss"] = terms["loss"] + w_act * terms["prior_recon"]
         return terms

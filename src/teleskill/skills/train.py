@@ -43,6 +43,7 @@ from teleskill.skills.augment import Augmenter
 from teleskill.skills.checkpoint import (
     load_checkpoint,
     load_training_state,
+    observation_record,
     read_meta,
     save_checkpoint,
     save_training_state,
@@ -101,18 +102,18 @@ class _CachedFeatures(Dataset):
         return {k: v[i] for k, v in self.arrays.items()}
 
 
-def split_episodes(episodes: np.ndarray, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+def split_items(episodes: np.ndarray, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """Item indices of the training and validation splits, holding out whole episodes
-    (:func:`teleskill.data.split.split_episodes` on the episode ids of the items).
+    (:func:`teleskill.data.split.split_episodes`, the one episode split, on the episode ids of the items).
 
     Args:
         episodes: episode id of every item (N,).
         val_fraction: fraction of episodes held out (at least one when > 0 and there are >= 2 episodes).
         seed: seed of the random episode choice.
     """
-    from teleskill.data.split import split_episodes as split_ids
+    from teleskill.data.split import split_episodes
 
-    _, val_ids = split_ids([int(e) for e in np.unique(episodes)], val_fraction, seed)
+    _, val_ids = split_episodes([int(e) for e in np.unique(episodes)], val_fraction, seed)
     is_val = np.isin(episodes, np.asarray(val_ids, dtype=np.int64))
     return np.flatnonzero(~is_val), np.flatnonzero(is_val)
 
@@ -129,7 +130,17 @@ def _open_dataset(data: Dataset | str | Path, cfg: TrainConfig, model: HSN) -> D
             f"`teleskill data check --reindex --repo {root}`"
         )
     from teleskill.data.dataset import SkillDataset
+    from teleskill.data.repository import Repository
 
+    with Repository(root, create=False) as repo:
+        rows = [r for r in repo.episodes(task=None if cfg.task == "all" else cfg.task)
+                if (not cfg.sources or r.source in cfg.sources) and (not cfg.rounds or r.round in cfg.rounds)]
+        ids = sorted(r.id for r in rows)[: cfg.max_episodes or None]
+        privileged = None
+        if model.cfg.observation == "privileged":
+            from teleskill.skills.privileged import start_positions
+
+            privileged = start_positions(repo, ids, cfg.sim)
     return SkillDataset(
         root,
         horizon=model.cfg.horizon,
@@ -141,6 +152,8 @@ def _open_dataset(data: Dataset | str | Path, cfg: TrainConfig, model: HSN) -> D
         correction_weight=cfg.correction_weight,
         cache_dir=Path(cfg.dataset_cache) if cfg.dataset_cache else root / "cache",
         exclude_actors=tuple(cfg.exclude_actors),
+        privileged=privileged,
+        episode_ids=ids or None,
         on_corrupt=cfg.on_corrupt,
     )
 
@@ -181,6 +194,18 @@ def _set_stats(model: HSN, arrays: dict[str, torch.Tensor], idx: np.ndarray) -> 
     model.normalizer.set_stats(s.mean(0), s.std(0, unbiased=False), a.mean(0), a.std(0, unbiased=False))
 
 
+def _set_privileged_stats(model: HSN, dataset: Dataset, item_episodes: np.ndarray, states: torch.Tensor) -> None:
+    """Standardisation of the privileged features over the training items."""
+    from teleskill.skills.privileged import privileged_features
+
+    priv = getattr(dataset, "privileged", None)
+    if not priv:
+        raise DataError("model.observation='privileged' needs a repository dataset with privileged observations")
+    p = torch.as_tensor(np.stack([priv[int(e)] for e in item_episodes]), dtype=torch.float64)
+    x = privileged_features(p, states.double())
+    model.image_encoder.set_stats(x.mean(0), x.std(0, unbiased=False))
+
+
 def _build_model(cfg: TrainConfig, init: Path | None, resume: Path | None) -> tuple[HSN, bool]:
     """The model to train and whether its normaliser is already set (from ``init``/``resume``)."""
     src = resume or init
@@ -216,6 +241,8 @@ def _inputs(batch: dict[str, torch.Tensor], model: HSN, augment: Augmenter | Non
     kw: dict[str, Any] = {k: batch[k].to(device, non_blocking=True).float() for k in KEYS}
     if "feat" in batch:
         kw["feat"] = batch["feat"].to(device, non_blocking=True)
+    elif "priv" in batch:
+        kw["priv"] = batch["priv"].to(device, non_blocking=True)
     else:
         img = model.preprocess(batch["image"].to(device, non_blocking=True))
         kw["image"] = augment(img) if augment is not None else img
@@ -333,9 +360,11 @@ def _train(
     cache = model.cfg.encoder_frozen and cfg.cache_features
     model.eval()
     arrays, episodes = _scan(dataset, model if cache else None, cfg, ctx.device)
-    train_idx, val_idx = split_episodes(episodes, cfg.val_fraction, cfg.seed)
+    train_idx, val_idx = split_items(episodes, cfg.val_fraction, cfg.seed)
     if not stats_set:
         _set_stats(model, arrays, train_idx)
+        if model.cfg.observation == "privileged":
+            _set_privileged_stats(model, dataset, episodes[train_idx], arrays["state"][train_idx])
     base: Dataset = _CachedFeatures(arrays) if cache else dataset
     train_ds, val_ds = Subset(base, train_idx.tolist()), Subset(base, val_idx.tolist())
 
@@ -376,6 +405,7 @@ def _train(
         "init": str(init) if init else "",
         "episodes": {"train": int(len(np.unique(episodes[train_idx]))), "val": int(len(np.unique(episodes[val_idx])))},
     }
+    observation = observation_record(getattr(dataset, "camera", cfg.camera), cfg.task, model.cfg)
     metrics: dict[str, float] = {}
     best = math.inf
     acc = dict.fromkeys(TERMS[:4], 0.0)
@@ -383,7 +413,7 @@ def _train(
 
     def save(d: Path, with_state: bool) -> None:
         if ctx.is_main:
-            save_checkpoint(d, model, {**extra_base, "step": step, "epoch": epoch, "metrics": metrics})
+            save_checkpoint(d, model, {**extra_base, "step": step, "epoch": epoch, "metrics": metrics}, observation)
             if with_state:
                 save_training_state(d, opt, {"step": step, "epoch": epoch, "batch": batch_i}, torch.get_rng_state())
 
