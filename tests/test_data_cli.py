@@ -15,7 +15,7 @@ def _repo(tmp_path, n_eps=2):
     repo = Repository(tmp_path / "repo")
     ids = []
     for i in range(n_eps):
-        with repo.begin_episode("pouring", "teleop", round=i) as w:
+        with repo.begin_episode("pouring", "teleop", round_index=i) as w:
             for s in synthetic_steps(10, cameras=("rear", "front"), hz=25.0):
                 w.append(s)
             ids.append(w.save(i == 0))

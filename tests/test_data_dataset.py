@@ -5,7 +5,8 @@ import pytest
 import torch
 
 from teleskill.data import Repository
-from teleskill.data.dataset import SkillDataset, action_stats, split_episodes, state_stats
+from teleskill.data.dataset import SkillDataset, action_stats, state_stats
+from teleskill.data.split import split_episodes
 from teleskill.data.synthetic import synthetic_steps
 from teleskill.errors import DataError
 
@@ -15,7 +16,7 @@ def _repo(tmp_path, lengths=(14, 6), sources=("teleop", "correction")):
     ids = []
     for n, src in zip(lengths, sources, strict=True):
         actor = "correction" if src == "correction" else "operator"
-        with repo.begin_episode("pouring", src, round=0 if src == "teleop" else 1) as w:
+        with repo.begin_episode("pouring", src, round_index=0 if src == "teleop" else 1) as w:
             for s in synthetic_steps(n, cameras=("rear", "front"), actor=actor, seed=n):
                 w.append(s)
             ids.append(w.save(True))

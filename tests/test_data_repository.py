@@ -28,7 +28,7 @@ def test_save_load_roundtrip(tmp_path):
     repo = Repository(tmp_path)
     steps = list(synthetic_steps(15, cameras=("rear", "front")))
     steps[4].actor, steps[4].intervention, steps[4].xi, steps[4].clipped = "correction", True, 3.5, np.eye(6)[2] > 0
-    with repo.begin_episode("pouring", "teleop", round=2, seed=7, metadata={"operator": "a"}) as w:
+    with repo.begin_episode("pouring", "teleop", round_index=2, seed=7, metadata={"operator": "a"}) as w:
         for s in steps:
             w.append(s)
         eid = w.save(None, metadata={"failure": "none"})
@@ -97,11 +97,11 @@ def test_bad_steps_are_refused_and_the_episode_survives(tmp_path):
 
 def test_queries_labels_delete(tmp_path):
     repo = Repository(tmp_path)
-    a = record(repo, task="pouring", round=0, success=True)
-    b = record(repo, task="pick_place", source="correction", round=1, success=False)
-    c = record(repo, task="pouring", source="autonomous", round=1, success=None)
+    a = record(repo, task="pouring", round_index=0, success=True)
+    b = record(repo, task="pick_place", source="correction", round_index=1, success=False)
+    c = record(repo, task="pouring", source="autonomous", round_index=1, success=None)
     assert [r.id for r in repo.episodes(task="pouring")] == [a, c]
-    assert [r.id for r in repo.episodes(round=1, source="correction")] == [b]
+    assert [r.id for r in repo.episodes(round_index=1, source="correction")] == [b]
     assert [r.id for r in repo.episodes(success=False)] == [b]
     repo.set_success(c, True)
     assert repo.load(c).info.success is True

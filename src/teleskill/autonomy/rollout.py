@@ -293,7 +293,7 @@ class _Episode:
         self.robot = ro.workcell.robot
         self.writer = None
         if ro.repository is not None:
-            self.writer = ro.repository.begin_episode(task, "autonomous", round=round_index, seed=seed, metadata=metadata,
+            self.writer = ro.repository.begin_episode(task, "autonomous", round_index=round_index, seed=seed, metadata=metadata,
                                                       control_hz=1.0 / self.robot.control_period_s)
         self.xi: list[float] = []
         self.xi_hat: list[float] = []

@@ -75,7 +75,7 @@ class RoundMetrics:
         return json.dumps({k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in d.items()})
 
 
-def round_metrics(results: list, round: int, policy: str) -> RoundMetrics:
+def round_metrics(results: list, round_index: int, policy: str) -> RoundMetrics:
     """The rollout part of a round's metrics (checkpoint and fine-tuning fields left empty)."""
     n = len(results)
     successes = sum(bool(r.success) for r in results)
@@ -84,7 +84,7 @@ def round_metrics(results: list, round: int, policy: str) -> RoundMetrics:
     corr_s = sum(r.correction_s for r in results)
     delays = [d for r in results for d in r.response_delays_s]
     return RoundMetrics(
-        round=round, policy=policy, checkpoint="", rollouts=n, successes=successes,
+        round=round_index, policy=policy, checkpoint="", rollouts=n, successes=successes,
         success_rate=successes / max(n, 1), interventions_per_episode=sum(r.takeovers for r in results) / max(n, 1),
         human_action_ratio=corr_ticks / max(ticks, 1), correction_s=corr_s,
         help_requests=sum(r.help_requests for r in results),

@@ -155,11 +155,12 @@ class Catalog:
         return _from_db(rec)
 
     def query(
-        self, task: str | None = None, source: str | None = None, round: int | None = None, success: bool | None = None
+        self, task: str | None = None, source: str | None = None, round_index: int | None = None,
+        success: bool | None = None,
     ) -> list[EpisodeRow]:
-        """Rows matching every given filter, ordered by id."""
+        """Rows matching every given filter, ordered by id (``round_index``: the ``round`` column)."""
         where, args = [], []
-        for col, val in (("task", task), ("source", source), ("round", round)):
+        for col, val in (("task", task), ("source", source), ("round", round_index)):
             if val is not None:
                 where.append(f"{col} = ?")
                 args.append(val)

@@ -40,7 +40,7 @@ def register(app: typer.Typer) -> None:
         repo: Path = _REPO,
         task: str | None = typer.Option(None, help="Only this task."),
         source: str | None = typer.Option(None, help="Only this source: teleop, correction, autonomous, scripted."),
-        round: int | None = typer.Option(None, "--round", help="Only this collection round."),
+        round_index: int | None = typer.Option(None, "--round", help="Only this collection round."),
         success: bool | None = typer.Option(None, "--success/--failure", help="Only successes / failures."),
     ) -> None:
         """List episodes (rich table)."""
@@ -48,7 +48,7 @@ def register(app: typer.Typer) -> None:
         from rich.table import Table
 
         r = _open(repo)
-        rows = r.episodes(task=task, source=source, round=round, success=success)
+        rows = r.episodes(task=task, source=source, round_index=round_index, success=success)
         t = Table(title=f"{len(rows)} episode(s) in {repo}")
         for col in ("id", "task", "source", "round", "success", "steps", "duration s", "Hz (nominal)",
                     "over budget", "modes", "interventions"):

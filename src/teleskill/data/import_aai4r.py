@@ -88,7 +88,7 @@ def read_aai4r(path: Path, channel_order: str = "bgr") -> dict[str, Any]:
 
 def import_aai4r(
     repo: Repository, path: str | Path, task: str | None = None, camera: str = "rear", channel_order: str = "bgr",
-    fps: float = 30.0, round: int = 0,
+    fps: float = 30.0, round_index: int = 0,
 ) -> ImportReport:
     """Import one aai4r ``.h5`` file or every one under a folder (source ``"teleop"``).
 
@@ -121,7 +121,7 @@ def import_aai4r(
                 "timestamps_synthesised": True, "channel_order_in_source": channel_order, **d["extra"]}
         n = len(d["states"])
         try:
-            with repo.begin_episode(task or _task_from_path(file), "teleop", round=round, metadata=meta,
+            with repo.begin_episode(task or _task_from_path(file), "teleop", round_index=round_index, metadata=meta,
                                     control_hz=fps) as w:
                 for t in range(n):
                     w.append(Step(images={camera: d["images"][t]}, state=d["states"][t], action=d["actions"][t],

@@ -133,7 +133,7 @@ class EpisodeWriter:
         final_path: Path,
         task: str,
         source: str,
-        round: int,
+        round_index: int,
         seed: int | None,
         metadata: dict[str, Any] | None,
         control_hz: float,
@@ -145,7 +145,7 @@ class EpisodeWriter:
         self.final_path = final_path
         self.partial_path = final_path.with_name(final_path.name + ".partial")
         self.lock_path = self.partial_path.with_name(self.partial_path.name + LOCK_SUFFIX)
-        self.task, self.source, self.round, self.seed = task, source, round, seed
+        self.task, self.source, self.round, self.seed = task, source, round_index, seed
         self.metadata = dict(metadata or {})
         self.control_hz = float(control_hz)
         self._lock_fd = os.open(self.lock_path, os.O_CREAT | os.O_RDWR, 0o644)

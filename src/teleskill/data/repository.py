@@ -151,12 +151,13 @@ class Repository:
         self,
         task: str,
         source: str,
-        round: int = 0,
+        round_index: int = 0,
         seed: int | None = None,
         metadata: dict[str, Any] | None = None,
         control_hz: float = 30.0,
     ) -> EpisodeWriter:
-        """Start recording an episode; see :class:`teleskill.data.recorder.EpisodeWriter`."""
+        """Start recording an episode (``round_index``: the shared-autonomy round, the catalog's ``round``); see
+        :class:`teleskill.data.recorder.EpisodeWriter`."""
         if not _TASK_RE.match(task):
             raise DataError(f"task name {task!r} must be letters, digits, '_' or '-' (it names a folder)")
         if source not in SOURCES:
@@ -166,16 +167,16 @@ class Repository:
         episode_id = self.catalog.reserve_id()
         folder = self.root / "episodes" / task
         folder.mkdir(parents=True, exist_ok=True)
-        return EpisodeWriter(self, episode_id, folder / f"ep_{episode_id:06d}.h5", task, source, int(round), seed,
+        return EpisodeWriter(self, episode_id, folder / f"ep_{episode_id:06d}.h5", task, source, int(round_index), seed,
                              metadata, control_hz, self.gzip_level, self.recorder)
 
     # -- reading -------------------------------------------------------------------------------------
     def episodes(
-        self, task: str | None = None, source: str | None = None, round: int | None = None,
+        self, task: str | None = None, source: str | None = None, round_index: int | None = None,
         success: bool | None = None,
     ) -> list[EpisodeRow]:
         """Catalog rows matching every given filter, ordered by id."""
-        return self.catalog.query(task=task, source=source, round=round, success=success)
+        return self.catalog.query(task=task, source=source, round_index=round_index, success=success)
 
     def row(self, episode_id: int) -> EpisodeRow:
         """The catalog row of one episode (DataError if unknown)."""
