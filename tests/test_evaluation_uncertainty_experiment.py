@@ -36,7 +36,8 @@ def test_tiny_uncertainty_experiment_and_resume(tmp_path):
     assert summary["winner"] == "det_std"  # no success, no onset: the paper's measure stays
     arms = sorted(p.name for p in (out / "arms").iterdir())
     assert arms == ["cal_dynamic", "cal_static", "delay_0.3s_csi_off", "delay_0.3s_csi_on", "rep_det_std_dynamic",
-                    "rep_det_std_static", "rep_off_dynamic", "rep_off_static"]
+                    "rep_det_std_eps_dynamic", "rep_det_std_eps_static", "rep_det_std_static", "rep_off_dynamic",
+                    "rep_off_static"]
     trial = EvalResult.from_dict(read_json(out / "arms" / "rep_det_std_static" / "results.json")).trials[0]
     assert trial.decisions and set(MEASURES) <= set(trial.decisions[0]) and "time" in trial.decisions[0]
     assert (out / "report.md").read_text().startswith("# Uncertainty measures")

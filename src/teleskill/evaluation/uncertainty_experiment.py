@@ -5,8 +5,9 @@ Seeds: three disjoint ranges. **Calibration** (``calibration.seed``..): CSI-on r
 measure, static and dynamic; their successes calibrate every measure (split-conformal threshold on the
 running score + the quantile map of ``xi_hat``, ``calibration.json``) and their AUROC for "failure within
 ``select_horizon_s``" picks the winning measure. **Report** (``report.seed``..): never used for tuning;
-per condition (static, dynamic) CSI on with the winner, CSI on with the paper's measure (``det_std``) and
-CSI off, on the same seeds. The CSI-on report arms (>= 200 rollouts) are the pool of the measure table;
+per condition (static, dynamic) CSI on with the winner, CSI on with the paper's measure (``det_std``)
+through the same calibrated quantile map, the paper's CSI unchanged (``det_std``, ``eps = 2e-3``) and CSI
+off, on the same seeds. The CSI-on report arms (>= 200 rollouts) are the pool of the measure table;
 their successes are the fresh successes of the false-alarm rate. **Delay** (``delay.seed``..): the
 supervisor on, a reaction-delay sweep, CSI on (winner) vs off; its CSI-on takeovers label "takeover
 within 1 s".
@@ -34,6 +35,7 @@ from teleskill.config import Config, apply_overrides, num, to_dict
 from teleskill.errors import ConfigError
 from teleskill.evaluation.harness import EvalConfig, evaluate
 from teleskill.evaluation.results import EvalResult, TrialResult, read_json, software_info, write_json
+from teleskill.inference.config import DEFAULT_EPS
 
 log = logging.getLogger(__name__)
 
@@ -80,6 +82,8 @@ class UncertaintyExperimentConfig(Config):
         early_s: "eventual failure from the first ``early_s`` seconds".
         n_boot: bootstrap resamples (episodes) of every interval.
         rnd_steps: RND predictor training steps.
+        paper_eps_arm: also run the paper's CSI unchanged on the report seeds (det_std, eps = 2e-3, no
+            calibration) beside det_std through the calibrated quantile map.
     """
 
     policy: str = ""
@@ -98,6 +102,7 @@ class UncertaintyExperimentConfig(Config):
     early_s: float = num(3.0, gt=0.0, le=60.0)
     n_boot: int = num(1000, ge=0)
     rnd_steps: int = num(1500, ge=1)
+    paper_eps_arm: bool = True
 
 
 def _measures_logged(trials: list[TrialResult]) -> list[str]:
@@ -142,9 +147,11 @@ class UncertaintyExperiment:
         base = EvalConfig(policy=str(self.ckpt), task=self.cfg.task, trials=trials, seed=seed,
                           workers=self.cfg.workers, progress=self.progress)
         ev = apply_overrides(base, list(self.cfg.eval_set))
-        measure = kw.pop("measure", None)
+        measure, eps = kw.pop("measure", None), kw.pop("eps", None)
         if measure is not None:
             ev = replace(ev, inference=replace(ev.inference, measure=measure))
+        if eps is not None:  # a number wins over calibration.json: the paper's normalisation
+            ev = replace(ev, inference=replace(ev.inference, eps=eps))
         return replace(ev, **kw)
 
     def arm(self, name: str, seed: int, trials: int, **kw: Any) -> list[TrialResult]:
@@ -251,6 +258,10 @@ class UncertaintyExperiment:
             if winner != PAPER_MEASURE:
                 arms[f"csi_on_{PAPER_MEASURE}_{cond}"] = self.arm(f"rep_{PAPER_MEASURE}_{cond}", rep.seed, rep.trials,
                                                                    measure=PAPER_MEASURE, dynamic=dyn, **quiet)
+            if c.paper_eps_arm:  # the paper unchanged: det_std through 1 - exp(-eps xi), eps = 2e-3
+                arms[f"csi_on_{PAPER_MEASURE}_eps_{cond}"] = self.arm(
+                    f"rep_{PAPER_MEASURE}_eps_{cond}", rep.seed, rep.trials, measure=PAPER_MEASURE, eps=DEFAULT_EPS,
+                    dynamic=dyn, **quiet)
             arms[f"csi_off_{cond}"] = self.arm(f"rep_off_{cond}", rep.seed, rep.trials, measure=winner, dynamic=dyn,
                                                csi=False, **quiet)
         pool = [t for name, trials in arms.items() if name.startswith("csi_on") for t in trials]
