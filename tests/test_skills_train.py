@@ -1,6 +1,8 @@
 """Training: the loss decreases on a tiny generated dataset; logs; resume continues exactly; fine-tuning."""
 
 import csv
+import struct
+from pathlib import Path
 
 import pytest
 import torch
@@ -9,7 +11,6 @@ from typer.testing import CliRunner
 from teleskill.errors import ConfigError
 from teleskill.skills.checkpoint import load_checkpoint
 from teleskill.skills.config import AugmentConfig, HSNConfig, TrainConfig, demo_config
-from teleskill.skills.events import read_scalars
 from teleskill.skills.synthetic import SyntheticSkillDataset
 from teleskill.skills.train import learning_rate, split_items, train
 
@@ -31,6 +32,20 @@ def _cfg(**kw) -> TrainConfig:
 def _rows(path):
     with open(path) as f:
         return list(csv.DictReader(f))
+
+
+def read_scalars(path):
+    """``[(step, tag, value)]`` of a TensorBoard event file: TFRecord frames (``uint64 length, uint32 crc, data,
+    uint32 crc``) of ``Event`` protocol buffers, parsed with tensorboardX's generated classes."""
+    from tensorboardX.proto.event_pb2 import Event
+
+    data, out, i = Path(path).read_bytes(), [], 0
+    while i < len(data):
+        (n,) = struct.unpack_from("<Q", data, i)
+        event = Event.FromString(data[i + 12 : i + 12 + n])
+        out += [(event.step, v.tag, v.simple_value) for v in event.summary.value]
+        i += 12 + n + 4
+    return out
 
 
 def test_loss_decreases_and_logs(tmp_path, data):

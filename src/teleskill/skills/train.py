@@ -6,7 +6,7 @@ Output directory layout (written by rank 0 only)::
     out_dir/
       train_config.toml        the TrainConfig used
       metrics.csv              step, split, loss terms, lr, samples/s
-      tb/events.out.tfevents.* TensorBoard scalars (own writer, no tensorboard package needed)
+      tb/events.out.tfevents.* TensorBoard scalars (tensorboardX's SummaryWriter)
       checkpoints/step_0000500/ periodic (model + optimizer state)
       best/                    lowest validation prior_recon (the action error of decoding the
                                prior's mean: what runs on the robot), model only
@@ -49,7 +49,6 @@ from teleskill.skills.checkpoint import (
     save_training_state,
 )
 from teleskill.skills.config import TrainConfig
-from teleskill.skills.events import EventWriter
 from teleskill.skills.hsn import HSN
 
 TERMS = ("loss", "recon", "kl", "prior", "prior_recon")
@@ -281,7 +280,9 @@ class _Log:
         self.writer = csv.DictWriter(self.csv, fieldnames=["step", "split", *TERMS, "lr", "samples_per_s", "wall_s"])
         if new:
             self.writer.writeheader()
-        self.events = EventWriter(out / "tb")
+        from tensorboardX import SummaryWriter
+
+        self.events = SummaryWriter(str(out / "tb"))
         if progress:
             from tqdm import tqdm
 
@@ -292,7 +293,9 @@ class _Log:
             return
         self.writer.writerow({"step": step, "split": split, **{k: f"{v:.6g}" for k, v in {**values, **more}.items()}})
         self.csv.flush()
-        self.events.add_scalars(step, {f"{split}/{k}": v for k, v in {**values, **more}.items()})
+        for k, v in {**values, **more}.items():
+            self.events.add_scalar(f"{split}/{k}", v, step)
+        self.events.flush()
         if self.bar is not None:
             self.bar.set_postfix({f"{split[0]}_{k}": f"{v:.3g}" for k, v in values.items() if k in TERMS}, refresh=False)
 
