@@ -245,3 +245,19 @@ def test_demo_toml_with_negative_counts_or_nan_is_refused(tmp_path):
         res = runner.invoke(app, ["demo", "--config", str(p), "--out", str(tmp_path / "run")])
         one_line_error(res, 2)
         assert field in res.output
+
+
+def test_eval_takes_a_config_file_and_its_options_win(tmp_path):
+    """``eval --config``: the file's fields apply (policy, task) and are range-checked; an option beats the file."""
+    f = tmp_path / "eval.toml"
+    f.write_text(f'policy = "{tmp_path / "from_file"}"\ntrials = 3\n')
+    res = runner.invoke(app, ["eval", "--config", str(f), "--out", str(tmp_path / "o")])
+    one_line_error(res, 1)
+    assert "from_file does not exist" in res.output
+    res = runner.invoke(app, ["eval", "--config", str(f), "--policy", str(tmp_path / "from_option"), "--out", str(tmp_path / "o")])
+    one_line_error(res, 1)
+    assert "from_option does not exist" in res.output
+    f.write_text('task = "pick_place"\nmax_duration_s = -5.0\n')
+    res = runner.invoke(app, ["eval", "--config", str(f), "--policy", str(tmp_path), "--out", str(tmp_path / "o")])
+    one_line_error(res, 1)
+    assert "max_duration_s = -5.0: must be" in res.output

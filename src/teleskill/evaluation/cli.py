@@ -21,24 +21,32 @@ def register(app: typer.Typer) -> None:
 
     @app.command("eval")
     def eval_(
-        policy: Path = typer.Option(..., "--policy", help="Checkpoint directory (calibration.json beside it sets eps)."),
-        task: str = typer.Option("pouring", help="Task: pouring, pick_place or multi_skill."),
-        trials: int = typer.Option(10, help="Trials; trial i uses seed SEED+i (the same seeds for every arm)."),
-        dynamic: bool = typer.Option(False, "--dynamic", help="Move the target object during episodes."),
-        csi: str = typer.Option("on", help="Conservative skill inference: on (ours) or off (ablation)."),
-        supervisor: str = typer.Option("off", help="Simulated human supervisor takes over: on or off."),
-        help_requests: str = typer.Option("on", "--help-requests", help="Policy may request help: on or off."),
+        policy: Path | None = typer.Option(None, "--policy",
+                                           help="Checkpoint directory (calibration.json beside it sets eps)."),
+        config: Path | None = typer.Option(None, "--config", help="TOML file of EvalConfig (any field; the options "
+                                           "below and --set win over it)."),
+        task: str | None = typer.Option(None, help="Task: pouring (default), pick_place or multi_skill."),
+        trials: int | None = typer.Option(None, help="Trials (default 10); trial i uses seed SEED+i (the same seeds "
+                                          "for every arm)."),
+        dynamic: bool | None = typer.Option(None, "--dynamic/--static", help="Move the target object during episodes "
+                                            "(default static)."),
+        csi: str | None = typer.Option(None, help="Conservative skill inference: on (ours, default) or off (ablation)."),
+        supervisor: str | None = typer.Option(None, help="Simulated human supervisor takes over: on or off (default)."),
+        help_requests: str | None = typer.Option(None, "--help-requests",
+                                                 help="Policy may request help: on (default) or off."),
         out: Path = typer.Option(..., "--out", help="Output folder: results.json, report.md/html, videos/."),
-        workers: int = typer.Option(2, help="Parallel worker processes."),
-        backend: str = typer.Option("local", help=BACKEND_HELP),
-        ray_address: str = typer.Option("", "--ray-address", help=RAY_ADDRESS_HELP),
-        checkpoint_via: str = typer.Option("object_store", "--checkpoint-via",
-                                           help="With --backend ray: object_store ships the checkpoint to every "
-                                                "worker; shared passes its path (it must exist on every node)."),
-        seed: int = typer.Option(0, help="Seed of trial 0."),
-        videos: str = typer.Option("", help="Trials to film: first_success,first_failure (comma separated)."),
-        allow_camera_mismatch: bool = typer.Option(False, "--allow-camera-mismatch",
-                                                   help="Evaluate on a camera other than the checkpoint's."),
+        workers: int | None = typer.Option(None, help="Parallel worker processes (default 2)."),
+        backend: str | None = typer.Option(None, help=BACKEND_HELP),
+        ray_address: str | None = typer.Option(None, "--ray-address", help=RAY_ADDRESS_HELP),
+        checkpoint_via: str | None = typer.Option(None, "--checkpoint-via",
+                                                  help="With --backend ray: object_store (default) ships the checkpoint "
+                                                       "to every worker; shared passes its path (it must exist on "
+                                                       "every node)."),
+        seed: int | None = typer.Option(None, help="Seed of trial 0 (default 0)."),
+        videos: str | None = typer.Option(None, help="Trials to film: first_success,first_failure (comma separated)."),
+        allow_camera_mismatch: bool | None = typer.Option(None, "--allow-camera-mismatch/--refuse-camera-mismatch",
+                                                          help="Evaluate on a camera other than the checkpoint's "
+                                                               "(default: refuse)."),
         set_: list[str] = typer.Option([], "--set", help="Override an EvalConfig field, e.g. max_duration_s=10 "
                                        "inference.k=16, camera=front, sim.pick_place.fruit_x=[0.3, 0.34]."),
     ) -> None:
@@ -49,20 +57,25 @@ def register(app: typer.Typer) -> None:
         from dataclasses import asdict
 
         from teleskill import jsonio
-        from teleskill.config import apply_overrides
-        from teleskill.errors import TeleskillError
+        from teleskill.config import load_config
+        from teleskill.errors import ConfigError, TeleskillError
         from teleskill.evaluation.harness import EvalConfig, evaluate
         from teleskill.evaluation.report import write_report
         from teleskill.parallel import TrialsInterrupted
 
+        def on_off(value: str | None, name: str) -> bool | None:
+            return None if value is None else _on_off(value, name)
+
         try:
-            cfg = EvalConfig(policy=str(policy), task=task, trials=trials, dynamic=dynamic, csi=_on_off(csi, "--csi"),
-                             supervisor=_on_off(supervisor, "--supervisor"),
-                             help_requests=_on_off(help_requests, "--help-requests"), workers=workers, backend=backend,
-                             ray_address=ray_address, checkpoint_via=checkpoint_via, seed=seed,
-                             videos=[v.strip() for v in videos.split(",") if v.strip()],
-                             allow_camera_mismatch=allow_camera_mismatch)
-            cfg = apply_overrides(cfg, set_)
+            options = {"policy": None if policy is None else str(policy), "task": task, "trials": trials,
+                       "dynamic": dynamic, "csi": on_off(csi, "--csi"), "supervisor": on_off(supervisor, "--supervisor"),
+                       "help_requests": on_off(help_requests, "--help-requests"), "workers": workers,
+                       "backend": backend, "ray_address": ray_address, "checkpoint_via": checkpoint_via, "seed": seed,
+                       "videos": None if videos is None else [v.strip() for v in videos.split(",") if v.strip()],
+                       "allow_camera_mismatch": allow_camera_mismatch}
+            cfg = load_config(EvalConfig, config, set_, values=options)
+            if not cfg.policy:
+                raise ConfigError("no policy: pass --policy CHECKPOINT_DIR (or set policy in the --config file)")
             res = evaluate(cfg, out)
             md, html = write_report(res.to_dict(), out)
         except TrialsInterrupted as e:
@@ -74,7 +87,7 @@ def register(app: typer.Typer) -> None:
             raise typer.Exit(1) from e
         s = res.summary
         typer.echo(f"report: {md} and {html}")
-        typer.echo(jsonio.dumps({"task": task, "dynamic": dynamic, "csi": cfg.csi, "trials": s.trials,
+        typer.echo(jsonio.dumps({"task": cfg.task, "dynamic": cfg.dynamic, "csi": cfg.csi, "trials": s.trials,
                                "success_rate": s.success_rate, "success_ci95": s.success_ci95,
                                "divergences": s.divergences, "slowdown": s.slowdown,
                                "failure_taxonomy": s.failure_taxonomy, "trials_per_minute": res.trials_per_minute,
