@@ -98,6 +98,12 @@ def num(default: Any, *, ge: float | None = None, gt: float | None = None, le: f
     return dataclasses.field(default=default, metadata=meta)
 
 
+def check_pair(name: str, pair: tuple[float, ...] | list[float]) -> None:
+    """Raise :class:`ConfigError` unless ``pair`` is ``[lo, hi]`` with ``lo <= hi`` (a range-valued field)."""
+    if len(pair) != 2 or not pair[0] <= pair[1]:
+        raise ConfigError(f"{name} = {list(pair)}: must be [lo, hi] with lo <= hi")
+
+
 def field_range(f: dataclasses.Field) -> Range | None:
     """The declared :class:`Range` of a dataclass field, or None."""
     return f.metadata.get("range")

@@ -27,7 +27,8 @@ from typing import Any
 
 from teleskill.config import Config, num
 from teleskill.errors import ConfigError
-from teleskill.sim.config import PickPlaceConfig, SimConfig
+from teleskill.sim.config import SimConfig
+from teleskill.sim.tasks.config_pick_place import PickPlaceConfig
 from teleskill.skills.config import TrainConfig, demo_config
 
 

@@ -5,13 +5,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
-from teleskill.config import Config, num
-from teleskill.errors import ConfigError
-
-
-def _ordered(name: str, rng: tuple[float, ...]) -> None:
-    if len(rng) != 2 or not rng[0] <= rng[1]:
-        raise ConfigError(f"{name} = {list(rng)}: must be [lo, hi] with lo <= hi")
+from teleskill.config import Config, check_pair, num
+from teleskill.sim.tasks.config_pick_place import PickPlaceConfig
+from teleskill.sim.tasks.config_pouring import PouringConfig
 
 
 @dataclass
@@ -60,67 +56,6 @@ class GripperConfig(Config):
 
 
 @dataclass
-class PouringConfig(Config):
-    """Pouring task: a bottle of beads on the table and a cup beside it (forward configuration).
-
-    Attributes:
-        n_beads: number of bead spheres in the bottle.
-        bead_radius_m: bead radius [m].
-        bead_mass_kg: mass of one bead [kg].
-        success_fraction: fraction of the beads that must lie in the cup for success.
-        spill_fraction: fraction of the beads on the table outside the cup that flags ``beads_spilled``.
-        bottle_x, bottle_y: ranges [m] of the bottle start position (base frame).
-        cup_x, cup_y: ranges [m] of the cup start position (base frame).
-        settle_s: physics time run at reset so the beads come to rest [s].
-    """
-
-    n_beads: int = num(80, ge=0, le=2000)
-    bead_radius_m: float = num(0.005, gt=0.0, le=0.05)
-    bead_mass_kg: float = num(0.001, gt=0.0, le=1.0)
-    success_fraction: float = num(0.8, ge=0.0, le=1.0)
-    spill_fraction: float = num(0.1, ge=0.0, le=1.0)
-    bottle_x: tuple[float, float] = num((0.45, 0.49), ge=-1.0, le=1.0)
-    bottle_y: tuple[float, float] = num((-0.14, -0.08), ge=-1.0, le=1.0)
-    cup_x: tuple[float, float] = num((0.45, 0.50), ge=-1.0, le=1.0)
-    cup_y: tuple[float, float] = num((0.01, 0.05), ge=-1.0, le=1.0)
-    settle_s: float = num(0.3, ge=0.0, le=60.0)
-
-    def check(self) -> None:
-        for name in ("bottle_x", "bottle_y", "cup_x", "cup_y"):
-            _ordered(name, getattr(self, name))
-
-
-@dataclass
-class PickPlaceConfig(Config):
-    """Pick-and-place task: toy fruits on the table and a basket (downward configuration).
-
-    Attributes:
-        fruit_x, fruit_y: ranges [m] of the fruit start positions (base frame).
-        basket_x, basket_y: ranges [m] of the basket start position (base frame).
-        min_separation_m: minimum distance between the two fruits' centres [m].
-        target: the fruit to put into the basket: ``apple`` (default; the orange is a distractor),
-            ``orange``, or ``random`` (drawn per episode; the camera cannot tell which, so a learned
-            policy can then reach at most about half the successes).
-        distractor_xy: where the other fruit starts, (x, y) [m]; empty = drawn like the target, at least
-            ``min_separation_m`` away from it.
-    """
-
-    fruit_x: tuple[float, float] = num((0.25, 0.40), ge=-1.0, le=1.0)
-    fruit_y: tuple[float, float] = num((-0.18, -0.02), ge=-1.0, le=1.0)
-    basket_x: tuple[float, float] = num((0.28, 0.38), ge=-1.0, le=1.0)
-    basket_y: tuple[float, float] = num((0.10, 0.15), ge=-1.0, le=1.0)
-    min_separation_m: float = num(0.10, ge=0.0, le=1.0)
-    target: Literal["apple", "orange", "random"] = "apple"
-    distractor_xy: tuple[float, ...] = num((), ge=-1.0, le=1.0)
-
-    def check(self) -> None:
-        for name in ("fruit_x", "fruit_y", "basket_x", "basket_y"):
-            _ordered(name, getattr(self, name))
-        if len(self.distractor_xy) not in (0, 2):
-            raise ConfigError(f"distractor_xy = {list(self.distractor_xy)}: must be [] or [x, y] [m]")
-
-
-@dataclass
 class DisturbanceConfig(Config):
     """A scripted "hand" that moves an object continuously during the episode (dynamic scenes).
 
@@ -140,7 +75,7 @@ class DisturbanceConfig(Config):
 
     def check(self) -> None:
         for name in ("start_time_s", "distance_m"):
-            _ordered(name, getattr(self, name))
+            check_pair(name, getattr(self, name))
 
 
 @dataclass
@@ -190,6 +125,8 @@ class SimConfig(Config):
         solver_tolerance: solver convergence tolerance.
         tcp_offset_m: TCP distance along the flange z axis [m] (the pad centre of the gripper).
         joint_noise_deg: uniform noise added per joint to the mode's base pose at reset [deg].
+        pouring, pick_place: each task's own settings and defaults, declared beside the task
+            (:mod:`teleskill.sim.tasks.config_pouring`, :mod:`teleskill.sim.tasks.config_pick_place`).
     """
 
     control_period_s: float = num(1.0 / 30.0, gt=0.0, le=1.0)

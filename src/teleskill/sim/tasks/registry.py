@@ -40,7 +40,7 @@ def make_task(name: str, cfg: SimConfig) -> Task:
 
 
 def default_config(name: str) -> SimConfig:
-    """The default simulator configuration of task ``name`` (each task's section, e.g. ``SimConfig.pouring``,
-    holds that task's defaults)."""
+    """The default simulator configuration of task ``name``: one :class:`SimConfig` for every task, whose
+    ``pouring`` / ``pick_place`` sections hold each task's defaults (``sim/tasks/config_<task>.py``)."""
     check_task_name(name)
     return SimConfig()
