@@ -152,7 +152,7 @@ class SessionConfig(Config):
     ramp_step_rad: float = num(0.01, gt=0.0, le=0.5)
     ramp_tol_rad: float = num(0.01, gt=0.0, le=0.5)
     console_frame_period_s: float = num(0.2, gt=0.0, le=60.0)
-    hold_motion_rad_s: float = 1e-3
+    hold_motion_rad_s: float = num(1e-3, ge=0.0, le=10.0)
 
 
 @dataclass
