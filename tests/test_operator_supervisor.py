@@ -53,3 +53,17 @@ def test_gripper_state_is_read_from_the_finger_motion():
 def test_no_takeover_of_a_driver_that_makes_no_mistake(task, seed):
     out = run_supervised_episode(task, seed, supervise=True, mistake_rate=0.0, max_episode_s=25)
     assert out.success and out.takeovers == [], out  # no false alarm on a good approach and grasp
+
+
+@pytest.mark.parametrize(("wrist_rad_s", "alarm"), [(0.0, True), (0.3, False)])
+def test_no_progress_is_a_still_hand_not_one_turning_in_place(wrist_rad_s, alarm):
+    """A hand that neither moves nor turns for no_progress_s (4 s) is a hazard; one turning in place (a pour)
+    makes progress, though its TCP stays within no_progress_m."""
+    wc = make_workcell("pouring", seed=1)
+    sup = Supervisor(wc, HumanFactors(reaction_delay_s=0.0), task="pouring", seed=1)
+    reasons = set()
+    for _ in range(150):  # 5 s
+        wc.robot.speed_j([0.0, 0.0, 0.0, 0.0, 0.0, wrist_rad_s])
+        wc.robot.sync()
+        reasons.add(sup.update(wc.time).reason)
+    assert ("no_progress" in reasons) == alarm, reasons

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from teleskill.config import Config, num
+from teleskill.geometry.rotations import quat_angle
 from teleskill.operator.demonstrator import ScriptedOperator
 from teleskill.operator.human_factors import HumanFactors
 from teleskill.operator.planner import PlannerConfig, recognise_task
@@ -50,8 +51,10 @@ class SupervisorConfig(Config):
         hold_radius_m: object origin within this of the TCP (gripper closed) counts as held [m].
         empty_grip: gripper opening below this while closed means the grasp missed (0..1).
         knock_speed_mps: an object not held moving faster than this was knocked [m/s].
-        no_progress_s: TCP moving less than ``no_progress_m`` for this long is a hazard [s].
+        no_progress_s: TCP moving less than ``no_progress_m`` and turning less than ``no_progress_rad`` for this
+            long is a hazard [s] (a pour turns the hand in place: that is progress).
         no_progress_m: see ``no_progress_s`` [m].
+        no_progress_rad: see ``no_progress_s`` [rad].
         approach_offset_m: an open hand approaching the object's grasp point more than this off it is a
             hazard [m] (see :meth:`Supervisor._approach_off_target`).
         approach_back_m: pouring: how far behind the bottle the final approach is watched [m].
@@ -82,6 +85,7 @@ class SupervisorConfig(Config):
     knock_speed_mps: float = num(0.15, ge=0.0, le=10.0)
     no_progress_s: float = num(4.0, ge=0.0, le=3600.0)
     no_progress_m: float = num(0.01, ge=0.0, le=10.0)
+    no_progress_rad: float = num(0.1, ge=0.0, le=3.2)
     approach_offset_m: float = num(0.015, ge=-1.0, le=1.0)
     approach_back_m: float = num(0.08, ge=0.0, le=10.0)
     approach_speed_mps: float = num(0.01, ge=0.0, le=10.0)
@@ -161,7 +165,7 @@ class Supervisor:
         self._held: set[str] = set()
         self._prev_objects: dict[str, np.ndarray] = {}
         self._prev_t: float | None = None
-        self._progress: tuple[float, np.ndarray] | None = None
+        self._progress: tuple[float, np.ndarray, np.ndarray] | None = None  # (time, TCP position, TCP xyzw)
         self._last_tcp: np.ndarray | None = None
         self._last_gripper: float | None = None
         self._closed_seen: bool | None = None
@@ -271,10 +275,12 @@ class Supervisor:
         if not closed and last_tcp is not None and dt is not None and self._approach_off_target(
                 objects, tcp, (tcp - last_tcp) / dt):
             return "approach_off_target"
-        if self._progress is None or np.linalg.norm(tcp - self._progress[1]) > c.no_progress_m:
-            self._progress = (now, tcp)
+        tcp_quat = np.asarray(st.tcp_quat, float)
+        if (self._progress is None or np.linalg.norm(tcp - self._progress[1]) > c.no_progress_m
+                or quat_angle(tcp_quat, self._progress[2]) > c.no_progress_rad):
+            self._progress = (now, tcp, tcp_quat)
         elif now - self._progress[0] > c.no_progress_s:
-            self._progress = (now, tcp)
+            self._progress = (now, tcp, tcp_quat)
             return "no_progress"
         return None
 
