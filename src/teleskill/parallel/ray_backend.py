@@ -108,9 +108,20 @@ class RayBackend:
         if ray.is_initialized():
             return
         if self.address:
-            ray.init(address=self.address, logging_level=logging.WARNING)
-        else:
-            ray.init(num_cpus=self.workers, include_dashboard=False, logging_level=logging.WARNING)
+            try:
+                ray.init(address=self.address, logging_level=logging.WARNING)
+            except (ConnectionError, TimeoutError, RuntimeError) as e:
+                raise ConfigError(f"cannot join the Ray cluster at {self.address!r} ({e}); is `ray start` running "
+                                  "there, and is this command on one of its nodes?") from e
+            return
+        for attempt in range(2):  # Ray waits a fixed 30 s for its raylet, which a loaded machine can miss once
+            try:
+                ray.init(num_cpus=self.workers, include_dashboard=False, logging_level=logging.WARNING)
+                return
+            except Exception as e:  # noqa: BLE001 - Ray raises a bare Exception on a startup timeout
+                ray.shutdown()
+                if attempt:
+                    raise ConfigError(f"a local Ray runtime did not start ({e}); retry, or use --backend local") from e
 
     def _shipped(self, spec: WorkerSpec) -> dict[str, Any]:
         if self.dirs_via == "shared":
