@@ -216,8 +216,11 @@ class UncertaintyExperiment:
         out = []
         for name, trials in arms.items():
             s = summarise(trials, 0.0, 0.8)
+            fixed = summarise(trials, 0.5)  # the 80 % quantile is 1.0 where most ticks sit at xi_hat ~ 1
             xh = np.array([d["xi_hat"] for t in trials for d in t.decisions if math.isfinite(d.get("xi_hat", math.nan))])
-            out.append({"arm": name, **{k: v for k, v in asdict(s).items() if k in (
+            out.append({"arm": name, "slowdown_xi_hat_above_0.5": fixed.slowdown,
+                        "high_ticks_above_0.5": fixed.high_uncertainty["high_ticks"],
+                        **{k: v for k, v in asdict(s).items() if k in (
                 "trials", "successes", "success_rate", "success_ci95", "safety_events_per_trial", "divergences",
                 "slowdown", "median_speed_factor", "median_xi_hat", "failure_taxonomy", "high_uncertainty")},
                 "xi_hat_quantiles": {f"q{int(q * 100):02d}": float(np.quantile(xh, q)) for q in (0.1, 0.5, 0.9)}
