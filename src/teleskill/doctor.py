@@ -94,11 +94,11 @@ def check_ur_rtde() -> Check:
     return Check("ur_rtde", True, "rtde_control and rtde_receive import")
 
 
-def check_openvr() -> Check:
-    """The OpenVR runtime runs and tracks a controller."""
+def check_openvr(cfg: WorkcellConfig | None = None) -> Check:
+    """The OpenVR runtime runs and tracks a controller (configured by the workcell's ``[vr]`` section)."""
     from teleskill.devices.vive import ViveDevice
 
-    dev = ViveDevice()
+    dev = ViveDevice(cfg.vr if cfg is not None else None)
     try:
         dev.connect()
     except TeleskillError as e:
@@ -159,7 +159,7 @@ def run_checks(cfg: WorkcellConfig, sim_only: bool = False) -> list[Check]:
     checks = [check_mujoco_render()]
     if sim_only:
         return checks
-    return [*check_robot_ports(cfg), check_ur_rtde(), check_openvr(), check_realsense(cfg), *checks]
+    return [*check_robot_ports(cfg), check_ur_rtde(), check_openvr(cfg), check_realsense(cfg), *checks]
 
 
 def register(app: typer.Typer) -> None:
