@@ -38,7 +38,6 @@ TREES = (TrainConfig, CollectConfig, EvalConfig, RunConfig, SapConfig, DemoConfi
 #: config dataclasses not validated yet, each with the work that adds them (keep this empty)
 KNOWN_UNCHECKED = {
     "teleskill.inference.novelty.RNDConfig": "issue 16 (in progress)",
-    "teleskill.evaluation.curves.CurvesConfig": "the lead (in progress): demos and steps want num(..., ge=1)",
 }
 
 

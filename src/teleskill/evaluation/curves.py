@@ -52,8 +52,8 @@ class CurvesConfig(Config):
 
     task: str = "pick_place"
     repo: str = ""
-    demos: list[int] = field(default_factory=lambda: [25, 50, 100, 200])
-    steps: list[int] = field(default_factory=lambda: [1000, 2000, 4000])
+    demos: list[int] = num([25, 50, 100, 200], ge=1, le=1_000_000)
+    steps: list[int] = num([1000, 2000, 4000], ge=1, le=100_000_000)
     trials: int = num(20, ge=1, le=100_000)
     seed: int = num(60_000, ge=0)
     camera: str = "front"
@@ -69,8 +69,8 @@ class CurvesConfig(Config):
     def check(self) -> None:
         from teleskill.errors import ConfigError
 
-        if not self.demos or min(self.demos) < 1 or not self.steps or min(self.steps) < 1:
-            raise ConfigError(f"curves: demos {self.demos} and steps {self.steps} need positive values")
+        if not self.demos or not self.steps:
+            raise ConfigError(f"curves: demos {self.demos} and steps {self.steps} must not be empty")
 
 
 def _train_config(cfg: CurvesConfig, n: int) -> Any:
@@ -110,9 +110,8 @@ def _train(cfg: CurvesConfig, n: int, run: Path, progress: bool) -> dict[str, An
 
 def run_curves(cfg: CurvesConfig, out_dir: str | Path, progress: bool = True) -> dict[str, Any]:
     """Train and evaluate every (demonstrations, steps) point; write ``curves.json`` and ``curves.png``."""
-    from teleskill.evaluation.harness import EvalConfig, run_trials
-
     from teleskill.errors import ConfigError
+    from teleskill.evaluation.harness import EvalConfig, run_trials
 
     if not cfg.repo:
         raise ConfigError("curves: set repo (the demonstration repository)")
