@@ -287,7 +287,7 @@ class URModel:
         return best
 
 
-def _pose_flat(px: float, py: float, pz: float, qx: float, qy: float, qz: float, qw: float) -> tuple[float, ...]:
+def pose_flat(px: float, py: float, pz: float, qx: float, qy: float, qz: float, qw: float) -> tuple[float, ...]:
     """Flat row-major 3x4 pose of position [m] and unit quaternion xyzw."""
     xx, yy, zz = 2.0 * qx * qx, 2.0 * qy * qy, 2.0 * qz * qz
     xy, xz, yz = 2.0 * qx * qy, 2.0 * qx * qz, 2.0 * qy * qz
@@ -337,7 +337,7 @@ def ik_track(
     for k in range(1, n + 1):
         f = k / n
         if k == n:
-            pose = _pose_flat(*p1, *q1)
+            pose = pose_flat(*p1, *q1)
         else:
             if s_theta < 1e-9:
                 w0, w1 = 1.0 - f, f
@@ -345,7 +345,7 @@ def ik_track(
                 w0, w1 = math.sin((1.0 - f) * theta) / s_theta, math.sin(f * theta) / s_theta
             qi = [w0 * a + w1 * sign * b for a, b in zip(q0, q1, strict=True)]
             ni = math.sqrt(sum(c * c for c in qi))
-            pose = _pose_flat(p0[0] + f * dx, p0[1] + f * dy, p0[2] + f * dz, *(c / ni for c in qi))
+            pose = pose_flat(p0[0] + f * dx, p0[1] + f * dy, p0[2] + f * dz, *(c / ni for c in qi))
         sol = model.ik_flat_near(pose, q_prev)
         if sol is None:
             return None, math.inf

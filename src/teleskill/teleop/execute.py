@@ -6,16 +6,17 @@ The one path every actor's action goes through (Algorithm 1 lines 18-21)::
     goal_quat = dquat ⊗ tcp_quat                                (xyzw)
     goal      = constrain_pose(goal, mode)                      (Table I box + projected angles, alpha
                                                                  hysteresis on the TCP's alpha)
-    q_goal    = ik(goal, q)                                     (analytic, tracked from q along the TCP path)
+    q_goal    = ik(goal, q)                                     (analytic, nearest to q; tracked when far)
     qd        = (q_goal - q) * gain, scaled down uniformly so no joint exceeds its speed limit
 
-``q_goal`` is found by :func:`teleskill.kinematics.ur_model.ik_track`: the IK solution nearest ``q`` is
-followed along the straight path from the current TCP pose to the goal, in steps of at most
-:data:`IK_PATH_STEP_M` / :data:`IK_PATH_STEP_RAD`. An IK jump is a joint turning by more than
-``max_ik_jump_rad`` within one such step (a branch flip, or a pass near a singularity), never the size of
-the move itself: the goal lies ``position_lookahead_s`` ahead of the TCP, so a fast, smooth operator move
-(0.17 m/s down in the pouring approach: wrist 1 turns 58 deg on the way to a goal 1 s ahead) must not
-count as a jump. A goal closer than one step gives the plain nearest solution.
+IK jump: when the nearest solution is more than ``max_ik_jump_rad`` from ``q`` on some joint, the goal
+is either far but reached smoothly or reached by a jump. The size alone cannot tell: the goal lies
+``position_lookahead_s`` ahead of the TCP, so a fast, smooth operator move (0.17 m/s down in the pouring
+approach: wrist 1 turns 58 deg on the way to a goal 1 s ahead) is far in joint space. So the solution is
+then tracked (:func:`teleskill.kinematics.ur_model.ik_track`) along the straight path from the TCP to the
+goal in steps of at most :data:`IK_PATH_STEP_M` / :data:`IK_PATH_STEP_RAD`; it is a jump when a joint
+turns by more than ``max_ik_jump_rad`` within one step (a branch flip, a pass near a singularity), and
+otherwise ``q_goal`` is the tracked solution. A nearer goal costs one IK call, as before.
 
 Fail-safe: :meth:`ActionExecutor.command` never raises. A non-finite action or state, a zero
 quaternion, an unknown mode, an unreachable goal (or path pose) or an IK jump gives ``qd = 0`` and a
@@ -35,7 +36,7 @@ from teleskill.constraints.limits import ModeLimits, mode_limits
 from teleskill.constraints.position import clip_scalar
 from teleskill.constraints.rotation import CLIP_NAMES, alpha_deg_flat, constrain_orientation_flat
 from teleskill.errors import ConfigError
-from teleskill.kinematics.ur_model import ik_track, ur_model
+from teleskill.kinematics.ur_model import ik_track, pose_flat, ur_model
 from teleskill.spaces import ACTION_DIM, MODES
 
 _NO_CLIP = dict.fromkeys(CLIP_NAMES, False)
@@ -81,8 +82,9 @@ class ExecutorConfig(Config):
         position_lookahead_s: goal position = TCP + dpos * this [s] (the authors: 1 s).
         gain: joint-space proportional gain [1/s]: ``qd = (q_goal - q) * gain``.
         max_joint_speed_rad_s: per-joint speed clamp [rad/s] (never above the model's ``qd_max``).
-        max_ik_jump_rad: hold when a joint turns by more than this [rad] within one step of the IK path
-            (see the module docstring).
+        max_ik_jump_rad: a goal whose nearest IK solution is further than this [rad] on some joint is
+            tracked along the TCP path; it holds when a joint turns by more within one path step (module
+            docstring).
         yaw_limits: forward gamma range, ``"paper"`` (Table I, ±45 deg) or ``"code"`` (±50 deg).
         forward_limits, downward_limits: per-mode overrides of the Table I limits.
     """
@@ -229,12 +231,16 @@ class ActionExecutor:
         flags = (cx != gx, cy != gy, cz != gz, *rot_flags)
         clipped = dict(zip(CLIP_NAMES, flags, strict=True))
         goal = (np.array([cx, cy, cz]), np.array(cq))
-        q_goal, max_step = ik_track(self.model, ((p[0], p[1], p[2]), (tx, ty, tz, tw)), ((cx, cy, cz), cq), q,
-                                    IK_PATH_STEP_M, IK_PATH_STEP_RAD)
+        q_goal = self.model.ik_flat_near(pose_flat(cx, cy, cz, *cq), q)
         if q_goal is None:
             return self._hold("no_ik", gripper, mode_request, clipped, goal)
-        if max_step > self.config.max_ik_jump_rad:
-            return self._hold("ik_jump", gripper, mode_request, clipped, goal)
+        if max(abs(g - c) for g, c in zip(q_goal, q, strict=True)) > self.config.max_ik_jump_rad:
+            q_goal, max_step = ik_track(self.model, ((p[0], p[1], p[2]), (tx, ty, tz, tw)), ((cx, cy, cz), cq), q,
+                                        IK_PATH_STEP_M, IK_PATH_STEP_RAD)
+            if q_goal is None:
+                return self._hold("no_ik", gripper, mode_request, clipped, goal)
+            if max_step > self.config.max_ik_jump_rad:
+                return self._hold("ik_jump", gripper, mode_request, clipped, goal)
         delta = [g - c for g, c in zip(q_goal, q, strict=True)]
         gain = self.config.gain
         qd = [d * gain for d in delta]
