@@ -249,3 +249,25 @@ def test_replay_device_session_in_the_simulator_reproduces_its_motion(tmp_path):
     # executor config; the sim config is not the session's to know, so the default one was used, as recorded)
     assert rep.defaults == ("sim",)
     assert rep.max_error_m < 1e-9, f"replayed TCP path deviates by {rep.max_error_m * 1000:.3f} mm"
+
+
+def test_a_console_pause_while_the_arm_moves_is_recorded_as_a_hold(tmp_path):
+    """A pause stops the step, but the tick the arm still moves through is a tick of motion: recorded with
+    ``hold`` and the hold action; paused ticks at rest are not."""
+    from teleskill.console.hub import ConsoleHub
+
+    sess, robot, repo = _session(tmp_path, _samples(40))
+    sess.hub = ConsoleHub()
+    sess.reset(3)
+    sess.begin_episode(3)
+    results = []
+    for k in range(20):
+        if k == 12:
+            sess.hub.request_pause()
+        results.append(sess.tick())
+    assert [r.recorded for r in results] == [True] * 13 + [False] * 7  # 12 engaged, the first paused tick
+    assert results[12].paused and results[12].output is None
+    eid = sess.finish_episode(save=True, reason="operator").episode_id
+    ep = repo.load(eid)
+    assert ep.hold.tolist() == [False] * 12 + [True, False]
+    np.testing.assert_allclose(ep.action[12], [0, 0, 0, 0, 0, 0, 1, -1, 0])

@@ -10,7 +10,8 @@ One :class:`TeleopSession` drives one robot from one device at a fixed control r
    released dead man, ``ik_jump``, ...) while the arm still moves (it decelerates through the hold):
    such a step has ``hold = True`` and the hold action (zero dpos, identity rotation, the gripper target
    kept, no mode change), so the episode records every tick of motion with what was commanded. Held
-   ticks with the arm at rest are not recorded (nothing moves; ``sim_time`` says how long they lasted);
+   ticks with the arm at rest are not recorded (nothing moves; ``sim_time`` says how long they lasted),
+   and neither are ticks before the episode's first recorded step;
 4. switches the configuration mode through its base joint pose (ModeToJoint: ``move_j`` then
    ``robot.set_mode``) when the operator asks for the other mode;
 5. commands ``speed_j`` and the gripper, then waits for the next tick (``robot.sync``).
@@ -22,7 +23,7 @@ hardware: reached through the small-step engage ramp, :meth:`TeleopSession.engag
 
 With a console hub, every tick is published (state, ``operator`` while engaged, else ``idle``) with
 episode start/end events and a camera frame now and then; while the hub is paused a tick only
-commands zero velocity (no step, no recording).
+commands zero velocity (no step; recorded as a held tick while the arm still moves).
 
 Fail-safe: any exception inside the loop first stops the robot (zero velocity), discards the
 partial episode (never a half-written file) and re-raises as a :class:`TeleskillError` saying
@@ -165,8 +166,8 @@ class TickResult:
         recorded: a step was appended to the episode (an engaged tick, or a held tick while the arm moved).
         event: ``"save"``, ``"discard"`` or None (from the operator's menu button).
         mode_switched: the robot moved to another configuration mode's base pose this tick.
-        paused: the console had paused motion: zero velocity was commanded, the step did not run
-            (``output`` is None) and nothing was recorded.
+        paused: the console had paused motion: zero velocity was commanded and the step did not run
+            (``output`` is None); a held step was recorded only while the arm still moved.
     """
 
     output: TeleopOutput | None
@@ -276,6 +277,7 @@ class TeleopSession:
         self._steps = 0
         self._stamp = StepClock(clock)
         self._mode_sequence: list[str] = []
+        self._gripper_target = 1.0  # the last gripper command (0 = closed .. 1 = open), kept while paused
 
     # -- episode lifecycle -------------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> None:
@@ -312,6 +314,7 @@ class TeleopSession:
     def begin_episode(self, seed: int | None = None, metadata: dict | None = None) -> None:
         """Open a new episode writer (nothing is written until a step is recorded)."""
         self._steps = 0
+        self._gripper_target = 1.0
         self._mode_sequence = [self.robot.mode]
         self.cadence.reset()
         if self.repository is not None:
@@ -418,11 +421,12 @@ class TeleopSession:
         state = self.robot.state()
         now = state.timestamp
         if self.hub is not None and self.hub.paused:
+            recorded = self._record_hold(state, self._gripper_target)
             self.robot.speed_j(np.zeros(6))
             self.cadence.tick_done()
             self._publish(state, "paused")
             self.robot.sync()
-            return TickResult(output=None, state=state, paused=True)
+            return TickResult(output=None, state=state, paused=True, recorded=recorded)
         self._last_images = {}
         if sample is None:
             sample = self.device.read(now)
@@ -431,9 +435,9 @@ class TeleopSession:
         if out.engaged and out.action is not None:
             self.record(state, out.action, clipped=out.clipped)
             result.recorded = True
-        elif self._steps > 0 and self._moving(state):
-            self.record(state, hold_action(out.gripper_target), clipped=out.clipped, hold=True)
-            result.recorded = True
+        else:
+            result.recorded = self._record_hold(state, out.gripper_target, out.clipped)
+        self._gripper_target = out.gripper_target
         result.mode_switched = apply_command(self.robot, out.qd, out.gripper_target, out.mode_request,
                                              move_speed=self.config.move_speed, move_accel=self.config.move_accel)
         if result.mode_switched:
@@ -444,10 +448,14 @@ class TeleopSession:
         self.robot.sync()
         return result
 
-    def _moving(self, state: RobotState) -> bool:
-        """Some joint's measured speed is above ``hold_motion_rad_s`` (NaN counts as moving)."""
+    def _record_hold(self, state: RobotState, gripper_target: float, clipped=None) -> bool:
+        """Record a held tick (``hold = True``, the hold action) when the episode has begun recording and some
+        joint's measured speed is above ``hold_motion_rad_s`` (NaN counts as moving); True when recorded."""
         qd = np.asarray(state.qd, dtype=float)
-        return bool(not np.all(np.abs(qd) <= self.config.hold_motion_rad_s))
+        if self.writer is None or self._steps == 0 or np.all(np.abs(qd) <= self.config.hold_motion_rad_s):
+            return False
+        self.record(state, hold_action(gripper_target), clipped=clipped, hold=True)
+        return True
 
     def _publish(self, state: RobotState, controller: str) -> None:
         """Feed the console: one tick, and a camera frame every ``console_frame_period_s``."""
