@@ -19,6 +19,7 @@ from teleskill.sim.gripper import FINGER_BODIES
 from teleskill.sim.robot import SimRobot
 from teleskill.sim.scene import ObjectSet
 
+
 @dataclass
 class TaskStatus:
     """Outcome of the episode so far.
