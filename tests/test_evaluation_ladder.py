@@ -48,7 +48,7 @@ def checkpoints(repo, tmp_path_factory):
     return ckpts
 
 
-def test_start_positions_rebuild_the_recorded_scene_and_refuse_a_wrong_one(repo):
+def test_start_positions_rebuild_the_recorded_scene_and_refuse_a_wrong_one(repo, monkeypatch):
     with Repository(repo) as r:
         ids = [row.id for row in r.episodes(task="pick_place")]
         pos = start_positions(r, ids)
@@ -57,8 +57,21 @@ def test_start_positions_rebuild_the_recorded_scene_and_refuse_a_wrong_one(repo)
         # fruit on the table inside the workspace, basket elsewhere
         for p in pos.values():
             assert 0.1 < p[0] < 0.6 and np.linalg.norm(p[:2] - p[3:5]) > 0.05
+        # the settings stored in the episode win over a wrong guess
+        guessed = start_positions(r, ids, sim=narrow_pick_place())
+        assert all(np.allclose(guessed[i], pos[i]) for i in ids)
+        # an episode that does not store them (recorded before they were) is checked against its first frame
+        load = r.load
+
+        def load_without_sim(eid, cameras=None):
+            ep = load(eid, cameras)
+            ep.info.metadata.pop("sim", None)
+            return ep
+
+        monkeypatch.setattr(r, "load", load_without_sim)
         with pytest.raises(DataError, match="recorded with"):
             start_positions(r, ids[:1], sim=narrow_pick_place())
+        assert np.allclose(start_positions(r, ids[:1])[ids[0]], pos[ids[0]])
 
 
 def test_privileged_model_trains_on_positions_and_the_policy_needs_them(checkpoints, repo):
@@ -102,8 +115,8 @@ def test_ladder_runs_every_rung_on_the_same_seeds(checkpoints, tmp_path):
                                        "sap_round_1"]
     assert all(r.seeds == [900, 901] and r.trials == 2 for r in rungs)
     assert rungs[0].successes == 2  # the scripted operator is the ceiling
-    # the operator's own commands replay to within a few millimetres in the same simulator build
-    assert rungs[1].detail["tcp_error_mean_m"] < 0.005
+    # the operator's own commands replay exactly in the same simulator build (every tick of motion is recorded)
+    assert rungs[1].detail["tcp_error_max_m"] < 1e-4
     assert rungs[1].successes == 2
     data = json.loads((tmp_path / "ladder.json").read_text())
     changes = [b.rate - a.rate for a, b in zip(rungs, rungs[1:], strict=False)]

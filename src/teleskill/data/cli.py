@@ -161,8 +161,8 @@ def register(app: typer.Typer) -> None:
         video: Path | None = typer.Option(None, help="Write an mp4 of both cameras here."),
     ) -> None:
         """Re-run an episode's actions in the simulator from its recorded start state and seed."""
-        from teleskill.sim.replay import replay_episode
         from teleskill.errors import TeleskillError
+        from teleskill.sim.replay import replay_episode
 
         try:
             res = replay_episode(_open(repo), episode, video=video)

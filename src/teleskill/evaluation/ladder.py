@@ -7,8 +7,8 @@ should have seen), so the drop from one rung to the next is the loss that rung a
 1. ``operator``: the simulated operator itself, through the real teleop step (the ceiling); its episodes are
    recorded into ``OUT/operator_repo``;
 2. ``action_replay``: each recorded 9-d action sequence executed open-loop through the same
-   :class:`~teleskill.teleop.execute.ActionExecutor` from the same seed: does the action representation
-   reproduce the demonstration? Its TCP tracking error [m] says how deterministic a replay of the operator's
+   :class:`~teleskill.teleop.execute.ActionExecutor` from the same seed, on the recorded ticks
+   (:func:`teleskill.sim.replay.replay_episode`): does the action representation reproduce the demonstration? Its TCP tracking error [m] says how deterministic a replay of the operator's
    own commands is in this simulator build, which separates simulator noise from learning loss;
 3. ``skill_replay``: each H-step chunk of the demonstration encoded by q(z|a) (posterior mean) and decoded by
    the policy's skill decoder (the image policy's, else the privileged one's), executed open-loop from the same
@@ -140,48 +140,13 @@ def skill_space_actions(model: Any, actions: np.ndarray) -> np.ndarray:
     return out.double().numpy().reshape(n * h, -1)[:t_len]
 
 
-def replay_open_loop(workcell: Any, seed: int, start_state: np.ndarray, actions: np.ndarray,
-                     executor: Any) -> tuple[bool, np.ndarray]:
-    """Reset ``workcell`` to ``seed``, move to the recorded start joints, execute ``actions`` open-loop.
-
-    Returns:
-        ``(task success at the end, TCP positions before each action (T, 3) [m])``. The arm is stopped on
-        every exit path.
-    """
-    from teleskill.constraints import mode_base_joints
-    from teleskill.data.schema import state_mode
-
-    workcell.reset(seed)
-    robot = workcell.robot
-    tcp = np.empty((len(actions), 3))
-    try:
-        q0, mode0 = start_state[0:6], state_mode(start_state)
-        if np.max(np.abs(robot.state().q - q0)) > 1e-3 or robot.mode != mode0:
-            robot.move_j(q0)
-            robot.set_mode(mode0)
-        for t, action in enumerate(actions):
-            state = robot.state()
-            tcp[t] = state.tcp_pos
-            cmd = executor.command(action, state)
-            if cmd.mode_request is not None and cmd.mode_request != robot.mode:
-                robot.stop()
-                robot.move_j(np.asarray(mode_base_joints(cmd.mode_request), dtype=float))
-                robot.set_mode(cmd.mode_request)
-            else:
-                robot.speed_j(np.asarray(cmd.qd, dtype=float))
-            robot.set_gripper(float(cmd.gripper_target))
-            robot.sync()
-    finally:
-        robot.stop()
-    return bool(workcell.evaluate().success), tcp
-
-
 def _replay_rungs(cfg: LadderConfig, repo: Any, episodes: dict[int, int], progress: bool) -> list[Rung]:
-    """Rungs 2 (action replay) and 3 (skill-space replay, when a policy is given) over the recorded episodes."""
+    """Rungs 2 (action replay) and 3 (skill-space replay, when a checkpoint is given) over the recorded episodes,
+    each through :func:`teleskill.sim.replay.replay_episode` (the recorded simulator and executor configs, the
+    one control tick, held ticks and the recorded clock)."""
     from tqdm import tqdm
 
-    from teleskill.sim import make_workcell
-    from teleskill.teleop.execute import ActionExecutor, ExecutorConfig
+    from teleskill.sim.replay import replay_episode
 
     model = None
     skill_ckpt = cfg.policy or cfg.privileged_policy  # the skill encoder/decoder do not see the observation
@@ -190,22 +155,16 @@ def _replay_rungs(cfg: LadderConfig, repo: Any, episodes: dict[int, int], progre
 
         model = load_checkpoint(skill_ckpt)[0].eval()
     seeds = sorted(episodes)
-    wc = make_workcell(cfg.task, config=cfg.sim, seed=seeds[0])
-    executor = ActionExecutor(ExecutorConfig())
     act_ok, act_err, skill_ok, skill_err = [], [], [], []
-    try:
-        for s in tqdm(seeds, desc=f"ladder {cfg.task} replay", unit="ep", disable=not progress):
+    for s in tqdm(seeds, desc=f"ladder {cfg.task} replay", unit="ep", disable=not progress):
+        res = replay_episode(repo, episodes[s], cameras=())
+        act_ok.append(res.success)
+        act_err.append(np.linalg.norm(res.replayed_tcp - res.recorded_tcp, axis=1))
+        if model is not None:
             ep = repo.load(episodes[s], cameras=[])
-            rec_tcp = ep.state[:, 6:9]
-            ok, tcp = replay_open_loop(wc, s, ep.state[0], ep.action, executor)
-            act_ok.append(ok)
-            act_err.append(np.linalg.norm(tcp - rec_tcp, axis=1))
-            if model is not None:
-                ok, tcp = replay_open_loop(wc, s, ep.state[0], skill_space_actions(model, ep.action), executor)
-                skill_ok.append(ok)
-                skill_err.append(np.linalg.norm(tcp - rec_tcp, axis=1))
-    finally:
-        wc.close()
+            res = replay_episode(repo, episodes[s], cameras=(), actions=skill_space_actions(model, ep.action))
+            skill_ok.append(res.success)
+            skill_err.append(np.linalg.norm(res.replayed_tcp - res.recorded_tcp, axis=1))
 
     def detail(errs: list[np.ndarray]) -> dict[str, Any]:
         means = [float(e.mean()) for e in errs]

@@ -34,6 +34,7 @@ class ReplayResult:
         defaults: the configs the episode did not store and that were taken at their defaults
             (``"sim"``, ``"executor"``); empty when the replay used exactly the recorded ones.
         gap_ticks: hold ticks inserted to follow the recorded ``sim_time`` (ticks the file does not hold).
+        success: the task's success at the end of the replay (the simulator's evaluator).
     """
 
     recorded_tcp: np.ndarray
@@ -42,6 +43,7 @@ class ReplayResult:
     video_frames: int
     defaults: tuple[str, ...] = ()
     gap_ticks: int = 0
+    success: bool = False
 
     @property
     def mean_error_m(self) -> float:
@@ -82,12 +84,14 @@ def recorded_configs(metadata: dict) -> tuple[Any, Any, float, float, tuple[str,
 
 def replay_episode(
     repo: Repository, episode_id: int, video: str | Path | None = None, cameras: tuple[str, ...] = ("rear", "front"),
-    video_size: tuple[int, int] = (240, 320),
+    video_size: tuple[int, int] = (240, 320), actions: np.ndarray | None = None,
 ) -> ReplayResult:
     """Replay episode ``episode_id``; with ``video`` write an mp4 of ``cameras`` side by side.
 
     Args:
         video_size: (height, width) of each camera's frame in the video [px] (even numbers).
+        actions: actions (T, 9) to execute in place of the recorded ones, on the recorded ticks (held steps
+            stay held), e.g. the demonstration passed through the skill space (the learning ladder).
     """
     from teleskill.data.video import Mp4Writer
     from teleskill.sim.workcell import make_workcell
@@ -95,6 +99,9 @@ def replay_episode(
     from teleskill.teleop.tick import apply_command
 
     ep = repo.load(episode_id, cameras=[])
+    if actions is not None and np.shape(actions) != ep.action.shape:
+        raise ValueError(f"actions must have the episode's shape {ep.action.shape}, got {np.shape(actions)}")
+    run_actions = ep.action if actions is None else np.asarray(actions, dtype=float)
     meta = ep.info.metadata
     sim_cfg, exe_cfg, move_speed, move_accel, defaults = recorded_configs(meta)
     wc = make_workcell(ep.info.task, config=sim_cfg, seed=ep.info.seed or 0, dynamic=bool(meta.get("dynamic", False)))
@@ -112,7 +119,7 @@ def replay_episode(
             robot.move_j(q0)
             robot.set_mode(start_mode)
         clock_offset = robot.state().timestamp - ep.sim_time[0]  # NaN when the file has no sim time
-        for t, action in enumerate(ep.action):
+        for t, action in enumerate(run_actions):
             target = ep.sim_time[t] + clock_offset
             while np.isfinite(target) and robot.state().timestamp < target - half_period:
                 apply_command(robot, np.zeros(6))  # a held tick the recording left out
@@ -132,9 +139,11 @@ def replay_episode(
                               move_accel=move_accel)
             robot.sync()
         replayed[t + 1:] = replayed[t]
+        success = bool(wc.evaluate().success)
     finally:
         robot.stop()
+        wc.close()
         if writer is not None:
             writer.close()
     return ReplayResult(ep.state[:, 6:9].copy(), replayed, Path(video) if video is not None else None,
-                        writer.frames if writer is not None else 0, defaults, gap_ticks)
+                        writer.frames if writer is not None else 0, defaults, gap_ticks, success)

@@ -83,22 +83,26 @@ START_FRAME_TOLERANCE = 0.01
 def start_positions(repo: Any, episode_ids: list[int], sim: Any = None, check: bool = True) -> dict[int, np.ndarray]:
     """The privileged observation of each episode: its seeded start scene's ``[object xyz, target xyz]`` [m].
 
-    Each episode's workcell is reset with the episode's seed under the simulator overrides ``sim`` it was
-    recorded with. With ``check`` the re-built scene is rendered from one recorded camera and compared with
+    Each episode's workcell is reset with the episode's seed under the simulator settings it was recorded
+    with: those stored in the episode (``metadata["sim"]``, written by ``teleskill collect``), else ``sim``. With ``check`` the re-built scene is rendered from one recorded camera and compared with
     the episode's first frame, so a wrong ``sim`` is an error, never silently wrong positions.
 
     Args:
         repo: a :class:`teleskill.data.repository.Repository`.
         episode_ids: catalog ids (scripted or seeded episodes of simulated tasks).
-        sim: the :class:`teleskill.sim.config.SimConfig` used at recording (None: the defaults), e.g. the demo's
-            narrowed pick-and-place region.
+        sim: the :class:`teleskill.sim.config.SimConfig` of episodes that do not store theirs (None: the
+            defaults), e.g. the demo's narrowed pick-and-place region.
         check: compare the first frame (see :data:`START_FRAME_TOLERANCE`).
 
     Raises:
         DataError: an episode without a seed, or whose start scene does not match its recording.
     """
+    import json
+
+    from teleskill.config import from_dict
     from teleskill.errors import DataError
     from teleskill.sim import make_workcell
+    from teleskill.sim.config import SimConfig
 
     cells: dict[str, Any] = {}
     out: dict[int, np.ndarray] = {}
@@ -108,9 +112,12 @@ def start_positions(repo: Any, episode_ids: list[int], sim: Any = None, check: b
             task, seed = ep.info.task, ep.info.seed
             if seed is None:
                 raise DataError(f"episode {eid} has no seed: the privileged observation needs seeded sim episodes")
-            if task not in cells:
-                cells[task] = make_workcell(task, config=sim, seed=int(seed))
-            wc = cells[task]
+            recorded = ep.info.metadata.get("sim")  # stored by `teleskill collect` since schema 2
+            cfg = from_dict(SimConfig, recorded, "sim") if recorded is not None else sim
+            key = f"{task}:{json.dumps(recorded, sort_keys=True)}"
+            if key not in cells:
+                cells[key] = make_workcell(task, config=cfg, seed=int(seed))
+            wc = cells[key]
             wc.reset(int(seed))
             out[eid] = object_target_positions(wc)
             if check and ep.images:
