@@ -59,6 +59,9 @@ class DemoConfig(Config):
         calibrate_quantile: quantile of in-distribution xi mapped to ``calibrate_level``.
         calibrate_level: xi_hat at that quantile.
         eval_trials: static evaluation trials per arm (CSI on, CSI off, after SAP).
+        eval_seed: seed of evaluation trial 0 (trial i of every arm uses ``eval_seed + i``). 70000.. is held
+            out: no tuning ever ran on it (the 2026-12-12 variants used 10000..11139, the learning ladder 50000..,
+            the learning curves 60000.., the uncertainty study 20000.. and 40000..).
         sap_rounds: shared-autonomy rounds (Algorithm 2's L); each round's policy is the last one's fine-tuned.
         sap_rollouts: supervised rollouts per shared-autonomy round.
         sap_finetune_steps: fine-tuning steps after each round.
@@ -67,7 +70,7 @@ class DemoConfig(Config):
             start region of the apple to 10 x 8 cm and parks the distractor orange at one spot, so that a few
             dozen demonstrations cover the task at 64x64 pixels (:func:`narrow_pick_place`); ``--config paper``
             uses the full manipulable region with the orange anywhere (``SimConfig()``).
-        seed: base seed (demonstrations use ``seed``.., evaluation ``seed + 10000``.., SAP ``seed + 20000``..).
+        seed: base seed (demonstrations use ``seed``.., SAP rollouts ``seed + 20000``..; evaluation: ``eval_seed``).
         video: film a successful autonomous episode with the uncertainty overlay.
     """
 
@@ -86,7 +89,8 @@ class DemoConfig(Config):
     train_steps: dict[str, int] = num({"pick_place": 3000, "pouring": 800}, ge=1)
     calibrate_quantile: float = num(0.95, gt=0.0, lt=1.0)
     calibrate_level: float = num(0.5, gt=0.0, lt=1.0)
-    eval_trials: int = num(10, ge=1, le=1_000_000)
+    eval_trials: int = num(20, ge=1, le=1_000_000)
+    eval_seed: int = num(70_000, ge=0)
     sap_rounds: int = num(1, ge=1, le=1000)
     sap_rollouts: int = num(4, ge=1, le=1_000_000)
     sap_finetune_steps: int = num(300, ge=1)
@@ -236,7 +240,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
 
     # 4. CSI on vs off, static, same seeds
     stages.start("evaluate", f"{cfg.eval_trials} static autonomous trials per task, CSI on and off (same seeds)")
-    eval_seed = cfg.seed + 10000
+    eval_seed = cfg.eval_seed
     for task in cfg.tasks:
         for arm, csi in (("csi_on", True), ("csi_off", False)):
             ecfg = EvalConfig(policy=str(ckpts[task]), task=task, trials=cfg.eval_trials, seed=eval_seed, csi=csi,

@@ -27,8 +27,11 @@ class InferenceConfig(Config):
             ``teleskill novelty``). Every measure is logged per decision anyway.
         csi: conservative skill inference on (blend towards the previous skill, slow down). Off: the
             executed actions equal the decoder's; ``xi`` is still computed and reported.
-        z_source: ``"sample_mean"`` = mean of the K samples ``mu_k + sigma_k * noise`` (the authors'
-            code) or ``"mu_mean"`` = mean of the K means.
+        z_source: ``"mu_mean"`` = mean of the K MC-dropout means (default) or ``"sample_mean"`` = mean of the
+            K samples ``mu_k + sigma_k * noise`` (the authors' code). The prior's sigma is the natural spread
+            of the skills, so a sample adds aleatoric noise to every planned skill: on the 30 tuning scenes of
+            the pick-and-place ladder (docs/results.md) ``mu_mean`` gave 21/30 against 18/30 (image policy)
+            and 16/30 against 13/30 (privileged prior), with MC dropout, blending and slow-down unchanged.
         seed: seed of the generator that draws dropout masks and sample noise.
         help_threshold: ``xi_hat`` above which the help monitor starts counting.
         help_dwell_s: how long ``xi_hat`` must stay above the threshold before help is requested [s].
@@ -46,7 +49,7 @@ class InferenceConfig(Config):
     measure: Literal["auto", "det_std", "logdet_std", "mean_spread", "mixture_mi", "tcp_spread", "chunk_shift",
                      "rnd"] = "auto"
     csi: bool = True
-    z_source: Literal["sample_mean", "mu_mean"] = "sample_mean"
+    z_source: Literal["sample_mean", "mu_mean"] = "mu_mean"
     seed: int = num(0, ge=0)
     help_threshold: float = num(0.5, ge=0.0, le=1.0)
     help_dwell_s: float = num(1.0, ge=0.0, le=3600.0)
