@@ -153,6 +153,8 @@ def test_diagnose_cli_help_and_errors(tmp_path):
     assert res.exit_code != 0 and "comma-separated" in res.output
     res = runner.invoke(app, ["diagnose", "ladder", "--out", str(tmp_path / "o"), "--set", "trials=0"])
     assert res.exit_code == 1 and "trials" in res.output and "Traceback" not in res.output
+    res = runner.invoke(app, ["diagnose", "ladder", "--help"])
+    assert "--backend" in res.output and "--ray-address" in res.output
 
 
 def test_object_target_positions_follow_the_task(repo):

@@ -48,6 +48,8 @@ class CurvesConfig(Config):
         train_preset: base training preset (``default`` or ``demo``).
         train: ``TrainConfig`` overrides on top of the preset (e.g. ``["lr=1e-3"]``).
         workers: parallel evaluation worker processes.
+        backend: where those workers run: ``local`` or ``ray`` (:mod:`teleskill.parallel`).
+        ray_address: ``ray`` only: ``auto`` joins a running cluster; empty starts a local Ray runtime.
     """
 
     task: str = "pick_place"
@@ -65,6 +67,8 @@ class CurvesConfig(Config):
     train_preset: str = "demo"
     train: list[str] = field(default_factory=list)
     workers: int = num(2, ge=1, le=1024)
+    backend: str = "local"
+    ray_address: str = ""
 
     def check(self) -> None:
         from teleskill.errors import ConfigError
@@ -134,7 +138,8 @@ def run_curves(cfg: CurvesConfig, out_dir: str | Path, progress: bool = True) ->
             ec = EvalConfig(policy=str(checkpoint_at(run, s, steps[-1])), task=cfg.task, trials=cfg.trials,
                             seed=cfg.seed, csi=cfg.csi, supervisor=False, workers=cfg.workers,
                             inference=cfg.inference, max_duration_s=cfg.trial_max_s, camera=cfg.camera,
-                            sim=cfg.sim, record_size=(cfg.image_size, cfg.image_size), progress=progress)
+                            sim=cfg.sim, record_size=(cfg.image_size, cfg.image_size), progress=progress,
+                            backend=cfg.backend, ray_address=cfg.ray_address)
             trials = run_trials(ec)
             ok = sum(bool(t.success) for t in trials)
             lo, hi = wilson_interval(ok, len(trials))

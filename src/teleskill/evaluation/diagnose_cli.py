@@ -8,6 +8,8 @@ from pathlib import Path
 
 import typer
 
+from teleskill.parallel.backend import BACKEND_HELP, RAY_ADDRESS_HELP
+
 
 def register(app: typer.Typer) -> None:
     """Add the ``diagnose`` sub-app (``ladder``, ``curves``)."""
@@ -28,6 +30,8 @@ def register(app: typer.Typer) -> None:
         camera: str = typer.Option("front", help="The camera the image policy was trained on."),
         out: Path = typer.Option(..., "--out", help="Output folder: ladder.json, ladder.png, operator_repo/."),
         workers: int = typer.Option(2, help="Parallel worker processes."),
+        backend: str = typer.Option("local", help=BACKEND_HELP),
+        ray_address: str = typer.Option("", "--ray-address", help=RAY_ADDRESS_HELP),
         set_: list[str] = typer.Option([], "--set", help="Override a LadderConfig field, e.g. trial_max_s=20 or "
                                        "sim.pick_place.fruit_x=[0.28,0.38]."),
     ) -> None:
@@ -40,7 +44,8 @@ def register(app: typer.Typer) -> None:
 
         try:
             cfg = LadderConfig(task=task, policy=policy, privileged_policy=privileged_policy,
-                               sap_policies=list(sap_policy), trials=trials, seed=seed, camera=camera, workers=workers)
+                               sap_policies=list(sap_policy), trials=trials, seed=seed, camera=camera, workers=workers,
+                               backend=backend, ray_address=ray_address)
             cfg = apply_overrides(cfg, set_)
             rungs = run_ladder(cfg, out)
         except TeleskillError as e:
@@ -61,6 +66,8 @@ def register(app: typer.Typer) -> None:
         camera: str = typer.Option("front", help="The camera the policy sees."),
         out: Path = typer.Option(..., "--out", help="Output folder: curves.json, curves.png, one run per count."),
         workers: int = typer.Option(2, help="Parallel evaluation worker processes."),
+        backend: str = typer.Option("local", help=BACKEND_HELP),
+        ray_address: str = typer.Option("", "--ray-address", help=RAY_ADDRESS_HELP),
         set_: list[str] = typer.Option([], "--set", help="Override a CurvesConfig field, e.g. 'train=[\"lr=1e-3\"]' "
                                        "or sim.pick_place.fruit_x=[0.28,0.38]."),
     ) -> None:
@@ -73,7 +80,7 @@ def register(app: typer.Typer) -> None:
         try:
             cfg = CurvesConfig(task=task, repo=str(repo), demos=[int(x) for x in demos.split(",") if x.strip()],
                                steps=[int(x) for x in steps.split(",") if x.strip()], trials=trials, seed=seed,
-                               camera=camera, workers=workers)
+                               camera=camera, workers=workers, backend=backend, ray_address=ray_address)
             cfg = apply_overrides(cfg, set_)
             data = run_curves(cfg, out)
         except ValueError as e:

@@ -59,6 +59,8 @@ class LadderConfig(Config):
         csi: closed-loop rungs run with conservative skill inference on (else the CSI-off arm).
         inference: inference settings of the closed-loop rungs (``--set inference.k=16``).
         workers: parallel worker processes (operator and closed-loop rungs).
+        backend: where those workers run: ``local`` or ``ray`` (:mod:`teleskill.parallel`).
+        ray_address: ``ray`` only: ``auto`` joins a running cluster; empty starts a local Ray runtime.
     """
 
     task: str = "pick_place"
@@ -75,6 +77,8 @@ class LadderConfig(Config):
     csi: bool = True
     inference: InferenceConfig = field(default_factory=InferenceConfig)
     workers: int = num(2, ge=1, le=1024)
+    backend: str = "local"
+    ray_address: str = ""
 
 
 @dataclass
@@ -188,7 +192,8 @@ def _closed_loop(cfg: LadderConfig, name: str, checkpoint: str, progress: bool) 
     ec = EvalConfig(policy=checkpoint, task=cfg.task, trials=cfg.trials, seed=cfg.seed, csi=cfg.csi,
                     supervisor=False, workers=cfg.workers, inference=cfg.inference,
                     max_duration_s=cfg.trial_max_s, camera=cfg.camera, sim=cfg.sim,
-                    record_size=(cfg.image_size, cfg.image_size), progress=progress)
+                    record_size=(cfg.image_size, cfg.image_size), progress=progress, backend=cfg.backend,
+                    ray_address=cfg.ray_address)
     trials = run_trials(ec)
     ok = [bool(t.success) for t in trials]
     reasons = Counter(t.failure or "none" for t in trials if not t.success)
@@ -212,7 +217,8 @@ def run_ladder(cfg: LadderConfig, out_dir: str | Path, progress: bool = True) ->
     root = out / "operator_repo"
     cc = CollectConfig(task=cfg.task, episodes=cfg.trials, workers=cfg.workers, seed=cfg.seed,
                        image_size=cfg.image_size, cameras=(cfg.camera,), keep_failed=True,
-                       max_episode_s=cfg.operator_max_s, sim=cfg.sim)
+                       max_episode_s=cfg.operator_max_s, sim=cfg.sim, backend=cfg.backend,
+                       ray_address=cfg.ray_address)
     collect(root, cc, progress=progress)
     seeds = list(range(cfg.seed, cfg.seed + cfg.trials))
     with Repository(root) as repo:
