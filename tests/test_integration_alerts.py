@@ -60,7 +60,8 @@ def _run(wc, alerts, threshold=0.5, help_threshold=0.0, eps=2e-3):
     dev = HapticRecorder()
     cfg = RolloutConfig(max_duration_s=1.0, record_size=(32, 32), alerts=alerts, alert_threshold=threshold)
     sup = OperatorTakeover(dev, TakeoverConfig(help_haptic=False))
-    policy = tiny_policy(help_threshold=help_threshold, help_dwell_s=0.1, eps=eps)
+    # the scenario's xi_hat trace (crossing 0.5 both ways with eps = 3) was set up with the authors' z source
+    policy = tiny_policy(help_threshold=help_threshold, help_dwell_s=0.1, eps=eps, z_source="sample_mean")
     return Rollout(wc, policy, supervisor=sup, config=cfg).run(4), dev
 
 

@@ -219,6 +219,8 @@ def test_ctrl_c_during_connect_releases_and_leaves_nothing_running(silent_contro
     import signal
 
     r = UR3Robot(UR3Config(host=silent_controller.host, connect_timeout_s=5.0), RobotiqConfig(enabled=False))
+    # a shell that starts the suite in the background leaves SIGINT ignored: install Python's handler here
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     timer = threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT))
     timer.start()
     t0 = time.monotonic()
@@ -227,6 +229,7 @@ def test_ctrl_c_during_connect_releases_and_leaves_nothing_running(silent_contro
             r.connect()
     finally:
         timer.cancel()
+        signal.signal(signal.SIGINT, previous)
     assert time.monotonic() - t0 < 2.0
     assert not r.is_connected
     assert not any(t.name == "ur-rtde-control" and t.is_alive() for t in threading.enumerate())
