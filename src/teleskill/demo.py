@@ -57,7 +57,7 @@ class DemoConfig(Config):
             anything else, 1 thread trained at ~6 steps/s where 2 threads gave ~3.
         train_steps: optimisation steps per task (a task missing here gets ``train.steps``). Pick-and-place's
             success still rose with steps on the learning-curve seeds 60000.. (80 demonstrations: 5/20, 10/20,
-            15/20 at 1000, 2000, 3000 steps), so it gets what the 20-minute budget leaves (3600).
+            15/20 at 1000, 2000, 3000 steps), but 3600 steps took the fresh-clone demo past its 20 minutes.
         calibrate_quantile: quantile of in-distribution xi mapped to ``calibrate_level``.
         calibrate_level: xi_hat at that quantile.
         eval_trials: static evaluation trials per arm (CSI on, CSI off, after SAP).
@@ -88,7 +88,7 @@ class DemoConfig(Config):
     max_episode_s: float = num(20.0, gt=0.0, le=86400.0)
     trial_max_s: float = num(30.0, gt=0.0, le=86400.0)
     train: TrainConfig = field(default_factory=lambda: dataclasses.replace(demo_config(), threads=1))
-    train_steps: dict[str, int] = num({"pick_place": 3600, "pouring": 800}, ge=1)
+    train_steps: dict[str, int] = num({"pick_place": 3000, "pouring": 800}, ge=1)
     calibrate_quantile: float = num(0.95, gt=0.0, lt=1.0)
     calibrate_level: float = num(0.5, gt=0.0, lt=1.0)
     eval_trials: int = num(20, ge=1, le=1_000_000)
