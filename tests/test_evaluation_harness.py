@@ -5,28 +5,17 @@ from dataclasses import fields, replace
 
 import numpy as np
 import pytest
-import torch
 
 from teleskill.evaluation.harness import EvalConfig, evaluate, run_trials
 from teleskill.evaluation.report import write_report
 from teleskill.evaluation.results import ArmSummary, EvalResult, TrialResult
 from teleskill.inference.config import InferenceConfig
-from teleskill.skills.checkpoint import save_checkpoint
-from teleskill.skills.config import HSNConfig
-from teleskill.skills.hsn import HSN
-
-TINY = HSNConfig(horizon=4, nz=6, image_size=(32, 32), feature_dim=8, prior_hidden=32, prior_layers=2,
-                 decoder_hidden=32, decoder_layers=2, encoder_rnn_hidden=16)
+from tiny_policy import save_tiny_checkpoint
 
 
 @pytest.fixture(scope="module")
 def ckpt(tmp_path_factory):
-    torch.manual_seed(0)
-    model = HSN(TINY)
-    std = np.ones(9)
-    std[:3] = 0.05
-    model.normalizer.set_stats(np.zeros(16), np.ones(16), np.zeros(9), std)
-    return str(save_checkpoint(tmp_path_factory.mktemp("ckpt") / "tiny", model.eval()))
+    return save_tiny_checkpoint(tmp_path_factory.mktemp("ckpt"))
 
 
 def config(ckpt, **kw):

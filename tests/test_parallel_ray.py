@@ -12,7 +12,6 @@ from dataclasses import asdict, replace
 
 import numpy as np
 import pytest
-import torch
 
 ray = pytest.importorskip("ray", reason="Ray is part of `make test` (pip install -e '.[dev,cluster]')")
 
@@ -23,15 +22,11 @@ from teleskill.inference.config import InferenceConfig  # noqa: E402
 from teleskill.operator.collect import CollectConfig, collect  # noqa: E402
 from teleskill.parallel import LocalBackend, WorkerSpec  # noqa: E402
 from teleskill.parallel.ray_backend import RayBackend  # noqa: E402
-from teleskill.skills.checkpoint import save_checkpoint  # noqa: E402
-from teleskill.skills.config import HSNConfig  # noqa: E402
-from teleskill.skills.hsn import HSN  # noqa: E402
+from tiny_policy import save_tiny_checkpoint  # noqa: E402
 
 # the fault-injection wrappers below travel to the Ray workers by value (tests/ is not on their path)
 ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
 
-TINY = HSNConfig(horizon=4, nz=6, image_size=(32, 32), feature_dim=8, prior_hidden=32, prior_layers=2,
-                 decoder_hidden=32, decoder_layers=2, encoder_rnn_hidden=16)
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -52,12 +47,7 @@ def ray_runtime():
 
 @pytest.fixture(scope="module")
 def ckpt(tmp_path_factory):
-    torch.manual_seed(0)
-    model = HSN(TINY)
-    std = np.ones(9)
-    std[:3] = 0.05
-    model.normalizer.set_stats(np.zeros(16), np.ones(16), np.zeros(9), std)
-    return str(save_checkpoint(tmp_path_factory.mktemp("ckpt") / "tiny", model.eval()))
+    return save_tiny_checkpoint(tmp_path_factory.mktemp("ckpt"))
 
 
 def eval_config(ckpt, **kw):
