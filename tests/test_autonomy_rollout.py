@@ -155,8 +155,8 @@ class ExplodingPolicy:
     def reset(self, seed=None):
         self.policy.reset(seed)
 
-    def resume(self):
-        self.policy.resume()
+    def resume(self, last_action=None):
+        self.policy.resume(last_action)
 
     def acknowledge_help(self):
         self.policy.acknowledge_help()

@@ -137,8 +137,9 @@ class SkillPolicy(Protocol):
         """The next 9-d action from a uint8 RGB image and the 16-d state."""
         ...
 
-    def resume(self) -> None:
-        """Hand-back: plan a fresh skill from the current observation."""
+    def resume(self, last_action: np.ndarray | None = None) -> None:
+        """Hand-back: plan a fresh skill from the current observation (``last_action``: the human's last
+        executed action (9,), the history input of a prior that has one)."""
         ...
 
     def acknowledge_help(self) -> None:

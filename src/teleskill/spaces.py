@@ -48,6 +48,14 @@ def mode_from_one_hot(v: np.ndarray) -> str:
     return MODES[int(np.argmax(np.asarray(v)[:2]))]
 
 
+def start_action() -> np.ndarray:
+    """The "previous action" before an episode's first tick: zero motion, identity rotation, gripper open
+    (``grip`` -1), no mode change (the history input of a prior with ``prior_history="prev_action"``)."""
+    a = null_action()
+    a[7] = -1.0
+    return a
+
+
 def null_action() -> np.ndarray:
     """The episode-end action of Algorithm 1: zero step, identity rotation, no grip/mode change."""
     a = np.zeros(ACTION_DIM)

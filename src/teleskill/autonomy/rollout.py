@@ -228,9 +228,10 @@ class Rollout:
         return [{"kind": str(ev.kind), "time": float(ev.time), "detail": str(ev.detail)}
                 for ev in self.workcell.safety_events]
 
-    def _resume_policy(self) -> None:
-        """Hand-back: drop the queued skill so the next one is inferred from the current observation."""
-        self.policy.resume()
+    def _resume_policy(self, last_action: np.ndarray | None = None) -> None:
+        """Hand-back: drop the queued skill so the next one is inferred from the current observation
+        (``last_action``: the human's last recorded action, the policy's history input)."""
+        self.policy.resume(last_action)
 
     def _publish(self, t: float, xi_hat: float | None, sf: float | None, controller: str, state: RobotState,
                  episode: int, round_index: int, task: str, rec: dict | None = None) -> None:
@@ -306,6 +307,7 @@ class _Episode:
         self.mode_sequence = [self.robot.mode]
         self.n_robot = self.n_corr = self.n_paused = 0
         self.in_control = False
+        self.last_correction: np.ndarray | None = None  # the human's last recorded action (policy history)
         self.policy_grip: float | None = None  # the policy's last gripper command (0 closed .. 1 open)
         self.help_hold_until: float | None = None
         self.failure: str | None = None
@@ -391,7 +393,7 @@ class _Episode:
                     if h.outcome == "unanswered":
                         h.answered_at, h.outcome = now, "takeover"
             else:
-                ro._resume_policy()
+                ro._resume_policy(self.last_correction)
             self.in_control = takeover
             self.help_hold_until = None
         end_event = sup.episode_event if sup is not None else None
@@ -421,6 +423,7 @@ class _Episode:
         if out.action is not None and (switching or out.engaged):
             self.record(state, out.action, rec, actor="correction", intervention=True,
                         clipped=np.asarray(out.clipped, dtype=bool))
+            self.last_correction = np.asarray(out.action, dtype=np.float64).copy()
         ro._apply(out.qd, float(out.gripper_target) if out.engaged else None, out.mode_request, self.mode_sequence)
         self.n_corr += 1
         self.trace("correction")

@@ -39,7 +39,7 @@ from teleskill.data.catalog import EpisodeRow
 from teleskill.data.repository import Repository
 from teleskill.data.schema import ACTORS
 from teleskill.errors import DataError
-from teleskill.spaces import ACTION_DIM, null_action
+from teleskill.spaces import ACTION_DIM, null_action, start_action
 
 _log = logging.getLogger(__name__)
 
@@ -219,9 +219,11 @@ class SkillDataset(Dataset):
             weight = 0.0
         obs = ({"priv": torch.from_numpy(self.privileged[self.rows[k].id])} if self.privileged is not None else
                {"image": torch.from_numpy(np.ascontiguousarray(ep["images"][t].transpose(2, 0, 1)))})
+        prev = acts[t - 1] if t > 0 else start_action().astype(np.float32)
         return {
             **obs,
             "state": torch.from_numpy(ep["state"][t].copy()),
+            "prev_action": torch.from_numpy(np.array(prev, np.float32)),
             "actions": torch.from_numpy(window),
             "mask": torch.from_numpy(mask),
             "weight": torch.tensor(weight, dtype=torch.float32),

@@ -25,6 +25,7 @@ import numpy as np
 import numpy.typing as npt
 
 from teleskill.inference.uncertainty import normalise_uncertainty
+from teleskill.spaces import start_action
 
 #: file written by ``teleskill calibrate`` beside a checkpoint's weights.
 CALIBRATION_FILE = "calibration.json"
@@ -148,8 +149,8 @@ def write_calibration(ckpt_dir: str | Path, result: CalibrationResult) -> Path:
 
 def sample_frames(
     repo_root: str | Path, n: int, seed: int = 0, camera: str = "", task: str | None = None
-) -> tuple[list[np.ndarray], np.ndarray]:
-    """Draw ``n`` (image, state) pairs uniformly from the human-controlled steps of a repository.
+) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
+    """Draw ``n`` (image, state, previous action) triples uniformly from the human-controlled steps of a repository.
 
     Steps whose actor is ``"robot"`` (autonomous execution) are left out: calibration wants
     in-distribution states, i.e. the ones the demonstrations and corrections visited.
@@ -162,7 +163,8 @@ def sample_frames(
         task: task filter (None = all tasks).
 
     Returns:
-        ``images``: list of uint8 (H, W, 3) RGB arrays; ``states``: (n, 16) float64.
+        ``images``: list of uint8 (H, W, 3) RGB arrays; ``states``: (n, 16) float64; ``prev_actions``:
+        (n, 9) float64, the action of the tick before each sample (:func:`teleskill.spaces.start_action` at t = 0).
 
     Raises:
         DataError: no such repository, or no eligible steps in it.
@@ -179,6 +181,7 @@ def sample_frames(
         picks = rng.choice(len(rows), size=n, p=lengths / lengths.sum())
         images: list[np.ndarray] = []
         states: list[np.ndarray] = []
+        prev: list[np.ndarray] = []
         for idx in np.unique(picks):
             row = rows[int(idx)]
             cam = camera or next(iter(row.cameras), "")
@@ -191,14 +194,15 @@ def sample_frames(
             for t in rng.choice(eligible, size=int((picks == idx).sum())):
                 images.append(ep.images[cam][int(t)])
                 states.append(ep.state[int(t)])
+                prev.append(ep.action[int(t) - 1] if t > 0 else start_action())
     if not states:
         raise DataError(f"{repo_root}: no human-controlled steps to calibrate on")
-    return images, np.stack(states)
+    return images, np.stack(states), np.stack(prev).astype(np.float64)
 
 
 def measure_xis(
     model, images: list[np.ndarray], states: np.ndarray, k: int = 64, measure: str = "det_std",
-    seed: int = 0, batch: int = 32,
+    seed: int = 0, batch: int = 32, prev_actions: np.ndarray | None = None,
 ) -> np.ndarray:
     """The skill uncertainty of each (image, state) sample, K MC-dropout passes each.
 
@@ -210,6 +214,8 @@ def measure_xis(
         measure: ``"det_std"`` or ``"logdet_std"``.
         seed: seed of the dropout masks.
         batch: samples per batched forward.
+        prev_actions: raw previous actions (N, 9), the history input of a prior with ``prior_history``
+            (None = the episode-start action for every sample).
 
     Returns:
         ``xi`` per sample, shape (N,).
@@ -226,7 +232,8 @@ def measure_xis(
             imgs = torch.cat([model.preprocess(torch.from_numpy(np.ascontiguousarray(im)).permute(2, 0, 1)[None])
                               for im in images[i : i + batch]])
             feat = model.encode_image(imgs)
-            st = model.normalizer.normalize_state(torch.as_tensor(states[i : i + batch], dtype=torch.float32))
+            pa = None if prev_actions is None else torch.as_tensor(prev_actions[i : i + batch], dtype=torch.float32)
+            st = model.prior_state(torch.as_tensor(states[i : i + batch], dtype=torch.float32), pa)
             _, log_std = model.prior_mc(feat, st, k, generator=gen)
             ls = log_std.double().numpy()
             out.extend(uncertainty(ls[:, b], measure) for b in range(ls.shape[1]))
@@ -258,8 +265,8 @@ def calibrate_checkpoint(
     from teleskill.skills.checkpoint import load_checkpoint
 
     model, meta = load_checkpoint(ckpt_dir)
-    images, states = sample_frames(repo_root, n_samples, seed, camera, task)
-    xis = measure_xis(model, images, states, k, measure, seed)
+    images, states, prev = sample_frames(repo_root, n_samples, seed, camera, task)
+    xis = measure_xis(model, images, states, k, measure, seed, prev_actions=prev)
     result = summarise(xis, measure, k, quantile, level, median_max, str(meta.get("sha256", "")))
     return result, write_calibration(ckpt_dir, result)
 

@@ -94,15 +94,18 @@ class RND(nn.Module):
         return ((self.predictor(x) - self.target(x)) ** 2).mean(-1)
 
 
-def policy_inputs(model: Any, images: list[np.ndarray], states: np.ndarray, batch: int = 64) -> tuple[Tensor, Tensor]:
-    """The frozen policy's image features (N, F) and normalised states (N, 16) of raw samples."""
+def policy_inputs(model: Any, images: list[np.ndarray], states: np.ndarray, batch: int = 64,
+                  prev_actions: np.ndarray | None = None) -> tuple[Tensor, Tensor]:
+    """The frozen policy's image features (N, F) and prior state inputs (N, 16 [+ 9], ``HSN.prior_state``)
+    of raw samples (``prev_actions`` (N, 9): the history of a prior with ``prior_history``)."""
     feats, sts = [], []
     model.eval()
     with torch.no_grad():
         for i in range(0, len(images), batch):
             imgs = torch.stack([torch.from_numpy(np.ascontiguousarray(im)).permute(2, 0, 1) for im in images[i : i + batch]])
             feats.append(model.encode_image(imgs))
-            sts.append(model.normalizer.normalize_state(torch.as_tensor(states[i : i + batch], dtype=torch.float32)))
+            pa = None if prev_actions is None else torch.as_tensor(prev_actions[i : i + batch], dtype=torch.float32)
+            sts.append(model.prior_state(torch.as_tensor(states[i : i + batch], dtype=torch.float32), pa))
     return torch.cat(feats), torch.cat(sts)
 
 
@@ -184,7 +187,7 @@ def train_novelty(ckpt_dir: str | Path, repo_root: str | Path, cfg: RNDConfig | 
 
     cfg = cfg or RNDConfig()
     model, meta = load_checkpoint(ckpt_dir)
-    images, states = sample_frames(repo_root, cfg.n_samples, cfg.seed, camera, task)
-    feat, st = policy_inputs(model, images, states)
+    images, states, prev = sample_frames(repo_root, cfg.n_samples, cfg.seed, camera, task)
+    feat, st = policy_inputs(model, images, states, prev_actions=prev)
     rnd, facts = fit_rnd(feat, st, cfg, progress)
     return save_rnd(ckpt_dir, rnd, cfg, facts, str(meta.get("sha256", ""))), facts

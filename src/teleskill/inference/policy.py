@@ -48,7 +48,7 @@ from teleskill.inference.measures import (
     tcp_spread,
 )
 from teleskill.inference.uncertainty import normalise_uncertainty
-from teleskill.spaces import ACTION_DIM, ACTION_SLICES, STATE_DIM, null_action
+from teleskill.spaces import ACTION_DIM, ACTION_SLICES, STATE_DIM, null_action, start_action
 
 if TYPE_CHECKING:
     from teleskill.skills.hsn import HSN
@@ -229,16 +229,26 @@ class ConservativeSkillPolicy:
         self._step_in_skill = 0
         self._ticks = 0
         self._last_grip = -1.0  # open until a decoded action says otherwise
+        self._last_action = start_action()  # the prior's history input (``prior_history="prev_action"``)
         self.help.reset()
 
     def acknowledge_help(self) -> None:
         """The operator answered the help request."""
         self.help.acknowledge()
 
-    def resume(self) -> None:
+    def resume(self, last_action: npt.ArrayLike | None = None) -> None:
         """Hand-back after a human correction or a mode switch: drop the queued actions so the next
         :meth:`act` plans a fresh skill from the current observation, keep the previous skill
-        ``z_{t-1}`` for blending, and clear the help latch."""
+        ``z_{t-1}`` for blending, and clear the help latch.
+
+        Args:
+            last_action: the action (9,) the human executed on the last tick before the hand-back: the
+                history input of a prior with ``prior_history="prev_action"`` (ignored when not finite).
+        """
+        if last_action is not None:
+            a = np.asarray(last_action, dtype=np.float64)
+            if a.shape == (9,) and np.isfinite(a).all():
+                self._last_action = a.copy()
         self._queue.clear()
         self._step_in_skill = 0
         self._prev_dpos = None  # the human moved the arm: the old chunk no longer predicts this one
@@ -291,6 +301,7 @@ class ConservativeSkillPolicy:
             sf = 1.0
             action = raw.copy()
         self._last_grip = float(action[ACTION_SLICES["grip"]][0])
+        self._last_action = raw.copy()  # the intended action at full speed, like a demonstrated one
         help_req = self._update_help()
         timing["total"] = (time.perf_counter() - t0) * 1e3
         return PolicyStep(
@@ -326,8 +337,8 @@ class ConservativeSkillPolicy:
                 feat = model.encode_image(img)
             timing["encode"] = (time.perf_counter() - t) * 1e3
             t = time.perf_counter()
-            st = torch.as_tensor(state, dtype=torch.float32)[None]
-            st = model.normalizer.normalize_state(st)
+            st = model.prior_state(torch.as_tensor(state, dtype=torch.float32)[None],
+                                   torch.as_tensor(self._last_action, dtype=torch.float32)[None])
             mu, log_std = model.prior_mc(feat, st, cfg.k, generator=self._generator)
             mu, log_std = mu[:, 0], log_std[:, 0]  # (K, nz)
             if not (torch.isfinite(mu).all() and torch.isfinite(log_std).all()):

@@ -50,6 +50,13 @@ class HSNConfig(Config):
         prior_action_weight: weight of an action-space loss on the prior path: the decoder's reconstruction of
             the demonstrated chunk from the prior mean, the error of what runs on the robot (0 = SPiRL's
             objective only, where the prior learns z from the KL alone).
+        prior_history: what the prior sees of the past beside the current state: ``"none"`` (the paper's
+            p(z | o_t, s_t)) or ``"prev_action"`` (also the action executed on the previous tick, normalised
+            with the action statistics; zero motion and an open gripper at the episode start). The state holds
+            no velocities, so without it a tilted bottle on its way down and one on its way back up look the
+            same to the prior (docs/results.md, pouring ladder).
+        history_noise_std: standard deviation of Gaussian noise added to the normalised previous action in
+            training only, so the prior cannot simply copy the last action ("copycat" behaviour cloning).
     """
 
     horizon: int = num(10, ge=1, le=1000)
@@ -77,6 +84,8 @@ class HSNConfig(Config):
     kl_weight: float = num(5e-4, ge=0.0)
     prior_loss: Literal["kl", "nll"] = "kl"
     prior_action_weight: float = num(0.0, ge=0.0, le=1e6)
+    prior_history: Literal["none", "prev_action"] = "none"
+    history_noise_std: float = num(0.1, ge=0.0, le=100.0)
 
     def check(self) -> None:
         if not self.log_std_min < self.log_std_max:

@@ -25,10 +25,12 @@ from teleskill.skills.prior import SkillPrior
 from teleskill.skills.privileged import PrivilegedEncoder, privileged_features
 from teleskill.skills.resnet import IMAGENET_MEAN, IMAGENET_STD, ResNet18, load_pretrained
 from teleskill.skills.skill_encoder import SkillEncoder
+from teleskill.spaces import start_action
 
 ENCODERS = ("conv", "resnet18")
 OBSERVATIONS = ("image", "privileged")
 PRIOR_LOSSES = ("kl", "nll")
+HISTORIES = ("none", "prev_action")
 
 
 def _check(cfg: HSNConfig) -> None:
@@ -39,6 +41,8 @@ def _check(cfg: HSNConfig) -> None:
     if cfg.observation == "privileged" and (cfg.encoder_frozen or cfg.decoder_closed_loop):
         raise ConfigError("model.observation='privileged' has no image encoder: set encoder_frozen and "
                           "decoder_closed_loop to false")
+    if cfg.prior_history not in HISTORIES:
+        raise ConfigError(f"model.prior_history={cfg.prior_history!r}: choose one of {HISTORIES}")
     if cfg.prior_loss not in PRIOR_LOSSES:
         raise ConfigError(f"model.prior_loss={cfg.prior_loss!r}: choose one of {PRIOR_LOSSES}")
     if cfg.horizon < 1 or cfg.nz < 1 or min(cfg.image_size) < 8:
@@ -81,8 +85,9 @@ class HSN(nn.Module):
             cfg.action_dim, cfg.nz, cfg.encoder_rnn_hidden, cond, cfg.log_std_min, cfg.log_std_max
         )
         self.decoder = SkillDecoder(cfg.nz, cfg.horizon, cfg.action_dim, cfg.decoder_hidden, cfg.decoder_layers, cond)
+        self.history_dim = cfg.action_dim if cfg.prior_history == "prev_action" else 0
         self.skill_prior = SkillPrior(
-            self.feature_dim + cfg.state_dim, cfg.nz, cfg.prior_hidden, cfg.prior_layers, cfg.prior_dropout,
+            self.feature_dim + cfg.state_dim + self.history_dim, cfg.nz, cfg.prior_hidden, cfg.prior_layers, cfg.prior_dropout,
             cfg.log_std_min, cfg.log_std_max,
         )
         self.register_buffer("img_mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
@@ -136,9 +141,24 @@ class HSN(nn.Module):
             raise ValueError("pass the images or their precomputed features")
         return self.encode_image(image)
 
+    def prior_state(self, state: Tensor, prev_action: Tensor | None = None, noise_std: float = 0.0) -> Tensor:
+        """The prior's state input: the normalised raw state (B, 16), followed with
+        ``prior_history="prev_action"`` by the normalised raw previous action (B, 9) (plus Gaussian noise of
+        ``noise_std`` in normalised units; :func:`teleskill.spaces.start_action` where ``prev_action`` is None)."""
+        s = self.normalizer.normalize_state(state)
+        if not self.history_dim:
+            return s
+        if prev_action is None:
+            prev_action = torch.as_tensor(start_action(), dtype=s.dtype, device=s.device).expand(s.shape[0], -1)
+        a = self.normalizer.normalize_actions(prev_action.to(s.device, s.dtype))
+        if noise_std > 0.0:
+            a = a + noise_std * torch.randn_like(a)
+        return torch.cat([s, a], dim=-1)
+
     # ---- the three heads ----------------------------------------------------------------------
     def prior(self, feat: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
-        """Skill prior on the normalised state (B, 16) -> mu, log_std (B, nz); dropout follows ``self.training``."""
+        """Skill prior on :meth:`prior_state` (B, 16 [+ 9]) -> mu, log_std (B, nz); dropout follows
+        ``self.training``."""
         return self.skill_prior(torch.cat([feat, state], dim=-1))
 
     def sample_dropout_masks(self, k: int, b: int, generator: torch.Generator | None = None) -> list[Tensor]:
@@ -157,7 +177,7 @@ class HSN(nn.Module):
 
         Args:
             feat: image features (B, F).
-            state: normalised states (B, 16).
+            state: the prior's state input (B, 16 [+ 9]) from :meth:`prior_state`.
             k: number of passes K.
             masks: optional dropout masks from :meth:`sample_dropout_masks` (k, B, width) for reproducible
                 passes; otherwise drawn from ``generator`` (or torch's global generator).
@@ -196,6 +216,7 @@ class HSN(nn.Module):
         feat: Tensor | None = None,
         sample: bool = True,
         priv: Tensor | None = None,
+        prev_action: Tensor | None = None,
     ) -> dict[str, Tensor]:
         """Loss terms of one batch (scalars): ``loss`` (total), ``recon``, ``kl``, ``prior`` and, in eval
         mode or with ``prior_action_weight``, ``prior_recon`` (reconstruction error when decoding the prior mean,
@@ -210,10 +231,11 @@ class HSN(nn.Module):
             feat: precomputed image features (B, F) (frozen encoder with cached features).
             sample: decode a reparameterised sample of q (True) or its mean.
             priv: privileged observations (B, 6) with ``cfg.observation == "privileged"`` (instead of images).
+            prev_action: raw action of the tick before each chunk (B, 9), used with ``prior_history``.
         """
         if feat is None:
             feat = self.encode_observation(image, priv, state)
-        s = self.normalizer.normalize_state(state)
+        s = self.prior_state(state, prev_action, self.cfg.history_noise_std if self.training else 0.0)
         a = self.normalizer.normalize_actions(actions)
         mu_q, ls_q = self.posterior(a, feat)
         z = mu_q + torch.randn_like(mu_q) * torch.exp(ls_q) if sample else mu_q

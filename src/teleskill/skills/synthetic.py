@@ -12,7 +12,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from teleskill.spaces import ACTION_DIM, STATE_DIM, null_action
+from teleskill.spaces import ACTION_DIM, STATE_DIM, null_action, start_action
 
 
 class SyntheticSkillDataset(Dataset):
@@ -88,6 +88,7 @@ class SyntheticSkillDataset(Dataset):
         return {
             "image": torch.from_numpy(np.ascontiguousarray(self.images[e, t].transpose(2, 0, 1))),
             "state": torch.from_numpy(self.states[e, t].copy()),
+            "prev_action": torch.from_numpy((self.actions[e, t - 1] if t > 0 else start_action()).astype(np.float32)),
             "actions": torch.from_numpy(acts),
             "mask": torch.from_numpy(mask),
             "weight": torch.tensor(1.0),

@@ -52,7 +52,7 @@ from teleskill.skills.config import TrainConfig
 from teleskill.skills.hsn import HSN
 
 TERMS = ("loss", "recon", "kl", "prior", "prior_recon")
-KEYS = ("state", "actions", "mask", "weight")
+KEYS = ("state", "prev_action", "actions", "mask", "weight")
 
 
 @dataclass

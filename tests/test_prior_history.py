@@ -1,0 +1,112 @@
+"""``model.prior_history="prev_action"``: the prior also sees the previous tick's action, in training (the
+dataset's action at t - 1) and at run time (the policy's last raw action, or the human's on hand-back)."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from teleskill.data import Repository
+from teleskill.data.dataset import SkillDataset
+from teleskill.data.synthetic import synthetic_steps
+from teleskill.errors import ConfigError
+from teleskill.inference.config import InferenceConfig
+from teleskill.inference.policy import ConservativeSkillPolicy
+from teleskill.skills.config import HSNConfig
+from teleskill.skills.hsn import HSN
+from teleskill.spaces import start_action
+
+HIST = HSNConfig(horizon=4, nz=4, image_size=(32, 32), feature_dim=8, prior_hidden=32, prior_layers=2,
+                 decoder_hidden=32, decoder_layers=2, encoder_rnn_hidden=16, prior_history="prev_action",
+                 history_noise_std=0.5)
+
+
+def _model(cfg=HIST):
+    torch.manual_seed(0)
+    m = HSN(cfg)
+    m.normalizer.set_stats(np.zeros(16), np.ones(16), np.zeros(9), np.full(9, 0.1))
+    return m.eval()
+
+
+def test_prior_input_has_the_normalised_previous_action():
+    m = _model()
+    assert m.skill_prior.hidden[0].in_features == 8 + 16 + 9
+    assert HSN(replace(HIST, prior_history="none")).skill_prior.hidden[0].in_features == 8 + 16
+    s = torch.randn(3, 16)
+    a = torch.randn(3, 9)
+    x = m.prior_state(s, a)
+    assert x.shape == (3, 25)
+    torch.testing.assert_close(x[:, :16], m.normalizer.normalize_state(s))
+    torch.testing.assert_close(x[:, 16:23], a[:, :7] / 0.1)  # continuous dims standardised
+    torch.testing.assert_close(x[:, 16:], m.normalizer.normalize_actions(a))
+    # no history given: the episode-start action (open gripper, no motion) for every row
+    x0 = m.prior_state(s)
+    torch.testing.assert_close(
+        x0[:, 16:], m.normalizer.normalize_actions(torch.as_tensor(start_action(), dtype=torch.float32).expand(3, -1)))
+    assert start_action()[7] == -1.0 and start_action()[6] == 1.0
+
+
+def test_history_noise_only_in_training_and_a_bad_history_name_is_refused():
+    m = _model(replace(HIST, prior_dropout=0.0))  # no dropout: the noisy history is the only randomness
+    s, a = torch.randn(2, 16), torch.randn(2, 9)
+    torch.testing.assert_close(m.prior_state(s, a), m.prior_state(s, a))
+    feat = torch.randn(2, 8)
+    acts, mask, w = torch.randn(2, 4, 9), torch.ones(2, 4), torch.ones(2)
+    m.train()
+    torch.manual_seed(1)
+    t1 = m(s, acts, mask, w, feat=feat, sample=False, prev_action=a)["prior"]
+    torch.manual_seed(2)
+    t2 = m(s, acts, mask, w, feat=feat, sample=False, prev_action=a)["prior"]
+    m.eval()
+    assert float(t1.detach()) != float(t2.detach())  # noisy history in training
+    e1 = m(s, acts, mask, w, feat=feat, sample=False, prev_action=a)["prior"]
+    e2 = m(s, acts, mask, w, feat=feat, sample=False, prev_action=a)["prior"]
+    assert float(e1) == float(e2)
+    with pytest.raises(ConfigError, match="prior_history"):
+        HSN(replace(HIST, prior_history="velocity"))
+
+
+def test_dataset_item_carries_the_action_of_the_previous_tick(tmp_path):
+    repo = Repository(tmp_path / "repo")
+    with repo.begin_episode("pouring", "teleop") as w:
+        for st in synthetic_steps(12, cameras=("front",), seed=3):
+            w.append(st)
+        eid = w.save(True)
+    ds = SkillDataset(repo, horizon=4, image_size=(32, 32), camera="front")
+    ep = repo.load(eid)
+    np.testing.assert_allclose(ds[0]["prev_action"].numpy(), start_action().astype(np.float32))
+    for t in (1, 5, 11):
+        np.testing.assert_allclose(ds[t]["prev_action"].numpy(), ep.action[t - 1].astype(np.float32))
+
+
+def test_policy_feeds_its_last_raw_action_and_the_humans_on_hand_back():
+    m = _model()
+    pol = ConservativeSkillPolicy(m, InferenceConfig(k=4, csi=False, help_enabled=False), control_hz=30.0)
+    pol.reset(0)
+    seen = []
+    orig = m.prior_state
+
+    def spy(state, prev_action=None, noise_std=0.0):
+        seen.append(None if prev_action is None else prev_action.numpy().copy())
+        return orig(state, prev_action, noise_std)
+
+    m.prior_state = spy
+    img = np.zeros((32, 32, 3), np.uint8)
+    steps = [pol.act(img, np.zeros(16)) for _ in range(5)]  # plans at tick 0 and tick 4 (H = 4)
+    assert len(seen) == 2
+    np.testing.assert_allclose(seen[0][0], start_action())
+    np.testing.assert_allclose(seen[1][0], steps[3].raw_action, rtol=1e-6, atol=1e-6)
+    human = np.array([0.05, 0.0, -0.02, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0])
+    pol.resume(human)
+    pol.act(img, np.zeros(16))
+    np.testing.assert_allclose(seen[2][0], human, rtol=1e-6)
+    pol.resume(np.full(9, np.nan))  # a non-finite hand-back action is ignored, not fed to the prior
+    pol.act(img, np.zeros(16))
+    assert np.isfinite(seen[3]).all()
+    # the history changes the plan: the same observation with another previous action gives another skill
+    feat = torch.randn(1, 8)
+    s = torch.zeros(1, 16)
+    mu_a, _ = m.prior(feat, orig(s, torch.zeros(1, 9)))
+    mu_b, _ = m.prior(feat, orig(s, torch.as_tensor(human, dtype=torch.float32)[None]))
+    assert not torch.allclose(mu_a, mu_b)
