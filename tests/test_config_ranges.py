@@ -36,9 +36,7 @@ from teleskill.workcell_config import WorkcellConfig
 TREES = (TrainConfig, CollectConfig, EvalConfig, RunConfig, SapConfig, DemoConfig, PaperExperimentConfig,
          WorkcellConfig)
 #: config dataclasses not validated yet, each with the work that adds them (keep this empty)
-KNOWN_UNCHECKED = {
-    "teleskill.inference.novelty.RNDConfig": "issue 16 (in progress)",
-}
+KNOWN_UNCHECKED: dict[str, str] = {}
 
 
 def config_classes_in_source():

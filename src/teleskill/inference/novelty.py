@@ -23,6 +23,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from teleskill.config import Config, num
 from teleskill.errors import CheckpointError
 
 RND_WEIGHTS = "rnd.safetensors"
@@ -40,7 +41,7 @@ def _mlp(d_in: int, hidden: int, d_out: int, layers: int) -> nn.Sequential:
 
 
 @dataclass
-class RNDConfig:
+class RNDConfig(Config):
     """Sizes and training of the novelty model.
 
     Attributes:
@@ -53,13 +54,13 @@ class RNDConfig:
         seed: seed of the target's initialisation, the draw and the batches.
     """
 
-    hidden: int = 128
-    embed_dim: int = 32
-    steps: int = 1500
-    batch: int = 256
-    lr: float = 1e-3
-    n_samples: int = 4000
-    seed: int = 0
+    hidden: int = num(128, ge=1, le=65536)
+    embed_dim: int = num(32, ge=1, le=65536)
+    steps: int = num(1500, ge=1, le=10_000_000)
+    batch: int = num(256, ge=1, le=1_000_000)
+    lr: float = num(1e-3, gt=0.0, le=10.0)
+    n_samples: int = num(4000, ge=1, le=10_000_000)
+    seed: int = num(0, ge=0)
 
 
 class RND(nn.Module):
