@@ -62,7 +62,7 @@ def test_history_noise_only_in_training_and_a_bad_history_name_is_refused():
     assert float(t1.detach()) != float(t2.detach())  # noisy history in training
     e1 = m(s, acts, mask, w, feat=feat, sample=False, prev_action=a)["prior"]
     e2 = m(s, acts, mask, w, feat=feat, sample=False, prev_action=a)["prior"]
-    assert float(e1) == float(e2)
+    assert float(e1.detach()) == float(e2.detach())
     with pytest.raises(ConfigError, match="prior_history"):
         HSN(replace(HIST, prior_history="velocity"))
 
@@ -110,3 +110,39 @@ def test_policy_feeds_its_last_raw_action_and_the_humans_on_hand_back():
     mu_a, _ = m.prior(feat, orig(s, torch.zeros(1, 9)))
     mu_b, _ = m.prior(feat, orig(s, torch.as_tensor(human, dtype=torch.float32)[None]))
     assert not torch.allclose(mu_a, mu_b)
+
+
+def test_history_model_trains_on_cached_features_and_its_loss_falls(tmp_path):
+    from teleskill.skills.checkpoint import load_checkpoint
+    from teleskill.skills.synthetic import SyntheticSkillDataset
+    from teleskill.skills.train import train
+    from teleskill.skills.config import TrainConfig
+
+    data = SyntheticSkillDataset(episodes=6, steps=24, horizon=4, image_size=(32, 32), seed=0)
+    model = replace(HIST, encoder_frozen=True)
+    cfg = TrainConfig(model=model, lr=3e-3, batch_size=16, steps=80, val_every=40, log_every=10, device="cpu",
+                      threads=1)
+    res = train(cfg, data, tmp_path, progress=False)
+    m, _ = load_checkpoint(res.checkpoint)
+    assert m.cfg.prior_history == "prev_action" and m.skill_prior.hidden[0].in_features == 8 + 16 + 9
+    rows = [r for r in __import__("csv").DictReader(open(tmp_path / "metrics.csv")) if r["split"] == "train"]
+    assert float(rows[-1]["recon"]) < float(rows[0]["recon"])  # it learns (the prior chases a moving posterior)
+
+
+def test_demo_applies_its_per_task_model_changes_and_refuses_unknown_fields():
+    from teleskill.config import apply_overrides
+    from teleskill.demo import DemoConfig, paper_config
+
+    cfg = DemoConfig()
+    pour, pick = cfg.model_for("pouring"), cfg.model_for("pick_place")
+    assert pour.prior_history == "prev_action" and pour.encoder_frozen
+    assert pick.prior_history == "none" and not pick.encoder_frozen
+    assert pour.horizon == pick.horizon == cfg.train.model.horizon  # everything else follows train.model
+    assert paper_config().model_for("pouring").prior_history == "prev_action"
+    assert not paper_config().model_for("pouring").encoder_frozen
+    off = apply_overrides(DemoConfig(), ["task_model={}"])
+    assert off.model_for("pouring").prior_history == "none"
+    with pytest.raises(ConfigError, match="task_model.pouring"):
+        apply_overrides(DemoConfig(), ['task_model={pouring={prior_histroy="prev_action"}}'])
+    with pytest.raises(ConfigError):
+        apply_overrides(DemoConfig(), ['task_model={pouring={prior_history="velocity"}}'])

@@ -25,11 +25,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from teleskill.config import Config, num
+from teleskill.config import Config, from_dict, num, to_dict
 from teleskill.errors import ConfigError
 from teleskill.sim.config import SimConfig
 from teleskill.sim.tasks.config_pick_place import PickPlaceConfig
-from teleskill.skills.config import TrainConfig, demo_config
+from teleskill.skills.config import HSNConfig, TrainConfig, demo_config
 
 
 @dataclass
@@ -58,6 +58,12 @@ class DemoConfig(Config):
         train_steps: optimisation steps per task (a task missing here gets ``train.steps``). Pick-and-place's
             success still rose with steps on the learning-curve seeds 60000.. (80 demonstrations: 5/20, 10/20,
             15/20 at 1000, 2000, 3000 steps), but 3600 steps took the fresh-clone demo past its 20 minutes.
+        task_model: per-task changes to ``train.model`` (HSNConfig field -> value). Pouring's prior sees the
+            previous action (``prior_history``: without it the prior could not tell a tilting bottle from one
+            being set upright, docs/results.md) and uses a frozen, randomly initialised conv encoder whose
+            features are computed once (``encoder_frozen``: training runs at thousands of samples/s instead of
+            ~300, so the time goes into demonstrations and steps). On the tuning seeds neither helped
+            pick-and-place, which keeps the trained encoder and no history.
         calibrate_quantile: quantile of in-distribution xi mapped to ``calibrate_level``.
         calibrate_level: xi_hat at that quantile.
         eval_trials: static evaluation trials per arm (CSI on, CSI off, after SAP).
@@ -89,6 +95,8 @@ class DemoConfig(Config):
     trial_max_s: float = num(30.0, gt=0.0, le=86400.0)
     train: TrainConfig = field(default_factory=lambda: dataclasses.replace(demo_config(), threads=1))
     train_steps: dict[str, int] = num({"pick_place": 3000, "pouring": 800}, ge=1)
+    task_model: dict[str, dict[str, Any]] = field(
+        default_factory=lambda: {"pouring": {"prior_history": "prev_action", "encoder_frozen": True}})
     calibrate_quantile: float = num(0.95, gt=0.0, lt=1.0)
     calibrate_level: float = num(0.5, gt=0.0, lt=1.0)
     eval_trials: int = num(20, ge=1, le=1_000_000)
@@ -104,6 +112,15 @@ class DemoConfig(Config):
     def check(self) -> None:
         if not self.tasks:
             raise ConfigError("tasks is empty: name at least one task (e.g. tasks=[\"pick_place\"])")
+        for task in self.task_model:
+            self.model_for(task)  # unknown fields or bad values are refused here, before anything runs
+
+    def model_for(self, task: str) -> HSNConfig:
+        """``train.model`` with ``task_model[task]`` applied (ConfigError naming a bad field or value)."""
+        changes = self.task_model.get(task, {})
+        if not isinstance(changes, dict):
+            raise ConfigError(f"task_model.{task} must be a table of HSNConfig fields, got {changes!r}")
+        return from_dict(HSNConfig, {**to_dict(self.train.model), **changes}, f"task_model.{task}")
 
     def camera_for(self, task: str) -> str:
         """The policy camera of ``task``: ``task_cameras[task]``, else ``camera``."""
@@ -124,7 +141,7 @@ def paper_config() -> DemoConfig:
     return DemoConfig(
         tasks=["pouring", "pick_place"], demos_per_task={"pouring": 300, "pick_place": 300}, image_size=96,
         eval_trials=50, sap_rollouts=50, train_steps={"pouring": 20000, "pick_place": 20000}, sim=SimConfig(),
-        sap_finetune_steps=2000,
+        sap_finetune_steps=2000, task_model={"pouring": {"prior_history": "prev_action"}},
         train=TrainConfig(model=HSNConfig(image_size=(96, 96)), steps=20000, epochs=0, lr=3e-4, batch_size=64),
     )
 
@@ -221,7 +238,8 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
     stages.start("train", "hierarchical skill network: " + ", ".join(f"{t} {n} steps" for t, n in steps.items()))
     ckpts: dict[str, Path] = {}
     for task in cfg.tasks:
-        tcfg = dataclasses.replace(cfg.train, task=task, seed=cfg.seed, camera=cfg.camera_for(task), steps=steps[task])
+        tcfg = dataclasses.replace(cfg.train, task=task, seed=cfg.seed, camera=cfg.camera_for(task), steps=steps[task],
+                                   model=cfg.model_for(task))
         final = out / "checkpoints" / task / "final"
         if final.is_dir():
             console.print(f"{task}: reusing {final}")
