@@ -117,6 +117,21 @@ def test_frozen_encoder_trains_on_cached_features(tmp_path, data):
         assert torch.equal(v, untouched[k]), k
 
 
+def test_an_encoder_trained_end_to_end_can_go_on_frozen_and_a_frozen_one_stays_frozen(tmp_path, data):
+    warm = train(_cfg(steps=5, val_fraction=0.0), data, tmp_path / "warm", progress=False)
+    before, _ = load_checkpoint(warm.checkpoint)
+    frozen_cfg = HSNConfig(**{**TINY.__dict__, "encoder_frozen": True})
+    res = train(_cfg(model=frozen_cfg, steps=6, val_fraction=0.0), data, tmp_path / "frozen", init=warm.checkpoint,
+                progress=False)
+    after, _ = load_checkpoint(res.checkpoint)
+    assert after.cfg.encoder_frozen
+    for k, v in after.image_encoder.state_dict().items():
+        assert torch.equal(v, before.image_encoder.state_dict()[k]), k
+    assert not all(torch.equal(v, before.skill_prior.state_dict()[k]) for k, v in after.skill_prior.state_dict().items())
+    again = train(_cfg(steps=3, val_fraction=0.0), data, tmp_path / "again", init=res.checkpoint, progress=False)
+    assert load_checkpoint(again.checkpoint)[0].cfg.encoder_frozen
+
+
 def test_split_holds_out_whole_episodes():
     import numpy as np
 

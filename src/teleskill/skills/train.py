@@ -213,7 +213,13 @@ def _build_model(cfg: TrainConfig, init: Path | None, resume: Path | None) -> tu
     model, _ = load_checkpoint(src)
     if init is not None and to_dict(model.cfg) != to_dict(cfg.model):
         # fine-tuning keeps the initial architecture; training-only switches follow this run's config
-        model.cfg = replace(model.cfg, kl_weight=cfg.model.kl_weight, prior_loss=cfg.model.prior_loss)
+        # (``encoder_frozen``: an encoder trained end to end can go on frozen, with cached features; a frozen one
+        # stays frozen)
+        frozen = model.cfg.encoder_frozen or (cfg.model.encoder_frozen and model.cfg.observation == "image")
+        model.cfg = replace(model.cfg, kl_weight=cfg.model.kl_weight, prior_loss=cfg.model.prior_loss,
+                            history_noise_std=cfg.model.history_noise_std, encoder_frozen=frozen)
+        for p in model.image_encoder.parameters():
+            p.requires_grad_(not model.cfg.encoder_frozen)
     return model, True
 
 
