@@ -58,6 +58,7 @@ class DemoConfig(Config):
         train_steps: optimisation steps per task (a task missing here gets ``train.steps``). Pick-and-place's
             success still rose with steps on the learning-curve seeds 60000.. (80 demonstrations: 5/20, 10/20,
             15/20 at 1000, 2000, 3000 steps), but 3600 steps took the fresh-clone demo past its 20 minutes.
+            Pouring's 6000 steps run on cached features of its frozen encoder (``task_model``), about a minute.
         task_model: per-task changes to ``train.model`` (HSNConfig field -> value). Pouring's prior sees the
             previous action (``prior_history``: without it the prior could not tell a tilting bottle from one
             being set upright, docs/results.md) and uses a frozen, randomly initialised conv encoder whose
@@ -83,7 +84,7 @@ class DemoConfig(Config):
     """
 
     tasks: list[str] = field(default_factory=lambda: ["pick_place", "pouring"])
-    demos_per_task: dict[str, int] = num({"pick_place": 80, "pouring": 20}, ge=1, le=1_000_000)
+    demos_per_task: dict[str, int] = num({"pick_place": 80, "pouring": 40}, ge=1, le=1_000_000)
     default_demos: int = num(30, ge=1, le=1_000_000)
     collect_workers: int = num(2, ge=1, le=256)
     backend: str = "local"
@@ -94,7 +95,7 @@ class DemoConfig(Config):
     max_episode_s: float = num(20.0, gt=0.0, le=86400.0)
     trial_max_s: float = num(30.0, gt=0.0, le=86400.0)
     train: TrainConfig = field(default_factory=lambda: dataclasses.replace(demo_config(), threads=1))
-    train_steps: dict[str, int] = num({"pick_place": 3000, "pouring": 800}, ge=1)
+    train_steps: dict[str, int] = num({"pick_place": 3000, "pouring": 6000}, ge=1)
     task_model: dict[str, dict[str, Any]] = field(
         default_factory=lambda: {"pouring": {"prior_history": "prev_action", "encoder_frozen": True}})
     calibrate_quantile: float = num(0.95, gt=0.0, lt=1.0)
