@@ -50,3 +50,24 @@ def test_failure_flags_name_the_latched_failures_not_progress():
     assert failure_flags(evaluation_info(wc)[1]) == ["beads_spilled"]  # latched history stays visible
     status.flags["beads_spilled"] = False
     assert failure_flags(evaluation_info(wc)[1]) == []  # a success names no progress flag as a failure
+
+
+class _LastFirst:
+    """A backend whose workers finish in reverse order (the in-process backend, results held and reversed)."""
+
+    name, workers, retries = "local", 1, 0
+
+    def map(self, spec, items):
+        from teleskill.parallel.local import LocalBackend
+
+        yield from reversed(list(LocalBackend(1).map(spec, items)))
+
+
+def test_episode_ids_follow_seed_order_whatever_order_workers_finish_in(tmp_path):
+    rep = collect(tmp_path / "repo", CollectConfig(task="pick_place", episodes=3, workers=1, seed=20, image_size=32,
+                                                   max_episode_s=1.0, keep_failed=True),
+                  progress=False, backend=_LastFirst())
+    with Repository(tmp_path / "repo") as repo:
+        rows = sorted(repo.episodes(task="pick_place"), key=lambda r: r.id)
+        assert [r.seed for r in rows] == [20, 21, 22]  # ids 1, 2, 3 in seed order, not arrival order
+    assert sorted(e.episode_id for e in rep.episodes) == [r.id for r in rows]

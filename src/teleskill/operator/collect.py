@@ -277,17 +277,29 @@ def collect(root: str | Path | None, config: CollectConfig, progress: bool = Tru
         from teleskill.data.repository import Repository
 
         repo = Repository(root)  # this process is the repository's only writer; workers use scratch ones
+    # Episodes are adopted in seed order whatever order the workers finish in, so that the same
+    # command gives the same episode ids (and so the same training split and item order) every time.
+    pending: dict[int, CollectedEpisode] = {}
+    queue = list(seeds)
+
+    def adopt_ready(flush: bool = False) -> None:
+        while queue and (queue[0] in pending or flush):
+            got = pending.pop(queue.pop(0), None)
+            if got is not None and got.file is not None:
+                got.summary.episode_id = adopt_episode(repo, got.file, got.success)
+
+    def keep(seed: int, got: CollectedEpisode) -> EpisodeSummary:
+        pending[seed] = got
+        adopt_ready()
+        return got.summary
+
     try:
         if repo is not None:
             repo.claim_writer(f"teleskill collect {config.task}")  # a second collection here is refused
             have = existing_seeds(repo, config.task)
             skipped = [s for s in seeds if s in have]
             seeds = [s for s in seeds if s not in have]
-
-        def keep(seed: int, got: CollectedEpisode) -> EpisodeSummary:
-            if got.file is not None:
-                got.summary.episode_id = adopt_episode(repo, got.file, got.success)
-            return got.summary
+            queue[:] = seeds
 
         if backend is None:
             backend = make_backend(config.backend, config.workers, config.ray_address)
@@ -296,5 +308,8 @@ def collect(root: str | Path | None, config: CollectConfig, progress: bool = Tru
                          postfix=lambda out: {"success": f"{sum(r.success for r in out)}/{len(out)}"})
     finally:
         if repo is not None:
-            repo.close()
+            try:
+                adopt_ready(flush=True)  # seeds that never came back (or an interrupted run) block no others
+            finally:
+                repo.close()
     return CollectReport(run.results, skipped, run.wall_s, run.retries)
