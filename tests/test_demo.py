@@ -21,4 +21,7 @@ def test_demo_pipeline_tiny(tmp_path):
     assert len(saved["sap"]) == 1 and saved["sap"][0]["rollouts"] == 1
     assert (out / "report.html").stat().st_size > 1000
     assert (out / "checkpoints" / "pick_place" / "final" / "model.safetensors").exists()
+    # the fine-tuned policy is evaluated on its own calibrated eps, like the first one
+    cal = json.loads(next((out / "sap").rglob("calibration.json")).read_text())
+    assert cal["eps"] == saved["tasks"]["pick_place"]["after_sap_calibration"]["eps"] > 0
     assert results["wall_s"] > 0

@@ -289,6 +289,12 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
         rounds = run_sap(sap_cfg, ckpts[task], repo, out / "sap", progress=True)
     results["sap"] = [dataclasses.asdict(r) for r in rounds]
     tuned = Path(rounds[-1].checkpoint)
+    # the fine-tuned policy gets its own eps, chosen like the first one's (otherwise it would run on the
+    # default eps while the CSI-on arm runs on a calibrated one)
+    cal, _ = calibrate_checkpoint(tuned, repo_dir, quantile=cfg.calibrate_quantile, level=cfg.calibrate_level,
+                                  task=task, seed=cfg.seed, camera=cfg.camera_for(task))
+    results["tasks"][task]["after_sap_calibration"] = cal.to_dict() if hasattr(cal, "to_dict") else dataclasses.asdict(cal)
+    console.print(f"{task} after SAP: eps = {cal.eps:.4g}")
     ecfg = EvalConfig(policy=str(tuned), task=task, trials=cfg.eval_trials, seed=eval_seed, csi=True, camera=cfg.camera_for(task),
                       sim=cfg.sim,
                       supervisor=False, help_requests=False, workers=cfg.collect_workers,
