@@ -1,6 +1,7 @@
 """``model.prior_history="prev_action"``: the prior also sees the previous tick's action, in training (the
 dataset's action at t - 1) and at run time (the policy's last raw action, or the human's on hand-back)."""
 
+import csv
 from dataclasses import replace
 
 import numpy as np
@@ -114,9 +115,9 @@ def test_policy_feeds_its_last_raw_action_and_the_humans_on_hand_back():
 
 def test_history_model_trains_on_cached_features_and_its_loss_falls(tmp_path):
     from teleskill.skills.checkpoint import load_checkpoint
+    from teleskill.skills.config import TrainConfig
     from teleskill.skills.synthetic import SyntheticSkillDataset
     from teleskill.skills.train import train
-    from teleskill.skills.config import TrainConfig
 
     data = SyntheticSkillDataset(episodes=6, steps=24, horizon=4, image_size=(32, 32), seed=0)
     model = replace(HIST, encoder_frozen=True)
@@ -125,7 +126,8 @@ def test_history_model_trains_on_cached_features_and_its_loss_falls(tmp_path):
     res = train(cfg, data, tmp_path, progress=False)
     m, _ = load_checkpoint(res.checkpoint)
     assert m.cfg.prior_history == "prev_action" and m.skill_prior.hidden[0].in_features == 8 + 16 + 9
-    rows = [r for r in __import__("csv").DictReader(open(tmp_path / "metrics.csv")) if r["split"] == "train"]
+    with open(tmp_path / "metrics.csv") as f:
+        rows = [r for r in csv.DictReader(f) if r["split"] == "train"]
     assert float(rows[-1]["recon"]) < float(rows[0]["recon"])  # it learns (the prior chases a moving posterior)
 
 
