@@ -81,9 +81,10 @@ def test_dataset_item_carries_the_action_of_the_previous_tick(tmp_path):
         np.testing.assert_allclose(ds[t]["prev_action"].numpy(), ep.action[t - 1].astype(np.float32))
 
 
-def test_policy_feeds_its_last_raw_action_and_the_humans_on_hand_back():
+def test_policy_feeds_its_last_executed_action_and_the_humans_on_hand_back():
     m = _model()
-    pol = ConservativeSkillPolicy(m, InferenceConfig(k=4, csi=False, help_enabled=False), control_hz=30.0)
+    # CSI on with a huge eps: every action is slowed, so the executed action differs from the raw one
+    pol = ConservativeSkillPolicy(m, InferenceConfig(k=4, csi=True, eps=1e6, help_enabled=False), control_hz=30.0)
     pol.reset(0)
     seen = []
     orig = m.prior_state
@@ -97,7 +98,8 @@ def test_policy_feeds_its_last_raw_action_and_the_humans_on_hand_back():
     steps = [pol.act(img, np.zeros(16)) for _ in range(5)]  # plans at tick 0 and tick 4 (H = 4)
     assert len(seen) == 2
     np.testing.assert_allclose(seen[0][0], start_action())
-    np.testing.assert_allclose(seen[1][0], steps[3].raw_action, rtol=1e-6, atol=1e-6)
+    assert steps[3].speed_factor < 1.0 and not np.allclose(steps[3].action[:3], steps[3].raw_action[:3])
+    np.testing.assert_allclose(seen[1][0], steps[3].action, rtol=1e-6, atol=1e-6)  # executed, not raw
     human = np.array([0.05, 0.0, -0.02, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0])
     pol.resume(human)
     pol.act(img, np.zeros(16))
