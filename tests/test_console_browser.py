@@ -44,8 +44,9 @@ def test_page_streams_plot_points_frames_and_shows_help_banner(rig):
     first = browser.wait_for(f"{STATE}.points", 10)
     browser.wait_for(f"{STATE}.points >= {first} + 20", 10)  # new points keep arriving
     assert browser.wait_for(f"{STATE}.frames >= 2", 10)  # camera frames load through the token check
-    shape = browser.evaluate("[document.getElementById('camera').naturalWidth, document.getElementById('camera').naturalHeight]")
-    assert shape == [320, 240]
+    # the size of the last frame that loaded (read at its load event: between frames the <img> may already be
+    # fetching the next one, and then its naturalWidth reads 0)
+    assert browser.evaluate("document.getElementById('frame-info').textContent") == "320\u00d7240"
     browser.wait_for(f"{STATE}.bannerShown", 15)
     assert browser.evaluate("!document.getElementById('help-banner').hidden")
     assert "asks for help" in browser.evaluate("document.getElementById('help-banner').innerText")
