@@ -247,7 +247,7 @@ class ConservativeSkillPolicy:
         """
         if last_action is not None:
             a = np.asarray(last_action, dtype=np.float64)
-            if a.shape == (9,) and np.isfinite(a).all():
+            if a.shape == (ACTION_DIM,) and np.isfinite(a).all():
                 self._last_action = a.copy()
         self._queue.clear()
         self._step_in_skill = 0
@@ -415,6 +415,7 @@ class ConservativeSkillPolicy:
         self._queue.clear()
         hold = null_action()
         hold[ACTION_SLICES["grip"]] = self._last_grip
+        self._last_action = hold.copy()  # what the robot did on this tick: held still
         self._ticks += 1
         timing = dict(timing or {"encode": 0.0, "prior": 0.0, "measures": 0.0, "decode": 0.0})
         timing["total"] = (time.perf_counter() - t0) * 1e3
