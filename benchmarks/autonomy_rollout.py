@@ -21,7 +21,6 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from teleskill.autonomy.config import RolloutConfig, RunConfig, SapConfig
@@ -36,15 +35,11 @@ from teleskill.sim import make_workcell
 from teleskill.skills.checkpoint import save_checkpoint
 from teleskill.skills.config import HSNConfig, demo_config
 from teleskill.skills.hsn import HSN
+from teleskill.skills.synthetic import untrained_model
 
 
 def model(cfg: HSNConfig) -> HSN:
-    torch.manual_seed(0)
-    m = HSN(cfg)
-    std = np.ones(9)
-    std[:3] = 0.05
-    m.normalizer.set_stats(np.zeros(16), np.ones(16), np.zeros(9), std)
-    return m.eval()
+    return untrained_model(cfg)
 
 
 class Timed:

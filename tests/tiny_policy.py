@@ -2,12 +2,9 @@
 
 from pathlib import Path
 
-import numpy as np
-import torch
-
 from teleskill.skills.checkpoint import save_checkpoint
 from teleskill.skills.config import HSNConfig
-from teleskill.skills.hsn import HSN
+from teleskill.skills.synthetic import untrained_model
 
 TINY = HSNConfig(horizon=4, nz=6, image_size=(32, 32), feature_dim=8, prior_hidden=32, prior_layers=2,
                  decoder_hidden=32, decoder_layers=2, encoder_rnn_hidden=16)
@@ -15,9 +12,4 @@ TINY = HSNConfig(horizon=4, nz=6, image_size=(32, 32), feature_dim=8, prior_hidd
 
 def save_tiny_checkpoint(folder: Path) -> str:
     """Seeded untrained TINY model, unit state statistics and 5 cm/s dpos scale, saved as ``folder/tiny``."""
-    torch.manual_seed(0)
-    model = HSN(TINY)
-    std = np.ones(9)
-    std[:3] = 0.05
-    model.normalizer.set_stats(np.zeros(16), np.ones(16), np.zeros(9), std)
-    return str(save_checkpoint(Path(folder) / "tiny", model.eval()))
+    return str(save_checkpoint(Path(folder) / "tiny", untrained_model(TINY)))

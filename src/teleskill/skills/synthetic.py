@@ -95,3 +95,16 @@ class SyntheticSkillDataset(Dataset):
             "episode": torch.tensor(e, dtype=torch.int64),
             "t": torch.tensor(t, dtype=torch.int64),
         }
+
+
+def untrained_model(cfg):
+    """A seeded (``torch.manual_seed(0)``), untrained HSN in eval mode with unit state statistics and a
+    5 cm/s ``dpos`` scale: a policy that runs, for tests and benchmarks where success does not matter."""
+    from teleskill.skills.hsn import HSN
+
+    torch.manual_seed(0)
+    model = HSN(cfg)
+    std = np.ones(ACTION_DIM)
+    std[:3] = 0.05
+    model.normalizer.set_stats(np.zeros(STATE_DIM), np.ones(STATE_DIM), np.zeros(ACTION_DIM), std)
+    return model.eval()
