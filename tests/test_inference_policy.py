@@ -85,8 +85,9 @@ def test_high_uncertainty_moves_slower_than_csi_off():
         assert np.sign(a.action[7]) == np.sign(b.action[7])
 
 
-def test_blend_towards_previous_executed_skill():
-    cfg = InferenceConfig(k=16, eps=0.5)
+@pytest.mark.parametrize("blend_with", ["predicted", "executed"])
+def test_blend_towards_previous_skill(blend_with):
+    cfg = InferenceConfig(k=16, eps=0.5, blend_with=blend_with)
     on = ConservativeSkillPolicy(make_model(), cfg)
     off = ConservativeSkillPolicy(make_model(), InferenceConfig(k=16, eps=0.5, csi=False))
     s_on, s_off = run(on, 2 * H + 1), run(off, 2 * H + 1)
@@ -94,8 +95,35 @@ def test_blend_towards_previous_executed_skill():
     for i in (H, 2 * H):
         xh = s_on[i].xi_hat
         assert 0.01 < xh < 0.99
-        expected = (1 - xh) * s_off[i].z + xh * s_on[i - H].z
+        prev = s_off[i - H].z if blend_with == "predicted" else s_on[i - H].z  # raw vs already blended
+        expected = (1 - xh) * s_off[i].z + xh * prev
         np.testing.assert_allclose(s_on[i].z, expected, rtol=1e-6, atol=1e-7)
+    assert not np.allclose(s_on[2 * H].z, (1 - s_on[2 * H].xi_hat) * s_off[2 * H].z + s_on[2 * H].xi_hat
+                           * (s_on[H].z if blend_with == "predicted" else s_off[H].z), rtol=1e-6, atol=1e-7)
+
+
+def test_saturated_uncertainty_locks_only_the_executed_blend():
+    """At xi_hat = 1 the recursive ("executed") blend repeats the first skill for ever; the default
+    ("predicted") blend still follows the prior, one decision late."""
+    images = [obs(i) for i in range(4)]
+
+    def zs(cfg):
+        policy = ConservativeSkillPolicy(make_model(), cfg)
+        out = []
+        for image, state in images:
+            for _ in range(H):
+                step = policy.act(image, state)
+            out.append((step.z, step.xi_hat))
+        return out
+
+    off = zs(InferenceConfig(k=16, csi=False))
+    locked = zs(InferenceConfig(k=16, eps=1e6, blend_with="executed"))
+    follows = zs(InferenceConfig(k=16, eps=1e6))
+    assert all(xh > 0.999 for _, xh in locked[1:])
+    for i in range(1, 4):
+        np.testing.assert_allclose(locked[i][0], off[0][0], atol=1e-6)  # still the first skill
+        np.testing.assert_allclose(follows[i][0], off[i - 1][0], atol=1e-6)  # the previous decision's own
+    assert not np.allclose(off[3][0], off[0][0], atol=1e-3)
 
 
 def test_reset_between_episodes():

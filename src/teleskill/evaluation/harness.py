@@ -89,6 +89,9 @@ class EvalConfig(Config):
         bad = set(self.videos) - set(VIDEO_KINDS)
         if bad:
             raise ConfigError(f"unknown video selection {sorted(bad)}; use {', '.join(VIDEO_KINDS)}")
+        if not self.inference.csi and self.csi:
+            raise ConfigError("inference.csi=false is overridden by the arm's csi (on): turn CSI off with "
+                              "--csi off (or --set csi=false)")
 
 
 def resolve_policy(config: EvalConfig) -> EvalConfig:

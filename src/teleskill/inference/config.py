@@ -27,6 +27,11 @@ class InferenceConfig(Config):
             ``teleskill novelty``). Every measure is logged per decision anyway.
         csi: conservative skill inference on (blend towards the previous skill, slow down). Off: the
             executed actions equal the decoder's; ``xi`` is still computed and reported.
+        blend_with: the ``z_{t-1}`` of the blend ``(1 - xi_hat) z_t + xi_hat z_{t-1}``: ``"predicted"`` = the
+            previous decision's own skill before blending (default), ``"executed"`` = the previously executed,
+            already blended skill. ``"executed"`` makes the blend a recursive filter that locks at xi_hat = 1:
+            the robot then repeats one skill forever whatever the prior says (in the demo's pick-and-place,
+            4 of the 6 CSI-on timeouts sat at xi_hat = 1 from a missed grasp to the end of the trial).
         z_source: ``"mu_mean"`` = mean of the K MC-dropout means (default) or ``"sample_mean"`` = mean of the
             K samples ``mu_k + sigma_k * noise`` (the authors' code). The prior's sigma is the natural spread
             of the skills, so a sample adds aleatoric noise to every planned skill: on the 30 tuning scenes of
@@ -50,6 +55,7 @@ class InferenceConfig(Config):
                      "rnd"] = "auto"
     csi: bool = True
     z_source: Literal["sample_mean", "mu_mean"] = "mu_mean"
+    blend_with: Literal["predicted", "executed"] = "predicted"
     seed: int = num(0, ge=0)
     help_threshold: float = num(0.5, ge=0.0, le=1.0)
     help_dwell_s: float = num(1.0, ge=0.0, le=3600.0)

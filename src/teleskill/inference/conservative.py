@@ -31,8 +31,9 @@ def blend_skill(z_t: npt.ArrayLike, z_prev: npt.ArrayLike | None, xi_hat: float)
 
     Args:
         z_t: the new skill embedding, shape (nz,).
-        z_prev: the previously *executed* skill, shape (nz,), or None at the first skill of an
-            episode (then ``z_t`` is returned).
+        z_prev: the previous skill, shape (nz,), or None at the first skill of an episode (then ``z_t``
+            is returned). The policy passes the previous decision's own skill before blending
+            (``InferenceConfig.blend_with="predicted"``) or the executed, blended one (``"executed"``).
         xi_hat: normalised uncertainty in [0, 1].
 
     Returns:

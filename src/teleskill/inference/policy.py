@@ -376,7 +376,7 @@ class ConservativeSkillPolicy:
         if a.shape != (self.horizon, ACTION_DIM) or not np.isfinite(a).all():
             return "the skill decoder produced NaN/inf or a wrong shape: holding still; check the checkpoint"
         self._queue.extend(a)
-        self._z_prev = z_exec
+        self._z_prev = z_np if cfg.blend_with == "predicted" else z_exec
         self._z = z_exec
         self._xi, self._xi_hat = xi, xi_hat
         self._measures = measures
