@@ -100,3 +100,13 @@ def test_eval_cli_writes_results_and_report(ckpt, tmp_path):
     assert (tmp_path / "report.html").exists() and (tmp_path / "figures" / "eval_success.png").exists()
     bad = CliRunner().invoke(app, ["eval", "--policy", str(tmp_path / "nope"), "--out", str(tmp_path)])
     assert bad.exit_code == 1 and "does not exist" in bad.output
+
+
+def test_nested_csi_off_is_refused_not_silently_overridden():
+    from teleskill.config import apply_overrides
+    from teleskill.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="--csi off"):
+        apply_overrides(EvalConfig(policy="p"), ["inference.csi=false"])
+    off = apply_overrides(EvalConfig(policy="p"), ["csi=false"])
+    assert off.csi is False
