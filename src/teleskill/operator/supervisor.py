@@ -57,6 +57,10 @@ class SupervisorConfig(Config):
         no_progress_rad: see ``no_progress_s`` [rad].
         approach_offset_m: an open hand approaching the object's grasp point more than this off it is a
             hazard [m] (see :meth:`Supervisor._approach_off_target`).
+        approach_closing_offset_m: pick-and-place: the same along the fingers' closing axis [m]; closing fingers
+            centre the fruit along it (a policy that descended 2.1 cm off along it corrected and grasped).
+        approach_watch_m: pick-and-place: the descent is watched from this height above the grasp height
+            down [m] (there the fingertips are a few cm above the fruit's top).
         approach_back_m: pouring: how far behind the bottle the final approach is watched [m].
         approach_speed_mps: the hand counts as approaching when it moves toward the object faster [m/s].
         approach_level_m: pouring: the final approach is watched within this of the grasp height [m].
@@ -87,6 +91,8 @@ class SupervisorConfig(Config):
     no_progress_m: float = num(0.01, ge=0.0, le=10.0)
     no_progress_rad: float = num(0.1, ge=0.0, le=3.2)
     approach_offset_m: float = num(0.015, ge=-1.0, le=1.0)
+    approach_closing_offset_m: float = num(0.03, ge=0.0, le=1.0)
+    approach_watch_m: float = num(0.05, ge=0.0, le=10.0)
     approach_back_m: float = num(0.08, ge=0.0, le=10.0)
     approach_speed_mps: float = num(0.01, ge=0.0, le=10.0)
     approach_level_m: float = num(0.035, ge=0.0, le=10.0)
@@ -273,7 +279,7 @@ class Supervisor:
         if self._poor_grasp(objects, tcp, float(st.gripper)):
             return "poor_grasp"
         if not closed and last_tcp is not None and dt is not None and self._approach_off_target(
-                objects, tcp, (tcp - last_tcp) / dt):
+                objects, tcp, (tcp - last_tcp) / dt, np.asarray(st.tcp_quat, float)):
             return "approach_off_target"
         tcp_quat = np.asarray(st.tcp_quat, float)
         if (self._progress is None or np.linalg.norm(tcp - self._progress[1]) > c.no_progress_m
@@ -308,10 +314,12 @@ class Supervisor:
         off = float(np.linalg.norm((fruit - tcp)[:2]))
         return low and c.poor_grasp_m < off and float(np.linalg.norm(fruit - tcp)) < c.hold_radius_m
 
-    def _approach_off_target(self, objects: dict, tcp: np.ndarray, v: np.ndarray) -> bool:
+    def _approach_off_target(self, objects: dict, tcp: np.ndarray, v: np.ndarray,
+                             tcp_quat: np.ndarray | None = None) -> bool:
         """The open hand is on its final approach toward a point beside the object's grasp point: the
         fingers would hit the object off-centre (knock it away or grasp it badly). Pick-and-place: the TCP
-        descends below the hover height more than ``approach_offset_m`` (horizontally) from the fruit;
+        descends below the hover height, near the fruit, on a heading that meets the grasp height more than
+        ``approach_offset_m`` (horizontally) from the fruit;
         pouring: the TCP moves toward the bottle within ``approach_back_m`` behind it, more than
         ``approach_offset_m`` sideways off the grasp point at about the grasp height, or heading past the
         bottle's axis."""
@@ -334,9 +342,24 @@ class Supervisor:
         if not fruits:
             return False
         fruit = objects[fruits[0]][0]
-        low = tcp[2] < pc.pick_place.hover_z - 0.01
-        off = float(np.linalg.norm((tcp - fruit)[:2]))
-        return low and v[2] < -c.approach_speed_mps and c.approach_offset_m < off < c.hold_radius_m
+        drop = float(tcp[2] - (fruit[2] + pc.pick_place.grasp_dz))  # height above the grasp height [m]
+        low = tcp[2] < pc.pick_place.hover_z - 0.01 and drop < c.approach_watch_m
+        near = float(np.linalg.norm((tcp - fruit)[:2])) < c.hold_radius_m
+        if not (low and near and v[2] < -c.approach_speed_mps):
+            return False
+        # where the descent meets the grasp height, on its present heading: a hand that descends at a slant
+        # toward the fruit lands on it (a scripted operator hovers and descends straight down, a policy
+        # rarely does); the old test of the present offset alone took over in 15 of the 17 supervised
+        # rollouts whose policy went on to succeed alone (docs/results.md)
+        landing = tcp[:2] + v[:2] * (max(drop, 0.0) / -float(v[2]))
+        d = landing - fruit[:2]
+        closing = _x_axis(tcp_quat)[:2] if tcp_quat is not None else np.zeros(2)
+        n = float(np.linalg.norm(closing))
+        if n < 0.5:  # no orientation, or the fingers do not close horizontally: one tolerance
+            return float(np.linalg.norm(d)) > c.approach_offset_m
+        along = float(d @ closing) / n  # the closing fingers centre the fruit along their axis
+        across = float(np.linalg.norm(d - along * closing / n))
+        return across > c.approach_offset_m or abs(along) > c.approach_closing_offset_m
 
     # -- decisions ---------------------------------------------------------------------------------
     def on_help_request(self, t: float, reason: str = "help_request") -> None:
@@ -379,6 +402,12 @@ class Supervisor:
         self._pending = None
         self.reason = reason
         self.events.append(SupervisorEvent(now, "takeover", reason))
+
+
+def _x_axis(quat_xyzw: np.ndarray) -> np.ndarray:
+    """The x axis (the fingers' closing axis, flange frame) of a quaternion xyzw, in the base frame."""
+    x, y, z, w = quat_xyzw
+    return np.array([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)])
 
 
 def _z_axis(quat_xyzw: np.ndarray) -> np.ndarray:
