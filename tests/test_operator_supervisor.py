@@ -67,3 +67,32 @@ def test_no_progress_is_a_still_hand_not_one_turning_in_place(wrist_rad_s, alarm
         wc.robot.sync()
         reasons.add(sup.update(wc.time).reason)
     assert ("no_progress" in reasons) == alarm, reasons
+
+
+def test_pick_place_approach_check_predicts_the_landing_and_knows_the_closing_axis():
+    """Off-target means where the descent meets the grasp height, not where the hand is now; along the
+    fingers' closing axis (the flange x axis) the closing fingers centre the fruit, so more offset is tolerated."""
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    wc = make_workcell("pick_place", seed=0)
+    sup = Supervisor(wc, HumanFactors(), task="pick_place", seed=0)
+    c = sup.config
+    fruit = np.array([0.33, -0.10, 0.035])
+    objects = {"fruit_apple": (fruit, np.array([0.0, 0.0, 0.0, 1.0]))}
+    down = Rotation.from_euler("x", 180, degrees=True).as_quat()  # closing axis = base x
+    closing = Rotation.from_quat(down).as_matrix()[:2, 0]
+    across = np.array([-closing[1], closing[0]])
+    z = fruit[2] + 0.03  # inside the watched last 5 cm
+
+    def hazard(offset_xy, v, quat=down, height=z):
+        tcp = np.array([*(fruit[:2] + offset_xy), height])
+        return sup._approach_off_target(objects, tcp, np.asarray(v, float), quat)
+
+    straight = [0.0, 0.0, -0.05]
+    assert not hazard(0.02 * closing, straight)  # 2 cm along the closing axis: the fingers centre it
+    assert hazard(0.02 * across, straight)  # 2 cm across it: the pads hit the fruit off-centre
+    assert hazard(0.04 * closing, straight)  # beyond the closing tolerance
+    assert not hazard(0.02 * across, [*(-0.02 * across / 0.03 * 0.05), -0.05])  # slanting onto the fruit
+    assert not hazard(0.02 * across, straight, height=fruit[2] + c.approach_watch_m + 0.02)  # still high above
+    assert not hazard(0.02 * across, [0.0, 0.0, 0.05])  # rising, not descending
