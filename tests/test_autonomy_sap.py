@@ -91,3 +91,25 @@ def test_one_tiny_sap_round(tmp_path):
     w = np.array([float(ds[i]["weight"]) for i in range(len(ds))])
     actors = np.array(ep.actor)
     assert np.all(w[actors == "robot"] == 0.0) and np.all(w[actors == "correction"] == 3.0)
+
+
+def test_a_round_without_corrections_keeps_the_policy(tmp_path):
+    repo = Repository(tmp_path / "repo")
+    w = repo.begin_episode("pouring", "teleop", seed=0)
+    for st in synthetic_steps(40, height=32, width=32, seed=0, t0=1000.0):
+        w.append(st)
+    w.save(success=True)
+    init = save_checkpoint(tmp_path / "init", tiny_model())
+    cfg = SapConfig(
+        run=RunConfig(task="pouring", operator="expert", seed=0, display=False,
+                      rollout=RolloutConfig(max_duration_s=0.1, record_size=(32, 32)),  # over before anyone reacts
+                      inference=InferenceConfig(k=4, help_enabled=False, eps=0.002)),
+        rounds=2, rollouts=1, finetune_steps=2,
+    )
+    cfg = replace(cfg, train=replace(cfg.train, batch_size=8, threads=1))
+    metrics = run_sap(cfg, init, repo, tmp_path / "out")
+    assert [m.correction_episodes for m in metrics] == [0, 0]
+    assert all(m.checkpoint == str(init) and m.train_items == 0 for m in metrics)
+    assert not (tmp_path / "out" / "round_00").exists()
+    again = run_sap(replace(cfg, rounds=1, keep_without_corrections=False), init, repo, tmp_path / "out2")
+    assert again[0].checkpoint != str(init) and again[0].train_items > 0

@@ -109,6 +109,9 @@ class SapConfig(Config):
         correction_weight: loss weight of human correction frames when fine-tuning.
         finetune_steps: optimisation steps of each round's fine-tuning.
         demo_sources: repository sources of the initial demonstrations aggregated with the corrections.
+        keep_without_corrections: a round whose rollouts needed no correction keeps its policy unchanged (no
+            fine-tuning: there is no new human-labelled data, and fine-tuning on the same demonstrations only
+            perturbs the policy); False fine-tunes every round.
         train: fine-tuning settings (``steps`` and ``correction_weight`` are taken from the fields above,
             ``exclude_actors`` (default ``robot``) get weight 0;
             the architecture is the checkpoint's).
@@ -120,6 +123,7 @@ class SapConfig(Config):
     correction_weight: float = num(2.0, ge=0.0, le=1e6)
     finetune_steps: int = num(200, ge=1)
     demo_sources: list[str] = field(default_factory=lambda: ["teleop", "scripted"])
+    keep_without_corrections: bool = True
     train: TrainConfig = field(default_factory=lambda: TrainConfig(val_fraction=0.0, batch_size=32, lr=1e-4,
                                                                      log_every=50, device="cpu"))
 

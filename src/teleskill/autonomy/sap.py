@@ -10,6 +10,7 @@ Round ``r = 0 .. L-1``:
    As in HG-DAgger only human-labelled frames are training targets: robot frames get weight 0
    (:class:`teleskill.data.dataset.SkillDataset` ``exclude_actors``); corrections are weighted by
    ``correction_weight``;
+   A round without any correction keeps the policy as it is (``SapConfig.keep_without_corrections``);
 3. log the round's :class:`RoundMetrics` (a JSON line in ``OUT/sap_metrics.jsonl``).
 
 The inference ``eps`` of the initial checkpoint (its calibration) is kept for every round.
@@ -153,8 +154,13 @@ def run_sap(cfg: SapConfig, policy: str | Path, repository: Any, out_dir: str | 
         m.rollout_wall_s = time.perf_counter() - t0
         t1 = time.perf_counter()
         model = pol.model
-        ckpt, items = finetune(cfg, repository, current, out / f"round_{r:02d}", tuple(model.cfg.image_size),
-                               int(model.cfg.horizon), model.cfg, progress)
+        if m.correction_episodes == 0 and cfg.keep_without_corrections:
+            # nothing new to learn: fine-tuning on the same demonstrations only perturbs the policy (the demo's
+            # round without a takeover took pick-and-place from 15/20 to 12/20 on the held-out seeds)
+            ckpt, items = current, 0
+        else:
+            ckpt, items = finetune(cfg, repository, current, out / f"round_{r:02d}", tuple(model.cfg.image_size),
+                                   int(model.cfg.horizon), model.cfg, progress)
         m.finetune_wall_s = time.perf_counter() - t1
         m.checkpoint, m.train_items = str(ckpt), items
         with open(log_path, "a") as f:
