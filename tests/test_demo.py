@@ -1,6 +1,7 @@
 """The demo pipeline end to end at a tiny size: every stage runs and writes its outputs."""
 
 import json
+from pathlib import Path
 
 from teleskill.config import apply_overrides
 from teleskill.demo import DemoConfig, run_demo
@@ -21,7 +22,8 @@ def test_demo_pipeline_tiny(tmp_path):
     assert len(saved["sap"]) == 1 and saved["sap"][0]["rollouts"] == 1
     assert (out / "report.html").stat().st_size > 1000
     assert (out / "checkpoints" / "pick_place" / "final" / "model.safetensors").exists()
-    # the fine-tuned policy is evaluated on its own calibrated eps, like the first one
-    cal = json.loads(next((out / "sap").rglob("calibration.json")).read_text())
+    # the round's policy (fine-tuned, or kept when no rollout needed a correction) is evaluated on its own
+    # calibrated eps, like the first one
+    cal = json.loads((Path(saved["sap"][-1]["checkpoint"]) / "calibration.json").read_text())
     assert cal["eps"] == saved["tasks"]["pick_place"]["after_sap_calibration"]["eps"] > 0
     assert results["wall_s"] > 0
