@@ -75,16 +75,17 @@ class DemoConfig(Config):
         sap_rollouts: supervised rollouts per shared-autonomy round.
         sap_finetune_steps: fine-tuning steps after each round.
         reaction_delay_s: the simulated supervisor's reaction delay [s].
-        sim: simulator settings for every stage (:class:`SimConfig`). The default narrows the pick-and-place
-            start region of the apple to 10 x 8 cm and parks the distractor orange at one spot, so that a few
-            dozen demonstrations cover the task at 64x64 pixels (:func:`narrow_pick_place`); ``--config paper``
-            uses the full manipulable region with the orange anywhere (``SimConfig()``).
+        sim: simulator settings for every stage (:class:`SimConfig`). The default is the full scene: the apple
+            anywhere in the 15 x 16 cm manipulable region, the distractor orange drawn anywhere beside it.
+            On the tuning seeds 50000.. the full scene with 200 demonstrations reached 27/30 (CSI on, calibrated
+            eps), where the narrowed one (:func:`narrow_pick_place`: apple in 10 x 8 cm, orange parked) with 80
+            reached 27/30 of its own narrower scenes and 80 demonstrations of the full scene 21/30.
         seed: base seed (demonstrations use ``seed``.., SAP rollouts ``seed + 20000``..; evaluation: ``eval_seed``).
         video: film a successful autonomous episode with the uncertainty overlay.
     """
 
     tasks: list[str] = field(default_factory=lambda: ["pick_place", "pouring"])
-    demos_per_task: dict[str, int] = num({"pick_place": 80, "pouring": 40}, ge=1, le=1_000_000)
+    demos_per_task: dict[str, int] = num({"pick_place": 200, "pouring": 40}, ge=1, le=1_000_000)
     default_demos: int = num(30, ge=1, le=1_000_000)
     collect_workers: int = num(2, ge=1, le=256)
     backend: str = "local"
@@ -106,7 +107,7 @@ class DemoConfig(Config):
     sap_rollouts: int = num(4, ge=1, le=1_000_000)
     sap_finetune_steps: int = num(300, ge=1)
     reaction_delay_s: float = num(0.3, ge=0.0, le=60.0)
-    sim: SimConfig = field(default_factory=lambda: narrow_pick_place())
+    sim: SimConfig = field(default_factory=SimConfig)
     seed: int = num(0, ge=0)
     video: bool = True
 
@@ -129,7 +130,7 @@ class DemoConfig(Config):
 
 
 def narrow_pick_place() -> SimConfig:
-    """The demo's simulator: apple in 10 x 8 cm, the orange parked at (0.50, -0.22) m, a narrower basket region."""
+    """The earlier demo's simulator (``--set sim.pick_place.fruit_x=[0.28, 0.38] ...``): apple in 10 x 8 cm, the orange parked at (0.50, -0.22) m, a narrower basket region."""
     return SimConfig(pick_place=PickPlaceConfig(fruit_x=(0.28, 0.38), fruit_y=(-0.14, -0.06),
                                                 distractor_xy=(0.50, -0.22), basket_x=(0.30, 0.34),
                                                 basket_y=(0.11, 0.14)))
