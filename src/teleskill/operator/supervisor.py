@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from teleskill.config import Config, num
-from teleskill.geometry.rotations import quat_angle
+from teleskill.geometry.rotations import quat_angle, quat_to_matrix
 from teleskill.operator.demonstrator import ScriptedOperator
 from teleskill.operator.human_factors import HumanFactors
 from teleskill.operator.planner import PlannerConfig, recognise_task
@@ -278,10 +278,10 @@ class Supervisor:
             return "grasp_missed"
         if self._poor_grasp(objects, tcp, float(st.gripper)):
             return "poor_grasp"
-        if not closed and last_tcp is not None and dt is not None and self._approach_off_target(
-                objects, tcp, (tcp - last_tcp) / dt, np.asarray(st.tcp_quat, float)):
-            return "approach_off_target"
         tcp_quat = np.asarray(st.tcp_quat, float)
+        if not closed and last_tcp is not None and dt is not None and self._approach_off_target(
+                objects, tcp, (tcp - last_tcp) / dt, tcp_quat):
+            return "approach_off_target"
         if (self._progress is None or np.linalg.norm(tcp - self._progress[1]) > c.no_progress_m
                 or quat_angle(tcp_quat, self._progress[2]) > c.no_progress_rad):
             self._progress = (now, tcp, tcp_quat)
@@ -353,7 +353,8 @@ class Supervisor:
         # rollouts whose policy went on to succeed alone (docs/results.md)
         landing = tcp[:2] + v[:2] * (max(drop, 0.0) / -float(v[2]))
         d = landing - fruit[:2]
-        closing = _x_axis(tcp_quat)[:2] if tcp_quat is not None else np.zeros(2)
+        # the fingers close along the flange x axis (sim/gripper.py)
+        closing = quat_to_matrix(tcp_quat)[:2, 0] if tcp_quat is not None else np.zeros(2)
         n = float(np.linalg.norm(closing))
         if n < 0.5:  # no orientation, or the fingers do not close horizontally: one tolerance
             return float(np.linalg.norm(d)) > c.approach_offset_m
@@ -402,12 +403,6 @@ class Supervisor:
         self._pending = None
         self.reason = reason
         self.events.append(SupervisorEvent(now, "takeover", reason))
-
-
-def _x_axis(quat_xyzw: np.ndarray) -> np.ndarray:
-    """The x axis (the fingers' closing axis, flange frame) of a quaternion xyzw, in the base frame."""
-    x, y, z, w = quat_xyzw
-    return np.array([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)])
 
 
 def _z_axis(quat_xyzw: np.ndarray) -> np.ndarray:
