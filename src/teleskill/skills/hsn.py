@@ -11,6 +11,8 @@ on *normalised* states and actions (see :attr:`HSN.normalizer`); :meth:`HSN.forw
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
@@ -76,9 +78,7 @@ class HSN(nn.Module):
             enc = ConvEncoder(cfg.feature_dim, tuple(cfg.conv_channels), tuple(cfg.conv_strides), cfg.conv_pool)
         self.image_encoder: nn.Module = enc
         self.feature_dim = int(enc.out_dim)
-        if cfg.encoder_frozen:
-            for p in self.image_encoder.parameters():
-                p.requires_grad_(False)
+        self._set_encoder_grad()
         cond = self.feature_dim if cfg.decoder_closed_loop else 0
         self.normalizer = Normalizer(cfg.state_dim, cfg.action_dim)
         self.skill_encoder = SkillEncoder(
@@ -92,6 +92,17 @@ class HSN(nn.Module):
         )
         self.register_buffer("img_mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("img_std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+
+    def _set_encoder_grad(self) -> None:
+        """The image encoder's parameters train unless ``cfg.encoder_frozen``."""
+        for p in self.image_encoder.parameters():
+            p.requires_grad_(not self.cfg.encoder_frozen)
+
+    def set_encoder_frozen(self, frozen: bool) -> None:
+        """Freeze (or unfreeze) the image encoder of this model and record it in ``cfg``."""
+        self.cfg = replace(self.cfg, encoder_frozen=bool(frozen))
+        self._set_encoder_grad()
+        self.train(self.training)
 
     def train(self, mode: bool = True) -> HSN:
         """Like ``nn.Module.train``, but a frozen image encoder always stays in eval mode."""

@@ -217,9 +217,8 @@ def _build_model(cfg: TrainConfig, init: Path | None, resume: Path | None) -> tu
         # stays frozen)
         frozen = model.cfg.encoder_frozen or (cfg.model.encoder_frozen and model.cfg.observation == "image")
         model.cfg = replace(model.cfg, kl_weight=cfg.model.kl_weight, prior_loss=cfg.model.prior_loss,
-                            history_noise_std=cfg.model.history_noise_std, encoder_frozen=frozen)
-        for p in model.image_encoder.parameters():
-            p.requires_grad_(not model.cfg.encoder_frozen)
+                            history_noise_std=cfg.model.history_noise_std)
+        model.set_encoder_frozen(frozen)
     return model, True
 
 
