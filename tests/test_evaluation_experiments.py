@@ -61,3 +61,28 @@ def test_unknown_part_is_refused(tmp_path):
     res = CliRunner().invoke(app, ["experiment", "paper", "--config", "configs/experiment_tiny.toml",
                                    "--out", str(tmp_path), "--only", "table3"])
     assert res.exit_code == 1 and "unknown part" in res.output
+
+
+def test_the_shipped_paper_config_trains_each_task_with_its_own_recipe():
+    """The shipped file names per-task cameras, demonstration counts, steps and model changes (the demo's), and
+    every one of them reaches the training, collection and evaluation of that task only."""
+    import pytest
+
+    from teleskill.config import load_config
+    from teleskill.errors import ConfigError
+    from teleskill.evaluation.experiments import PaperExperimentConfig
+
+    cfg = load_config(PaperExperimentConfig, "configs/experiment_paper.toml", [])
+    pour, pick, multi = (cfg.train_for(t) for t in ("pouring", "pick_place", "multi_skill"))
+    assert (pour.camera, pick.camera, multi.camera) == ("front", "wrist", "front")
+    assert (pour.task, pick.task, multi.task) == ("pouring", "pick_place", "all")
+    assert pour.model.prior_history == "prev_action" and pour.model.encoder_frozen
+    assert pick.model.prior_history == "none" and not pick.model.encoder_frozen
+    assert pour.steps == 6000 and pick.steps == cfg.train.steps == multi.steps
+    assert cfg.collect.episodes_for("pick_place") == 200 and cfg.collect.episodes_for("multi_skill") == 70
+    assert "wrist" in cfg.scene.recorded_cameras()
+    assert cfg.eval.seed >= 80000  # held out: no tuning range reaches it
+    for bad in ('task_model={pouring={prior_histroy="prev_action"}}', "collect.episodes_per_task={pourng=3}",
+                "train_steps={pick=3}"):
+        with pytest.raises(ConfigError):
+            load_config(PaperExperimentConfig, "configs/experiment_paper.toml", [bad])

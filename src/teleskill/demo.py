@@ -25,11 +25,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from teleskill.config import Config, from_dict, num, to_dict
+from teleskill.config import Config, num, to_dict
 from teleskill.errors import ConfigError
 from teleskill.sim.config import SimConfig
 from teleskill.sim.tasks.config_pick_place import PickPlaceConfig
-from teleskill.skills.config import HSNConfig, TrainConfig, demo_config
+from teleskill.skills.config import HSNConfig, TrainConfig, demo_config, model_with
 
 
 @dataclass
@@ -119,10 +119,7 @@ class DemoConfig(Config):
 
     def model_for(self, task: str) -> HSNConfig:
         """``train.model`` with ``task_model[task]`` applied (ConfigError naming a bad field or value)."""
-        changes = self.task_model.get(task, {})
-        if not isinstance(changes, dict):
-            raise ConfigError(f"task_model.{task} must be a table of HSNConfig fields, got {changes!r}")
-        return from_dict(HSNConfig, {**to_dict(self.train.model), **changes}, f"task_model.{task}")
+        return model_with(self.train.model, self.task_model.get(task, {}), f"task_model.{task}")
 
     def camera_for(self, task: str) -> str:
         """The policy camera of ``task``: ``task_cameras[task]``, else ``camera``."""
@@ -190,7 +187,6 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
     from teleskill import __version__
     from teleskill.autonomy.config import RunConfig, SapConfig
     from teleskill.autonomy.sap import run_sap
-    from teleskill.config import to_dict
     from teleskill.data.repository import Repository
     from teleskill.evaluation.harness import EvalConfig, evaluate
     from teleskill.evaluation.report import write_report

@@ -34,7 +34,7 @@ from teleskill.evaluation.rotation_validation import RotationSweepConfig
 from teleskill.evaluation.stats import wilson_interval
 from teleskill.sim.config import SimConfig
 from teleskill.sim.tasks.registry import SCENE_TASKS, TASK_NAMES
-from teleskill.skills.config import TrainConfig, demo_config
+from teleskill.skills.config import TrainConfig, demo_config, model_with
 
 log = logging.getLogger(__name__)
 
@@ -47,13 +47,23 @@ class CollectSection(Config):
 
     Attributes:
         episodes: demonstrations per task (the paper's CSI study: a 70-trajectory core dataset).
+        episodes_per_task: per-task demonstration counts (a task missing here gets ``episodes``).
         seed: base seed.
         image_size: camera image side [px].
         max_episode_s: time cap of a demonstration [s].
     """
 
     episodes: int = num(70, ge=1, le=1_000_000)
+    episodes_per_task: dict[str, int] = num({}, ge=1, le=1_000_000)
     seed: int = num(100000, ge=0)
+
+    def check(self) -> None:
+        bad = set(self.episodes_per_task) - set(TASK_NAMES)
+        if bad:
+            raise ConfigError(f"collect.episodes_per_task: unknown task(s) {sorted(bad)}; use {', '.join(TASK_NAMES)}")
+
+    def episodes_for(self, task: str) -> int:
+        return int(self.episodes_per_task.get(task, self.episodes))
     image_size: int = num(96, ge=8, le=4096)
     max_episode_s: float = num(25.0, gt=0.0, le=86400.0)
 
@@ -132,12 +142,23 @@ class SceneSection(Config):
     """What the policies see and where the objects start, for every part.
 
     Attributes:
-        camera: the policy camera (``rear`` = the paper's observation camera; ``front`` = not occluded by the arm).
+        camera: the policy camera of tasks not in ``task_cameras`` (``rear`` = the paper's observation camera;
+            ``front`` = not occluded by the arm).
+        task_cameras: per-task policy camera (``{pick_place = "wrist"}``: the demo's choice). Demonstrations
+            record ``rear``, ``front`` and every camera named here.
         sim: simulator settings for collection, training data, every arm and sap (``[scene.sim.pick_place]`` ...).
     """
 
     camera: str = "rear"
+    task_cameras: dict[str, str] = field(default_factory=dict)
     sim: SimConfig = field(default_factory=SimConfig)
+
+    def camera_for(self, task: str) -> str:
+        """The policy camera of ``task``: ``task_cameras[task]``, else ``camera``."""
+        return self.task_cameras.get(task, self.camera)
+
+    def recorded_cameras(self) -> tuple[str, ...]:
+        return tuple(dict.fromkeys(("rear", "front", self.camera, *self.task_cameras.values())))
 
 
 @dataclass
@@ -146,7 +167,10 @@ class PaperExperimentConfig(Config):
 
     Attributes:
         train: the training of every policy (``task`` and ``camera`` are set per policy from the task and
-            ``scene.camera``); default: the 64x64 conv-encoder preset (:func:`teleskill.skills.config.demo_config`).
+            ``scene``); default: the 64x64 conv-encoder preset (:func:`teleskill.skills.config.demo_config`).
+        train_steps: per-task optimisation steps (a task missing here gets ``train.steps``).
+        task_model: per-task changes to ``train.model`` (HSNConfig field -> value), as in the demo's
+            :class:`teleskill.demo.DemoConfig`: e.g. ``{pouring = {prior_history = "prev_action"}}``.
         eval: the settings every evaluation arm shares (:class:`EvalConfig`); ``policy``, ``task``, ``trials``,
             ``dynamic``, ``csi``, ``supervisor`` (and ``reaction_delay_s`` in the delay sweep) are set per arm by
             the parts, ``camera`` and ``sim`` come from ``scene``.
@@ -155,6 +179,8 @@ class PaperExperimentConfig(Config):
     scene: SceneSection = field(default_factory=SceneSection)
     collect: CollectSection = field(default_factory=CollectSection)
     train: TrainConfig = field(default_factory=demo_config)
+    train_steps: dict[str, int] = num({}, ge=1)
+    task_model: dict[str, dict[str, Any]] = field(default_factory=dict)
     policies: PoliciesSection = field(default_factory=PoliciesSection)
     calibrate: CalibrateSection = field(default_factory=CalibrateSection)
     eval: EvalConfig = field(default_factory=EvalConfig)
@@ -164,6 +190,20 @@ class PaperExperimentConfig(Config):
     uncertainty: UncertaintySection = field(default_factory=UncertaintySection)
     sap: SapSection = field(default_factory=SapSection)
     rotation: RotationSweepConfig = field(default_factory=RotationSweepConfig)
+
+    def check(self) -> None:
+        for name in (*self.train_steps, *self.task_model, *self.scene.task_cameras):
+            if name not in TASK_NAMES:
+                raise ConfigError(f"unknown task {name!r} in train_steps / task_model / scene.task_cameras; "
+                                  f"use {', '.join(TASK_NAMES)}")
+        for task in self.task_model:
+            self.train_for(task)  # a bad field or value is refused here, before anything runs
+
+    def train_for(self, task: str) -> TrainConfig:
+        """The training of ``task``'s policy: ``train`` with that task's steps, model changes and camera."""
+        return replace(self.train, task="all" if task == "multi_skill" else task, camera=self.scene.camera_for(task),
+                       steps=int(self.train_steps.get(task, self.train.steps)),
+                       model=model_with(self.train.model, self.task_model.get(task, {}), f"task_model.{task}"))
 
 
 class PaperExperiment:
@@ -201,10 +241,11 @@ class PaperExperiment:
         from teleskill.operator.collect import CollectConfig, collect
 
         c = self.cfg.collect
-        cc = CollectConfig(task=task, episodes=c.episodes, workers=self.cfg.eval.workers,
+        cc = CollectConfig(task=task, episodes=c.episodes_for(task), workers=self.cfg.eval.workers,
                            backend=self.cfg.eval.backend, ray_address=self.cfg.eval.ray_address,
                            seed=c.seed + 10000 * TASK_NAMES.index(task), image_size=c.image_size,
-                           max_episode_s=c.max_episode_s, sim=self.cfg.scene.sim)
+                           cameras=self.cfg.scene.recorded_cameras(), max_episode_s=c.max_episode_s,
+                           sim=self.cfg.scene.sim)
         t0 = time.perf_counter()
         rep = collect(self.repo_dir, cc, progress=self.progress)
         self.results["pipeline"][f"collect_{task}"] = {**rep.as_dict(), "wall_s": time.perf_counter() - t0}
@@ -227,7 +268,7 @@ class PaperExperiment:
             self._collect(sub)
         if task == "multi_skill":
             self._collect("multi_skill")
-        tcfg = replace(self.cfg.train, task="all" if task == "multi_skill" else task, camera=self.cfg.scene.camera)
+        tcfg = self.cfg.train_for(task)
         t0 = time.perf_counter()
         res = train(tcfg, self.repo_dir, self.out / "policies" / task, progress=self.progress)
         info: dict[str, Any] = {"checkpoint": str(res.checkpoint), "steps": res.steps, "metrics": res.metrics,
@@ -238,7 +279,7 @@ class PaperExperiment:
             c = self.cfg.calibrate
             cal, _ = calibrate_checkpoint(res.checkpoint, self.repo_dir, c.quantile, c.level, c.median_max,
                                           c.n_samples, k=self.cfg.eval.inference.k, task=None if task == "multi_skill" else task,
-                                          camera=self.cfg.scene.camera)
+                                          camera=self.cfg.scene.camera_for(task))
             info["eps"] = cal.eps
         self.results["pipeline"][f"train_{task}"] = info
         done.write_text(str(res.checkpoint))
@@ -253,7 +294,7 @@ class PaperExperiment:
         if path.exists():
             return EvalResult.from_dict(read_json(path))
         cfg = replace(self.cfg.eval, policy=self.policy(task), task=task, progress=self.progress,
-                      camera=self.cfg.scene.camera, sim=self.cfg.scene.sim, **kw)
+                      camera=self.cfg.scene.camera_for(task), sim=self.cfg.scene.sim, **kw)
         return evaluate(cfg, path.parent)
 
     def _arm_entry(self, name: str, res: EvalResult) -> dict:
@@ -354,7 +395,7 @@ class PaperExperiment:
                 self._collect("pouring" if task == "multi_skill" else task)
             shutil.copytree(self.repo_dir, sap_repo)
         sap_cfg = replace(s.sap, run=replace(s.sap.run, sim=self.cfg.scene.sim, inference=self.cfg.eval.inference,
-                                             rollout=replace(s.sap.run.rollout, camera=self.cfg.scene.camera)))
+                                             rollout=replace(s.sap.run.rollout, camera=self.cfg.scene.camera_for(task))))
         with Repository(sap_repo) as repo:
             metrics = run_sap(sap_cfg, ckpt, repo, self.out / "sap")
         from dataclasses import asdict

@@ -209,4 +209,14 @@ def demo_config() -> TrainConfig:
     )
 
 
+def model_with(model: HSNConfig, changes: object, where: str) -> HSNConfig:
+    """``model`` with the HSNConfig fields in ``changes`` replaced (a per-task recipe such as
+    ``{"prior_history": "prev_action"}``); ConfigError naming ``where`` and the bad field or value."""
+    from teleskill.config import from_dict, to_dict
+
+    if not isinstance(changes, dict):
+        raise ConfigError(f"{where} must be a table of HSNConfig fields, got {changes!r}")
+    return from_dict(HSNConfig, {**to_dict(model), **changes}, where)
+
+
 PRESETS = {"default": TrainConfig, "demo": demo_config}
