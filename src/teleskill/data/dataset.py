@@ -190,6 +190,13 @@ class SkillDataset(Dataset):
             os.replace(tmp, self._cache_path(row))
         return data
 
+    def episode_arrays(self) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
+        """Per episode: (id, (T, H, W, 3) uint8 images of ``camera`` at ``image_size``, (T, 16) states, (T, 9) actions).
+        DataError for a dataset of privileged observations (it holds no images)."""
+        if self.privileged is not None:
+            raise DataError("this dataset holds privileged observations, not images")
+        return [(r.id, e["images"], e["state"], e["action"]) for r, e in zip(self.rows, self._episodes, strict=True)]
+
     # -- torch Dataset -------------------------------------------------------------------------------
     def __len__(self) -> int:
         return int(self._starts[-1])

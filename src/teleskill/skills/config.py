@@ -30,6 +30,9 @@ class HSNConfig(Config):
             ``"privileged"`` (the true start positions of the object and its target,
             :mod:`teleskill.skills.privileged`; diagnosis only, static scenes).
         encoder_frozen: keep the image encoder fixed (eval mode, no gradient); features can be cached.
+        encoder_pretrain_steps: with ``encoder_frozen``, first train the (fresh) image encoder this many steps to
+            regress the TCP position at the demonstration's next keyframe (grasp, release, configuration change;
+            :mod:`teleskill.skills.encoder_pretrain`), then freeze it. 0: the frozen encoder stays random.
         pretrained_weights: optional local torchvision-format ResNet18 state dict file (safetensors);
             never downloaded.
         feature_dim: conv encoder output size (resnet18 always gives 512).
@@ -67,6 +70,7 @@ class HSNConfig(Config):
     encoder: Literal["conv", "resnet18"] = "conv"
     observation: Literal["image", "privileged"] = "image"
     encoder_frozen: bool = False
+    encoder_pretrain_steps: int = num(0, ge=0, le=10_000_000)
     pretrained_weights: str = ""
     feature_dim: int = num(128, ge=1, le=65536)
     conv_pool: Literal["spatial_softmax", "avg"] = "spatial_softmax"

@@ -77,6 +77,10 @@ class SyntheticSkillDataset(Dataset):
     def __len__(self) -> int:
         return len(self.index)
 
+    def episode_arrays(self) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
+        """Per episode: (id, (T, H, W, 3) uint8 images, (T, 16) states, (T, 9) actions)."""
+        return [(e, self.images[e], self.states[e], self.actions[e]) for e in range(len(self.images))]
+
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
         e, t = self.index[i]
         n = self.actions.shape[1]

@@ -26,9 +26,10 @@ augmentation then) and training runs on the cached features.
 from __future__ import annotations
 
 import csv
+import logging
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -50,6 +51,8 @@ from teleskill.skills.checkpoint import (
 )
 from teleskill.skills.config import TrainConfig
 from teleskill.skills.hsn import HSN
+
+_log = logging.getLogger(__name__)
 
 TERMS = ("loss", "recon", "kl", "prior", "prior_recon")
 KEYS = ("state", "prev_action", "actions", "mask", "weight")
@@ -203,6 +206,25 @@ def _set_privileged_stats(model: HSN, dataset: Dataset, item_episodes: np.ndarra
     p = torch.as_tensor(np.stack([priv[int(e)] for e in item_episodes]), dtype=torch.float64)
     x = privileged_features(p, states.double())
     model.image_encoder.set_stats(x.mean(0), x.std(0, unbiased=False))
+
+
+def _pretrain_encoder(model: HSN, dataset: Dataset, cfg: TrainConfig, progress: bool) -> Any:
+    """Keyframe pretraining of a fresh image encoder before it is frozen (:mod:`teleskill.skills.encoder_pretrain`);
+    held-out episodes are the training run's own validation episodes."""
+    from teleskill.skills.encoder_pretrain import keyframe_targets, pretrain_encoder
+
+    if not hasattr(dataset, "episode_arrays"):
+        raise ConfigError("model.encoder_pretrain_steps needs a dataset of whole episodes (a repository)")
+    eps = dataset.episode_arrays()
+    ids = np.array([e[0] for e in eps], np.int64)
+    item_eps = np.repeat(ids, [len(e[2]) for e in eps])
+    val_ids = set(item_eps[split_items(item_eps, cfg.val_fraction, cfg.seed)[1]].tolist())
+    rep = pretrain_encoder(model, [e[1] for e in eps], [keyframe_targets(e[2], e[3]) for e in eps],
+                           [int(i) in val_ids for i in ids], steps=model.cfg.encoder_pretrain_steps,
+                           batch_size=cfg.batch_size, lr=cfg.lr, seed=cfg.seed, progress=progress)
+    _log.info("encoder keyframe pretraining: held-out error %.1f mm (first frames %.1f mm; mean target %.1f mm), "
+              "%.0f s", 1e3 * rep.val_error_m, 1e3 * rep.val_error_first_m, 1e3 * rep.baseline_error_m, rep.wall_s)
+    return rep
 
 
 def _build_model(cfg: TrainConfig, init: Path | None, resume: Path | None) -> tuple[HSN, bool]:
@@ -366,6 +388,9 @@ def _train(
     model.to(ctx.device)
     dataset = _open_dataset(data, cfg, model)
     cache = model.cfg.encoder_frozen and cfg.cache_features
+    pretrain = None
+    if not stats_set and model.cfg.encoder_frozen and model.cfg.encoder_pretrain_steps and model.cfg.observation == "image":
+        pretrain = _pretrain_encoder(model, dataset, cfg, progress and ctx.is_main)
     model.eval()
     arrays, episodes = _scan(dataset, model if cache else None, cfg, ctx.device)
     train_idx, val_idx = split_items(episodes, cfg.val_fraction, cfg.seed)
@@ -412,6 +437,7 @@ def _train(
         "normalizer_source": "init" if init is not None else ("resume" if resume else "data"),
         "init": str(init) if init else "",
         "episodes": {"train": int(len(np.unique(episodes[train_idx]))), "val": int(len(np.unique(episodes[val_idx])))},
+        **({"encoder_pretrain": asdict(pretrain)} if pretrain is not None else {}),
     }
     observation = observation_record(getattr(dataset, "camera", cfg.camera), cfg.task, model.cfg)
     metrics: dict[str, float] = {}
