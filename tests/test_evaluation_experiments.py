@@ -77,6 +77,7 @@ def test_the_shipped_paper_config_trains_each_task_with_its_own_recipe():
     assert (pour.camera, pick.camera, multi.camera) == ("front", "wrist", "front")
     assert (pour.task, pick.task, multi.task) == ("pouring", "pick_place", "all")
     assert pour.model.prior_history == "prev_action" and pour.model.encoder_frozen
+    assert pour.model.encoder_pretrain_steps > 0 and not pick.model.encoder_pretrain_steps
     assert pick.model.prior_history == "none" and not pick.model.encoder_frozen
     assert pour.steps == 6000 and pick.steps == cfg.train.steps == multi.steps
     assert cfg.collect.episodes_for("pick_place") == 200 and cfg.collect.episodes_for("multi_skill") == 70

@@ -63,8 +63,11 @@ class DemoConfig(Config):
             previous action (``prior_history``: without it the prior could not tell a tilting bottle from one
             being set upright, docs/results.md) and uses a frozen, randomly initialised conv encoder whose
             features are computed once (``encoder_frozen``: training runs at thousands of samples/s instead of
-            ~300, so the time goes into demonstrations and steps). On the tuning seeds neither helped
-            pick-and-place, which keeps the trained encoder and no history.
+            ~300, so the time goes into demonstrations and steps). Before it is frozen, that encoder is trained
+            for ``encoder_pretrain_steps`` to locate the next keyframe (the grasp: the random one let the policy
+            close 2-4 cm off the bottle; :mod:`teleskill.skills.encoder_pretrain`). On the tuning seeds 50000..
+            (30 trials) pouring went from 10/30 to 15/30 (1000 steps) and 17/30 (3000); 1500 keeps the demo within
+            its 20 minutes. Neither history nor freezing helped pick-and-place, which keeps the trained encoder.
         calibrate_quantile: quantile of in-distribution xi mapped to ``calibrate_level``.
         calibrate_level: xi_hat at that quantile.
         eval_trials: static evaluation trials per arm (CSI on, CSI off, after SAP).
@@ -98,7 +101,8 @@ class DemoConfig(Config):
     train: TrainConfig = field(default_factory=lambda: dataclasses.replace(demo_config(), threads=1))
     train_steps: dict[str, int] = num({"pick_place": 3000, "pouring": 6000}, ge=1)
     task_model: dict[str, dict[str, Any]] = field(
-        default_factory=lambda: {"pouring": {"prior_history": "prev_action", "encoder_frozen": True}})
+        default_factory=lambda: {"pouring": {"prior_history": "prev_action", "encoder_frozen": True,
+                                             "encoder_pretrain_steps": 1500}})
     calibrate_quantile: float = num(0.95, gt=0.0, lt=1.0)
     calibrate_level: float = num(0.5, gt=0.0, lt=1.0)
     eval_trials: int = num(20, ge=1, le=1_000_000)
