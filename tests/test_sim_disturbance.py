@@ -40,3 +40,22 @@ def test_static_scene_does_not_move():
         np.testing.assert_allclose(wc.object_poses()["basket"][0], p0)
     finally:
         wc.close()
+
+
+def test_a_dynamic_workcell_leaves_the_callers_config_static():
+    """An experiment passes one SimConfig to every arm: a dynamic arm must not turn the static arms after it
+    dynamic (it did: the workcell switched the shared config's disturbance on, and a later static pick-and-place
+    arm reproduced the dynamic one tick for tick)."""
+    cfg = SimConfig()
+    cfg.disturbance.start_time_s = (0.1, 0.2)
+    dyn = make_workcell("pick_place", config=cfg, seed=2, dynamic=True)
+    dyn.close()
+    assert not cfg.disturbance.enabled
+    wc = make_workcell("pick_place", config=cfg, seed=2)
+    try:
+        p0 = wc.object_poses()["basket"][0]
+        for _ in range(30):
+            wc.robot.sync()
+        np.testing.assert_allclose(wc.object_poses()["basket"][0], p0)
+    finally:
+        wc.close()

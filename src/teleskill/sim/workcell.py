@@ -15,6 +15,7 @@ from __future__ import annotations
 import atexit
 import os
 import weakref
+from dataclasses import replace
 
 import mujoco
 import numpy as np
@@ -87,8 +88,8 @@ class SimWorkcell:
     def __init__(self, task: str, config: SimConfig | None = None, seed: int = 0, dynamic: bool = False) -> None:
         self.name = check_task_name(task)
         self.config = config or SimConfig()
-        if dynamic:
-            self.config.disturbance.enabled = True
+        if dynamic:  # a copy: the caller's config (shared by the static arms of an experiment) stays as it was
+            self.config = replace(self.config, disturbance=replace(self.config.disturbance, enabled=True))
         names = list(SCENE_TASKS) if self.name == "multi_skill" else [self.name]
         self._scenes = {n: _Scene(make_task(n, self.config), self.config) for n in names}
         first = self._scenes[names[0]]
