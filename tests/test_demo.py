@@ -27,3 +27,33 @@ def test_demo_pipeline_tiny(tmp_path):
     cal = json.loads((Path(saved["sap"][-1]["checkpoint"]) / "calibration.json").read_text())
     assert cal["eps"] == saved["tasks"]["pick_place"]["after_sap_calibration"]["eps"] > 0
     assert results["wall_s"] > 0
+
+
+def test_tasks_train_side_by_side_exactly_as_one_after_the_other(tmp_path):
+    """Two tasks train in two spawned processes when two workers are free; the weights are those of training them
+    one after the other in this process."""
+    import dataclasses
+
+    import torch
+    from rich.console import Console
+
+    from teleskill.demo import _train_all
+    from teleskill.skills.checkpoint import load_checkpoint
+    from teleskill.skills.config import HSNConfig, TrainConfig
+    from teleskill.skills.synthetic import SyntheticSkillDataset
+
+    data = SyntheticSkillDataset(episodes=4, steps=16, horizon=5, image_size=(16, 16), seed=0)
+    tiny = HSNConfig(horizon=5, nz=4, image_size=(16, 16), feature_dim=16, prior_hidden=32, decoder_hidden=32,
+                     encoder_rnn_hidden=32)
+    base = TrainConfig(model=tiny, lr=2e-3, batch_size=16, steps=6, val_every=3, log_every=3, device="cpu", threads=1)
+    jobs = {"a": base, "b": dataclasses.replace(base, seed=1, model=dataclasses.replace(tiny, encoder_frozen=True))}
+    quiet = Console(quiet=True)
+    par = _train_all(jobs, data, tmp_path / "par", DemoConfig(collect_workers=2), quiet)
+    seq = _train_all(jobs, data, tmp_path / "seq", DemoConfig(collect_workers=1), quiet)
+    assert set(par) == set(seq) == {"a", "b"}
+    for task in jobs:
+        assert par[task].steps == seq[task].steps == 6
+        mp, _ = load_checkpoint(par[task].checkpoint)
+        ms, _ = load_checkpoint(seq[task].checkpoint)
+        for k, v in mp.state_dict().items():
+            assert torch.equal(v, ms.state_dict()[k]), (task, k)

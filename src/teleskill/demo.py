@@ -65,9 +65,10 @@ class DemoConfig(Config):
             features are computed once (``encoder_frozen``: training runs at thousands of samples/s instead of
             ~300, so the time goes into demonstrations and steps). Before it is frozen, that encoder is trained
             for ``encoder_pretrain_steps`` to locate the next keyframe (the grasp: the random one let the policy
-            close 2-4 cm off the bottle; :mod:`teleskill.skills.encoder_pretrain`). On the tuning seeds 50000..
-            (30 trials) pouring went from 10/30 to 15/30 (1000 steps) and 17/30 (3000); 1500 keeps the demo within
-            its 20 minutes. Neither history nor freezing helped pick-and-place, which keeps the trained encoder.
+            close 2-4 cm off the bottle; :mod:`teleskill.skills.encoder_pretrain`). On the tuning seeds 50000-50059
+            pouring went from 22/60 (random frozen encoder) to 34/60 (1000 pretraining steps) and 42/60 (3000).
+            Neither history nor freezing helped pick-and-place, which keeps the trained encoder. The tasks train
+            side by side, one process each, when ``collect_workers`` >= 2.
         calibrate_quantile: quantile of in-distribution xi mapped to ``calibrate_level``.
         calibrate_level: xi_hat at that quantile.
         eval_trials: static evaluation trials per arm (CSI on, CSI off, after SAP).
@@ -102,7 +103,7 @@ class DemoConfig(Config):
     train_steps: dict[str, int] = num({"pick_place": 3000, "pouring": 6000}, ge=1)
     task_model: dict[str, dict[str, Any]] = field(
         default_factory=lambda: {"pouring": {"prior_history": "prev_action", "encoder_frozen": True,
-                                             "encoder_pretrain_steps": 1500}})
+                                             "encoder_pretrain_steps": 3000}})
     calibrate_quantile: float = num(0.95, gt=0.0, lt=1.0)
     calibrate_level: float = num(0.5, gt=0.0, lt=1.0)
     eval_trials: int = num(20, ge=1, le=1_000_000)
@@ -178,6 +179,32 @@ class _Stages:
         return time.perf_counter() - self._t0
 
 
+def _train_all(jobs: dict[str, TrainConfig], repo_dir: Path, out: Path, cfg: DemoConfig, console: Any) -> dict:
+    """Train every task's HSN: one process per task side by side when there are several tasks and
+    ``collect_workers`` cores to spare on the local backend (each training uses ``train.threads`` torch threads),
+    else one after the other in this process. The progress bar is the first task's; the others report when done."""
+    from teleskill.skills.train import train
+
+    parallel = min(len(jobs), cfg.collect_workers) if cfg.backend == "local" else 1
+    if parallel < 2:
+        return {task: train(tcfg, repo_dir, out / task, progress=True) for task, tcfg in jobs.items()}
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    console.print(f"training {', '.join(jobs)} side by side ({parallel} processes, {cfg.train.threads} torch "
+                  f"thread(s) each); the bar is {next(iter(jobs))}'s")
+    results = {}
+    # spawn, not fork: a forked child inherits this process's torch thread pool and can deadlock in it
+    with ProcessPoolExecutor(max_workers=parallel, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = {task: pool.submit(train, tcfg, repo_dir, out / task, progress=i == 0)
+                   for i, (task, tcfg) in enumerate(jobs.items())}
+        for task, fut in futures.items():
+            results[task] = fut.result()
+            m = results[task].metrics
+            console.print(f"{task}: trained {results[task].steps} steps in {m.get('wall_s', float('nan')):.0f} s")
+    return results
+
+
 def _arm(result: Any) -> dict:
     s = result.summary
     d = s.to_dict() if hasattr(s, "to_dict") else dataclasses.asdict(s)
@@ -197,7 +224,6 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
     from teleskill.evaluation.results import write_json
     from teleskill.inference.calibrate import calibrate_checkpoint
     from teleskill.operator.collect import CollectConfig, collect
-    from teleskill.skills.train import train
 
     console = Console()
     out = Path(out)
@@ -239,15 +265,16 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
     # 2. one HSN per task
     stages.start("train", "hierarchical skill network: " + ", ".join(f"{t} {n} steps" for t, n in steps.items()))
     ckpts: dict[str, Path] = {}
+    jobs: dict[str, TrainConfig] = {}
     for task in cfg.tasks:
-        tcfg = dataclasses.replace(cfg.train, task=task, seed=cfg.seed, camera=cfg.camera_for(task), steps=steps[task],
-                                   model=cfg.model_for(task))
         final = out / "checkpoints" / task / "final"
         if final.is_dir():
             console.print(f"{task}: reusing {final}")
             ckpts[task] = final
             continue
-        res = train(tcfg, repo_dir, out / "checkpoints" / task, progress=True)
+        jobs[task] = dataclasses.replace(cfg.train, task=task, seed=cfg.seed, camera=cfg.camera_for(task),
+                                         steps=steps[task], model=cfg.model_for(task))
+    for task, res in _train_all(jobs, repo_dir, out / "checkpoints", cfg, console).items():
         ckpts[task] = Path(res.checkpoint)
         results["tasks"][task]["train"] = {"checkpoint": str(res.checkpoint), "steps": res.steps,
                                            "metrics": res.metrics}
