@@ -31,8 +31,9 @@ def test_disturbance_moves_continuously(which, body):
         wc.close()
 
 
-def test_static_scene_does_not_move():
-    wc = make_workcell("pick_place", seed=2)
+def _assert_basket_stays(config=None):
+    """A static pick-and-place workcell: the basket does not move over 30 ticks."""
+    wc = make_workcell("pick_place", config=config, seed=2)
     try:
         p0 = wc.object_poses()["basket"][0]
         for _ in range(30):
@@ -40,6 +41,10 @@ def test_static_scene_does_not_move():
         np.testing.assert_allclose(wc.object_poses()["basket"][0], p0)
     finally:
         wc.close()
+
+
+def test_static_scene_does_not_move():
+    _assert_basket_stays()
 
 
 def test_a_dynamic_workcell_leaves_the_callers_config_static():
@@ -51,11 +56,4 @@ def test_a_dynamic_workcell_leaves_the_callers_config_static():
     dyn = make_workcell("pick_place", config=cfg, seed=2, dynamic=True)
     dyn.close()
     assert not cfg.disturbance.enabled
-    wc = make_workcell("pick_place", config=cfg, seed=2)
-    try:
-        p0 = wc.object_poses()["basket"][0]
-        for _ in range(30):
-            wc.robot.sync()
-        np.testing.assert_allclose(wc.object_poses()["basket"][0], p0)
-    finally:
-        wc.close()
+    _assert_basket_stays(cfg)
