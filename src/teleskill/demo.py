@@ -29,7 +29,7 @@ from teleskill.config import Config, num, to_dict
 from teleskill.errors import ConfigError
 from teleskill.sim.config import SimConfig
 from teleskill.sim.tasks.config_pick_place import PickPlaceConfig
-from teleskill.skills.config import HSNConfig, TrainConfig, demo_config, model_with
+from teleskill.skills.config import HSNConfig, TrainConfig, demo_config, task_hsn_config
 
 
 @dataclass
@@ -63,8 +63,10 @@ class DemoConfig(Config):
             previous action (``prior_history``: without it the prior could not tell a tilting bottle from one
             being set upright, docs/results.md) and uses a frozen, randomly initialised conv encoder whose
             features are computed once (``encoder_frozen``: training runs at thousands of samples/s instead of
-            ~300, so the time goes into demonstrations and steps). Before it is frozen, that encoder is trained
-            for ``encoder_pretrain_steps`` to locate the next keyframe (the grasp: the random one let the policy
+            ~300, so the time goes into demonstrations and steps).
+        encoder_pretrain_steps: per task, steps of keyframe pretraining of a frozen encoder before it is frozen
+            (``HSNConfig.encoder_pretrain_steps``; a task missing here gets ``train.model``'s). Pouring's is trained
+            to locate the next keyframe (the grasp: the random one let the policy
             close 2-4 cm off the bottle; :mod:`teleskill.skills.encoder_pretrain`). On the tuning seeds 50000-50059
             pouring went from 22/60 (random frozen encoder) to 34/60 (1000 pretraining steps) and 42/60 (3000).
             Neither history nor freezing helped pick-and-place, which keeps the trained encoder. The tasks train
@@ -102,8 +104,8 @@ class DemoConfig(Config):
     train: TrainConfig = field(default_factory=lambda: dataclasses.replace(demo_config(), threads=1))
     train_steps: dict[str, int] = num({"pick_place": 3000, "pouring": 6000}, ge=1)
     task_model: dict[str, dict[str, Any]] = field(
-        default_factory=lambda: {"pouring": {"prior_history": "prev_action", "encoder_frozen": True,
-                                             "encoder_pretrain_steps": 3000}})
+        default_factory=lambda: {"pouring": {"prior_history": "prev_action", "encoder_frozen": True}})
+    encoder_pretrain_steps: dict[str, int] = num({"pouring": 3000}, ge=0, le=10_000_000)
     calibrate_quantile: float = num(0.95, gt=0.0, lt=1.0)
     calibrate_level: float = num(0.5, gt=0.0, lt=1.0)
     eval_trials: int = num(20, ge=1, le=1_000_000)
@@ -119,12 +121,12 @@ class DemoConfig(Config):
     def check(self) -> None:
         if not self.tasks:
             raise ConfigError("tasks is empty: name at least one task (e.g. tasks=[\"pick_place\"])")
-        for task in self.task_model:
+        for task in {*self.task_model, *self.encoder_pretrain_steps}:
             self.model_for(task)  # unknown fields or bad values are refused here, before anything runs
 
     def model_for(self, task: str) -> HSNConfig:
         """``train.model`` with ``task_model[task]`` applied (ConfigError naming a bad field or value)."""
-        return model_with(self.train.model, self.task_model.get(task, {}), f"task_model.{task}")
+        return task_hsn_config(self.train.model, task, self.task_model, self.encoder_pretrain_steps)
 
     def camera_for(self, task: str) -> str:
         """The policy camera of ``task``: ``task_cameras[task]``, else ``camera``."""
@@ -145,7 +147,7 @@ def paper_config() -> DemoConfig:
     return DemoConfig(
         tasks=["pouring", "pick_place"], demos_per_task={"pouring": 300, "pick_place": 300}, image_size=96,
         eval_trials=50, sap_rollouts=50, train_steps={"pouring": 20000, "pick_place": 20000}, sim=SimConfig(),
-        sap_finetune_steps=2000, task_model={"pouring": {"prior_history": "prev_action"}},
+        sap_finetune_steps=2000, task_model={"pouring": {"prior_history": "prev_action"}}, encoder_pretrain_steps={},
         train=TrainConfig(model=HSNConfig(image_size=(96, 96)), steps=20000, epochs=0, lr=3e-4, batch_size=64),
     )
 

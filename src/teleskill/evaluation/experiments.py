@@ -34,7 +34,7 @@ from teleskill.evaluation.rotation_validation import RotationSweepConfig
 from teleskill.evaluation.stats import wilson_interval
 from teleskill.sim.config import SimConfig
 from teleskill.sim.tasks.registry import SCENE_TASKS, TASK_NAMES
-from teleskill.skills.config import TrainConfig, demo_config, model_with
+from teleskill.skills.config import TrainConfig, demo_config, task_hsn_config
 
 log = logging.getLogger(__name__)
 
@@ -171,6 +171,7 @@ class PaperExperimentConfig(Config):
         train_steps: per-task optimisation steps (a task missing here gets ``train.steps``).
         task_model: per-task changes to ``train.model`` (HSNConfig field -> value), as in the demo's
             :class:`teleskill.demo.DemoConfig`: e.g. ``{pouring = {prior_history = "prev_action"}}``.
+        encoder_pretrain_steps: per task, keyframe pretraining steps of a frozen encoder (as in the demo).
         eval: the settings every evaluation arm shares (:class:`EvalConfig`); ``policy``, ``task``, ``trials``,
             ``dynamic``, ``csi``, ``supervisor`` (and ``reaction_delay_s`` in the delay sweep) are set per arm by
             the parts, ``camera`` and ``sim`` come from ``scene``.
@@ -181,6 +182,7 @@ class PaperExperimentConfig(Config):
     train: TrainConfig = field(default_factory=demo_config)
     train_steps: dict[str, int] = num({}, ge=1)
     task_model: dict[str, dict[str, Any]] = field(default_factory=dict)
+    encoder_pretrain_steps: dict[str, int] = num({}, ge=0, le=10_000_000)
     policies: PoliciesSection = field(default_factory=PoliciesSection)
     calibrate: CalibrateSection = field(default_factory=CalibrateSection)
     eval: EvalConfig = field(default_factory=EvalConfig)
@@ -192,9 +194,9 @@ class PaperExperimentConfig(Config):
     rotation: RotationSweepConfig = field(default_factory=RotationSweepConfig)
 
     def check(self) -> None:
-        for name in (*self.train_steps, *self.task_model, *self.scene.task_cameras):
+        for name in (*self.train_steps, *self.task_model, *self.encoder_pretrain_steps, *self.scene.task_cameras):
             if name not in TASK_NAMES:
-                raise ConfigError(f"unknown task {name!r} in train_steps / task_model / scene.task_cameras; "
+                raise ConfigError(f"unknown task {name!r} in train_steps / task_model / encoder_pretrain_steps / scene.task_cameras; "
                                   f"use {', '.join(TASK_NAMES)}")
         for task in self.task_model:
             self.train_for(task)  # a bad field or value is refused here, before anything runs
@@ -203,7 +205,7 @@ class PaperExperimentConfig(Config):
         """The training of ``task``'s policy: ``train`` with that task's steps, model changes and camera."""
         return replace(self.train, task="all" if task == "multi_skill" else task, camera=self.scene.camera_for(task),
                        steps=int(self.train_steps.get(task, self.train.steps)),
-                       model=model_with(self.train.model, self.task_model.get(task, {}), f"task_model.{task}"))
+                       model=task_hsn_config(self.train.model, task, self.task_model, self.encoder_pretrain_steps))
 
 
 class PaperExperiment:

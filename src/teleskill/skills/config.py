@@ -223,4 +223,13 @@ def model_with(model: HSNConfig, changes: object, where: str) -> HSNConfig:
     return from_dict(HSNConfig, {**to_dict(model), **changes}, where)
 
 
+def task_hsn_config(model: HSNConfig, task: str, task_model: dict, pretrain_steps: dict[str, int]) -> HSNConfig:
+    """A per-task recipe's model: ``model`` with ``task_model[task]`` (HSNConfig fields) and
+    ``pretrain_steps[task]`` (``encoder_pretrain_steps``) applied, where given."""
+    changes = task_model.get(task, {})
+    if task in pretrain_steps and isinstance(changes, dict):
+        changes = {**changes, "encoder_pretrain_steps": int(pretrain_steps[task])}
+    return model_with(model, changes, f"task_model.{task}")
+
+
 PRESETS = {"default": TrainConfig, "demo": demo_config}
