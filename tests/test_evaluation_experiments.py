@@ -87,3 +87,40 @@ def test_the_shipped_paper_config_trains_each_task_with_its_own_recipe():
                 "train_steps={pick=3}"):
         with pytest.raises(ConfigError):
             load_config(PaperExperimentConfig, "configs/experiment_paper.toml", [bad])
+
+
+def test_the_sap_part_measures_autonomous_success_before_the_first_round_and_after_the_last(tmp_path, monkeypatch):
+    """The rounds themselves are replaced by a stand-in that 'fine-tunes' into another checkpoint; the part must
+    evaluate the starting policy and that checkpoint on the same evaluation seeds and say whether success held."""
+    import math
+
+    import teleskill.autonomy.sap as sap
+    from teleskill.autonomy.sap import RoundMetrics
+
+    ckpt, tuned = tiny_checkpoint(tmp_path / "ckpt"), tiny_checkpoint(tmp_path / "tuned")
+    seen = []
+
+    def rounds(cfg, policy, repo, out, **kw):
+        seen.append(str(policy))
+        return [RoundMetrics(round=0, policy=str(policy), checkpoint=tuned, rollouts=1, successes=1, success_rate=1.0,
+                             interventions_per_episode=0.0, human_action_ratio=0.0, correction_s=0.0, help_requests=0,
+                             mean_response_delay_s=math.nan, safety_events=0, rohe=1.0, correction_episodes=0,
+                             train_items=0, rollout_wall_s=0.0, finetune_wall_s=0.0)]
+
+    monkeypatch.setattr(sap, "run_sap", rounds)
+    out = tmp_path / "exp"
+    (out / "data" / "repo").mkdir(parents=True)  # an (empty) repository: nothing to collect for the round copy
+    res = CliRunner().invoke(app, ["experiment", "paper", "--config", "configs/experiment_tiny.toml", "--out", str(out),
+                                   "--set", f'policies.pick_place="{ckpt}"', "--set", "sap.enabled=true",
+                                   "--set", "sap.autonomy_trials=2", "--set", "sap.sap.run.task=pick_place",
+                                   "--set", "calibrate.enabled=false",
+                                   "--only", "sap"])
+    assert res.exit_code == 0, res.output
+    auto = json.loads((out / "results.json").read_text())["parts"]["sap"]["autonomy"]
+    assert seen == [ckpt]
+    assert auto["before"]["trials"] == auto["after"]["trials"] == 2 and auto["seeds"] == [0, 1]
+    assert auto["held"] == (auto["after"]["successes"] >= auto["before"]["successes"])
+    before = json.loads((out / "arms" / "sap_before" / "results.json").read_text())
+    after = json.loads((out / "arms" / "sap_after" / "results.json").read_text())
+    assert before["config"]["policy"] == ckpt and after["config"]["policy"] == tuned
+    assert [t["seed"] for t in before["trials"]] == [t["seed"] for t in after["trials"]] == [0, 1]

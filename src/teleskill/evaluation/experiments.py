@@ -131,10 +131,18 @@ class UncertaintySection(Config):
 
 @dataclass
 class SapSection(Config):
-    """Shared-autonomy rounds (``enabled`` false skips the part); ``sap.run.task`` picks the policy."""
+    """Shared-autonomy rounds (``enabled`` false skips the part); ``sap.run.task`` picks the policy.
+
+    Attributes:
+        enabled: run the part.
+        sap: the rounds (:class:`teleskill.autonomy.config.SapConfig`).
+        autonomy_trials: static autonomous trials (CSI on, no supervisor, the evaluation seeds) of the policy before
+            the first round and of the last round's checkpoint (the target: no lower after than before); 0 skips.
+    """
 
     enabled: bool = True
     sap: SapConfig = field(default_factory=SapConfig)
+    autonomy_trials: int = num(50, ge=0, le=1_000_000)
 
 
 @dataclass
@@ -276,18 +284,22 @@ class PaperExperiment:
         info: dict[str, Any] = {"checkpoint": str(res.checkpoint), "steps": res.steps, "metrics": res.metrics,
                                 "wall_s": time.perf_counter() - t0}
         if self.cfg.calibrate.enabled:
-            from teleskill.inference.calibrate import calibrate_checkpoint
-
-            c = self.cfg.calibrate
-            cal, _ = calibrate_checkpoint(res.checkpoint, self.repo_dir, c.quantile, c.level, c.median_max,
-                                          c.n_samples, k=self.cfg.eval.inference.k, task=None if task == "multi_skill" else task,
-                                          camera=self.cfg.scene.camera_for(task))
-            info["eps"] = cal.eps
+            info["eps"] = self._calibrate(res.checkpoint, task, self.repo_dir)
         self.results["pipeline"][f"train_{task}"] = info
         done.write_text(str(res.checkpoint))
         self._save()
         self._policies[task] = str(res.checkpoint)
         return self._policies[task]
+
+    def _calibrate(self, ckpt: str | Path, task: str, repo_dir: Path) -> float:
+        """eps of ``ckpt`` from ``repo_dir``'s demonstrations (``calibrate`` section; written beside the checkpoint)."""
+        from teleskill.inference.calibrate import calibrate_checkpoint
+
+        c = self.cfg.calibrate
+        cal, _ = calibrate_checkpoint(ckpt, repo_dir, c.quantile, c.level, c.median_max, c.n_samples,
+                                      k=self.cfg.eval.inference.k, task=None if task == "multi_skill" else task,
+                                      camera=self.cfg.scene.camera_for(task))
+        return float(cal.eps)
 
     # -- arms -----------------------------------------------------------------------------------------
     def arm(self, name: str, task: str, **kw: Any) -> EvalResult:
@@ -402,7 +414,39 @@ class PaperExperiment:
             metrics = run_sap(sap_cfg, ckpt, repo, self.out / "sap")
         from dataclasses import asdict
 
-        return {"rounds": [asdict(m) for m in metrics]}
+        out: dict[str, Any] = {"rounds": [asdict(m) for m in metrics]}
+        if s.autonomy_trials and metrics:
+            out["autonomy"] = self._sap_autonomy(task, Path(metrics[-1].checkpoint), s.autonomy_trials, sap_repo)
+        return out
+
+    def _sap_autonomy(self, task: str, tuned: Path, trials: int, repo_dir: Path) -> dict:
+        """Autonomous success (static, CSI on, no supervisor, seeds ``eval.seed``..) of ``task``'s policy before the
+        first round and of ``tuned`` after the last; ``tuned`` gets its own eps, calibrated like the first policy's
+        (on the round repository, which holds the corrections it was fine-tuned on). The Table II static arm is
+        reused as "before" when it ran the same trials without a supervisor."""
+        t2 = self.cfg.table2
+        name = (f"table2_{task}_static" if trials == t2.trials and not t2.supervisor
+                and (self.out / "arms" / f"table2_{task}_static" / "results.json").exists() else "sap_before")
+        before = self.arm(name, task, trials=trials, csi=True, dynamic=False, supervisor=False)
+        path = self.out / "arms" / "sap_after" / "results.json"
+        if path.exists():
+            after = EvalResult.from_dict(read_json(path))
+        else:
+            if self.cfg.calibrate.enabled:
+                self._calibrate(tuned, task, repo_dir)
+            cfg = replace(self.cfg.eval, policy=str(tuned), task=task, trials=trials, csi=True, dynamic=False,
+                          supervisor=False, progress=self.progress, camera=self.cfg.scene.camera_for(task),
+                          sim=self.cfg.scene.sim)
+            after = evaluate(cfg, path.parent)
+
+        def row(arm: str, r: EvalResult) -> dict:
+            s = r.summary
+            return {"arm": arm, "successes": s.successes, "trials": s.trials, "rate": s.success_rate,
+                    "ci95": s.success_ci95}
+
+        b, a = row(name, before), row("sap_after", after)
+        return {"before": b, "after": a, "held": a["successes"] >= b["successes"],
+                "seeds": [self.cfg.eval.seed, self.cfg.eval.seed + trials - 1]}
 
     def part_rotation(self) -> dict:
         from teleskill.evaluation.rotation_validation import rotation_validation
