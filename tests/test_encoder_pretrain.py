@@ -67,3 +67,17 @@ def test_training_pretrains_a_frozen_encoder_then_keeps_it_fixed(tmp_path):
     step5, _ = load_checkpoint(tmp_path / "checkpoints" / "step_0000005")
     for k, v in m.image_encoder.state_dict().items():
         assert torch.equal(v, step5.image_encoder.state_dict()[k]), k
+
+
+def test_without_held_out_episodes_the_report_has_no_error_and_no_nan(tmp_path):
+    import json
+
+    data = SyntheticSkillDataset(episodes=3, steps=12, horizon=5, image_size=(16, 16), seed=0)
+    model = HSNConfig(horizon=5, nz=4, image_size=(16, 16), feature_dim=16, prior_hidden=32, decoder_hidden=32,
+                      encoder_rnn_hidden=32, encoder_frozen=True, encoder_pretrain_steps=2)
+    cfg = TrainConfig(model=model, batch_size=8, steps=2, val_fraction=0.0, device="cpu", threads=1)
+    res = train(cfg, data, tmp_path, progress=False)
+    rep = load_checkpoint(res.checkpoint)[1]["extra"]["encoder_pretrain"]
+    assert rep["val_frames"] == 0 and rep["val_error_m"] is None and rep["baseline_error_m"] is None
+    assert "NaN" not in (res.checkpoint / "config.json").read_text()
+    json.loads((res.checkpoint / "config.json").read_text())

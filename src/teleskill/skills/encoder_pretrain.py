@@ -14,7 +14,6 @@ Pure NumPy for the targets (:func:`keyframe_targets`); :func:`pretrain_encoder` 
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -61,7 +60,7 @@ class PretrainReport:
         steps: optimisation steps run.
         train_frames / val_frames: frames of the training / held-out episodes.
         val_error_m: mean Euclidean error of the predicted keyframe position on held-out frames [m]
-            (NaN without held-out episodes).
+            (None without held-out episodes).
         val_error_first_m: the same on each held-out episode's first frame only (before any motion) [m].
         baseline_error_m: the error of always predicting the training frames' mean target [m] (what an encoder
             that sees nothing reaches).
@@ -71,9 +70,9 @@ class PretrainReport:
     steps: int
     train_frames: int
     val_frames: int
-    val_error_m: float
-    val_error_first_m: float
-    baseline_error_m: float
+    val_error_m: float | None
+    val_error_first_m: float | None
+    baseline_error_m: float | None
     wall_s: float
 
 
@@ -118,14 +117,15 @@ def pretrain_encoder(model: nn.Module, images: Sequence[np.ndarray], targets: Se
     y_tr = np.concatenate([targets[i] for i in tr]).astype(np.float32)
     mean, std = y_tr.mean(0), np.maximum(y_tr.std(0), 1e-3)
     enc = model.image_encoder
-    head = nn.Linear(enc.out_dim, 3)
+    device = model.img_mean.device
+    head = nn.Linear(enc.out_dim, 3).to(device)
     params = [*enc.parameters(), *head.parameters()]
     was_grad = [p.requires_grad for p in enc.parameters()]
     for p in enc.parameters():
         p.requires_grad_(True)
     opt = torch.optim.RAdam(params, lr=lr)
     gen = torch.Generator().manual_seed(seed)
-    y_t = torch.from_numpy((y_tr - mean) / std)
+    y_t = torch.from_numpy((y_tr - mean) / std).to(device)
     x_t = torch.from_numpy(x_tr)
 
     def features(frames: torch.Tensor) -> torch.Tensor:
@@ -144,7 +144,7 @@ def pretrain_encoder(model: nn.Module, images: Sequence[np.ndarray], targets: Se
         frames = x_t[idx]
         x = model.preprocess(frames.permute(0, 3, 1, 2).contiguous())
         x = _shift(x, shift_px, gen)
-        loss = nn.functional.mse_loss(head(enc((x - model.img_mean) / model.img_std)), y_t[idx])
+        loss = nn.functional.mse_loss(head(enc((x - model.img_mean) / model.img_std)), y_t[idx.to(device)])
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -157,21 +157,21 @@ def pretrain_encoder(model: nn.Module, images: Sequence[np.ndarray], targets: Se
     for p, g in zip(enc.parameters(), was_grad, strict=True):
         p.requires_grad_(g)
 
-    def error(eps: list[int], first_only: bool) -> float:
+    def error(eps: list[int], first_only: bool) -> float | None:
         if not eps:
-            return math.nan
+            return None
         errs = []
         with torch.no_grad():
             for i in eps:
                 frames = images[i][:1] if first_only else images[i]
                 for j in range(0, len(frames), 256):
-                    pred = head(features(torch.from_numpy(np.ascontiguousarray(frames[j:j + 256])))).numpy()
+                    pred = head(features(torch.from_numpy(np.ascontiguousarray(frames[j:j + 256])))).cpu().numpy()
                     true = targets[i][:1] if first_only else targets[i][j:j + 256]
                     errs.append(np.linalg.norm(pred * std + mean - true, axis=1))
         return float(np.concatenate(errs).mean())
 
     y_va = np.concatenate([targets[i] for i in va]) if va else np.zeros((0, 3), np.float32)
-    baseline = float(np.linalg.norm(y_va - mean, axis=1).mean()) if va else math.nan
+    baseline = float(np.linalg.norm(y_va - mean, axis=1).mean()) if va else None
     return PretrainReport(steps=steps, train_frames=len(x_tr), val_frames=len(y_va),
                           val_error_m=error(va, False), val_error_first_m=error(va, True),
                           baseline_error_m=baseline, wall_s=time.perf_counter() - t0)

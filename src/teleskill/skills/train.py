@@ -222,8 +222,9 @@ def _pretrain_encoder(model: HSN, dataset: Dataset, cfg: TrainConfig, progress: 
     rep = pretrain_encoder(model, [e[1] for e in eps], [keyframe_targets(e[2], e[3]) for e in eps],
                            [int(i) in val_ids for i in ids], steps=model.cfg.encoder_pretrain_steps,
                            batch_size=cfg.batch_size, lr=cfg.lr, seed=cfg.seed, progress=progress)
-    _log.info("encoder keyframe pretraining: held-out error %.1f mm (first frames %.1f mm; mean target %.1f mm), "
-              "%.0f s", 1e3 * rep.val_error_m, 1e3 * rep.val_error_first_m, 1e3 * rep.baseline_error_m, rep.wall_s)
+    if rep.val_error_m is not None:
+        _log.info("encoder keyframe pretraining: held-out error %.1f mm (first frames %.1f mm; mean target %.1f mm), "
+                  "%.0f s", 1e3 * rep.val_error_m, 1e3 * rep.val_error_first_m, 1e3 * rep.baseline_error_m, rep.wall_s)
     return rep
 
 
