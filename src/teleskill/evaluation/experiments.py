@@ -206,7 +206,7 @@ class PaperExperimentConfig(Config):
             if name not in TASK_NAMES:
                 raise ConfigError(f"unknown task {name!r} in train_steps / task_model / encoder_pretrain_steps / scene.task_cameras; "
                                   f"use {', '.join(TASK_NAMES)}")
-        for task in self.task_model:
+        for task in {*self.task_model, *self.encoder_pretrain_steps}:
             self.train_for(task)  # a bad field or value is refused here, before anything runs
 
     def train_for(self, task: str) -> TrainConfig:
