@@ -92,8 +92,8 @@ def pretrain_encoder(model: nn.Module, images: Sequence[np.ndarray], targets: Se
     """Train ``model.image_encoder`` (and a throw-away Linear head) to regress keyframe positions.
 
     Args:
-        model: an :class:`teleskill.skills.hsn.HSN` that sees images (its ``preprocess``, ``img_mean``/``img_std``
-            and ``image_encoder`` are used; nothing else changes).
+        model: an :class:`teleskill.skills.hsn.HSN` that sees images (its ``preprocess``, ``img_mean``/``img_std``,
+            ``image_encoder`` and, for the held-out error, ``encode_image`` are used; nothing else changes).
         images: per episode, (T, H, W, 3) uint8 frames.
         targets: per episode, (T, 3) keyframe positions [m] (:func:`keyframe_targets`).
         is_val: per episode, whether it is held out (reported, never trained on).
@@ -128,10 +128,6 @@ def pretrain_encoder(model: nn.Module, images: Sequence[np.ndarray], targets: Se
     y_t = torch.from_numpy((y_tr - mean) / std).to(device)
     x_t = torch.from_numpy(x_tr)
 
-    def features(frames: torch.Tensor) -> torch.Tensor:
-        x = model.preprocess(frames.permute(0, 3, 1, 2).contiguous())
-        return enc((x - model.img_mean) / model.img_std)
-
     bar = None
     if progress:
         from tqdm import tqdm
@@ -165,7 +161,8 @@ def pretrain_encoder(model: nn.Module, images: Sequence[np.ndarray], targets: Se
             for i in eps:
                 frames = images[i][:1] if first_only else images[i]
                 for j in range(0, len(frames), 256):
-                    pred = head(features(torch.from_numpy(np.ascontiguousarray(frames[j:j + 256])))).cpu().numpy()
+                    chw = torch.from_numpy(np.ascontiguousarray(frames[j:j + 256].transpose(0, 3, 1, 2)))
+                    pred = head(model.encode_image(chw)).cpu().numpy()
                     true = targets[i][:1] if first_only else targets[i][j:j + 256]
                     errs.append(np.linalg.norm(pred * std + mean - true, axis=1))
         return float(np.concatenate(errs).mean())
