@@ -4,7 +4,13 @@ import numpy as np
 import pytest
 
 from teleskill.errors import ConfigError
-from teleskill.operator.human_factors import DelayedView, HumanFactors, Tremor, draw_mistake
+from teleskill.operator.human_factors import (
+    DelayedView,
+    HumanFactors,
+    Tremor,
+    draw_mistake,
+    draw_standoff_offset,
+)
 
 
 def test_tremor_has_requested_std_and_is_band_limited():
@@ -49,6 +55,17 @@ def test_mistakes_follow_rate_and_seed():
     first = draws[3]
     assert (again is None) == (first is None)
     assert draw_mistake(HumanFactors(), np.random.default_rng(0)) is None
+
+
+def test_standoff_jitter_is_bounded_seeded_and_off_by_default():
+    f = HumanFactors(standoff_jitter_m=0.02)
+    draws = np.array([draw_standoff_offset(f, np.random.default_rng(s)) for s in range(300)])
+    assert np.all(np.abs(draws[:, :2]) <= 0.02) and np.all(np.abs(draws[:, 2]) <= 0.01)
+    assert draws[:, :2].std(axis=0).min() > 0.008  # spread over the box, not a constant
+    np.testing.assert_array_equal(draw_standoff_offset(f, np.random.default_rng(7)), draws[7])
+    rng = np.random.default_rng(0)
+    np.testing.assert_array_equal(draw_standoff_offset(HumanFactors(), rng), np.zeros(3))
+    assert rng.random() == np.random.default_rng(0).random()  # no draw when off: old episodes unchanged
 
 
 def test_validate_rejects_bad_values():

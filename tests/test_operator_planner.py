@@ -65,6 +65,32 @@ def test_pouring_bottle_pushed_aside_on_the_final_approach():
     assert tgt.pos[2] > 0.07
 
 
+def test_standoff_offset_moves_the_standoff_but_not_the_grasp():
+    bottle, cup = np.array([0.50, -0.11, 0.0]), np.array([0.47, 0.03, 0.0])  # stand-off inside the box
+    pour = {"bottle": (bottle, IDENTITY), "cup": (cup, IDENTITY)}
+    fruit = [0.30, -0.10, 0.035]
+    offset = np.array([0.01, -0.02, 0.005])
+    for task, objects, standoff_phase, grasp_phase in (
+        ("pouring", pour, "approach", "pregrasp"),
+        ("pick_place", None, "hover", "descend"),
+    ):
+        plain, jittered = _planner(task), _planner(task)
+        jittered.standoff_offset = offset
+        for p in (plain, jittered):
+            p.task = task
+
+        def obs(p, objects=objects):
+            if objects is None:
+                return _pick_obs(0.0, [0.3, -0.1, 0.2], 1.0, fruit)
+            return Observation(0.0, np.array([0.3, -0.1, 0.2]), NOMINAL_QUAT["forward"], 1.0, "forward", objects)
+        for p in (plain, jittered):
+            p.index = p.phases.index(standoff_phase)
+        np.testing.assert_allclose(jittered.target(obs(jittered)).pos - plain.target(obs(plain)).pos, offset)
+        for p in (plain, jittered):
+            p.index = p.phases.index(grasp_phase)
+        np.testing.assert_allclose(jittered.target(obs(jittered)).pos, plain.target(obs(plain)).pos)
+
+
 def test_the_demonstrator_plan_never_goes_back():
     p = _planner("pick_place", recover=False)
     p.index = p.phases.index("lift")

@@ -21,7 +21,14 @@ from teleskill.config import Config, num
 from teleskill.devices.base import ControllerSample, Device
 from teleskill.geometry.frames import VRCalibration
 from teleskill.geometry.rotations import axis_angle_to_quat, normalize_quat, quat_angle, quat_mul, quat_slerp
-from teleskill.operator.human_factors import DelayedView, HumanFactors, Mistake, Tremor, draw_mistake
+from teleskill.operator.human_factors import (
+    DelayedView,
+    HumanFactors,
+    Mistake,
+    Tremor,
+    draw_mistake,
+    draw_standoff_offset,
+)
 from teleskill.operator.planner import Observation, PlannerConfig, Target, TaskPlanner
 
 
@@ -124,6 +131,7 @@ class ScriptedOperator(Device):
         self.log = OperatorLog(mistake=mistake if mistake is not None else draw_mistake(f, rng))
         self.planner.mistake = self.log.mistake
         self.planner.reset()
+        self.planner.standoff_offset = draw_standoff_offset(f, np.random.default_rng([seed, 104729]))
         self._tremor_v = Tremor(f.tremor_linear_mps, f.tremor_bandwidth_hz, dt, 3, rng)
         self._tremor_r = Tremor(f.tremor_angular_rad, f.tremor_bandwidth_hz, dt, 3, rng)
         self._view = DelayedView(f.reaction_delay_s)
@@ -153,6 +161,7 @@ class ScriptedOperator(Device):
         obs = self.observe(now)
         self.log.mistake = None
         self.planner.mistake = None
+        self.planner.standoff_offset = np.zeros(3)
         self.planner.resume(obs, holding)
         if regrasp:
             self.planner.regrasp(obs)

@@ -36,6 +36,11 @@ class HumanFactors(Config):
         mistake_kinds: which mistakes may be drawn (subset of :data:`MISTAKE_KINDS`).
         overshoot_m: how far an overshoot goes past its waypoint [m].
         poor_approach_m: lateral grasp offset of a poor approach [m].
+        standoff_jitter_m: half-width of a per-episode random offset of the stand-off waypoint before
+            the grasp (pouring's approach, pick-and-place's hover), base frame [m]; uniform in
+            [-j, j] in x and y and [-j/2, j/2] in z. The grasp itself stays exact, so the final approach
+            corrects the offset: the demonstrations then show the last leg converging on the object from
+            around the nominal line (DART-style state coverage) instead of one straight line. 0 = off.
     """
 
     reaction_delay_s: float = num(0.15, ge=0.0, le=60.0)
@@ -49,6 +54,7 @@ class HumanFactors(Config):
     mistake_kinds: tuple[str, ...] = MISTAKE_KINDS
     overshoot_m: float = num(0.06, ge=0.0, le=1.0)
     poor_approach_m: float = num(0.035, ge=0.0, le=1.0)
+    standoff_jitter_m: float = num(0.0, ge=0.0, le=0.2)
 
     def check(self) -> None:
         unknown = set(self.mistake_kinds) - set(MISTAKE_KINDS)
@@ -85,6 +91,15 @@ def draw_mistake(factors: HumanFactors, rng: np.random.Generator) -> Mistake | N
         ang = rng.uniform(0, 2 * math.pi)
         offset = factors.poor_approach_m * np.array([math.cos(ang), math.sin(ang), 0.0])
     return Mistake(kind, offset)
+
+
+def draw_standoff_offset(factors: HumanFactors, rng: np.random.Generator) -> np.ndarray:
+    """This episode's stand-off offset (3,) [m, base frame]: zeros when ``standoff_jitter_m`` is 0
+    (and then no random number is drawn, so episodes without jitter are unchanged)."""
+    j = factors.standoff_jitter_m
+    if j <= 0:
+        return np.zeros(3)
+    return rng.uniform(-1.0, 1.0, 3) * np.array([j, j, 0.5 * j])
 
 
 class Tremor:

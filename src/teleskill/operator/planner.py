@@ -195,6 +195,9 @@ class TaskPlanner:
         self.requested_task = task
         self.config = config or PlannerConfig()
         self.mistake = mistake
+        #: offset of the stand-off waypoint (pouring's approach, pick-and-place's hover) [m, base frame];
+        #: set per episode by the operator (``HumanFactors.standoff_jitter_m``); the grasp stays exact.
+        self.standoff_offset = np.zeros(3)
         self.reset()
 
     def reset(self, mistake: Mistake | None = None) -> None:
@@ -245,8 +248,8 @@ class TaskPlanner:
         if phase == "mode":
             return Target(obs.tcp_pos.copy(), q0, False, "forward", tol_m=1.0, tol_rad=math.pi)
         if phase == "approach":
-            return Target(grasp + np.array([-g.approach_back_m, 0, g.approach_up_m]), q0, False, "forward",
-                          tol_m=g.approach_tol_m)
+            standoff = grasp + np.array([-g.approach_back_m, 0, g.approach_up_m]) + self.standoff_offset
+            return Target(standoff, q0, False, "forward", tol_m=g.approach_tol_m)
         if phase == "pregrasp":
             if self._putdown is not None:  # regrasp: open where the bottle stands, then approach again
                 return Target(self._putdown, q0, False, "forward", tol_m=0.02, dwell_s=dw)
@@ -287,7 +290,7 @@ class TaskPlanner:
         grasp = fruit + np.array([0.0, 0.0, g.grasp_dz])
         if self.mistake is not None and self.mistake.kind == "poor_approach":
             grasp = grasp + self.mistake.offset
-        hover = np.array([grasp[0], grasp[1], g.hover_z])
+        hover = np.array([grasp[0], grasp[1], g.hover_z]) + self.standoff_offset
         release = basket + np.array([0.0, 0.0, g.release_dz])
         if self.mistake is not None and self.mistake.kind == "overshoot":
             grasp = grasp + self.mistake.offset
