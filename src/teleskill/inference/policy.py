@@ -48,7 +48,15 @@ from teleskill.inference.measures import (
     tcp_spread,
 )
 from teleskill.inference.uncertainty import normalise_uncertainty
-from teleskill.spaces import ACTION_DIM, ACTION_SLICES, STATE_DIM, null_action, start_action
+from teleskill.spaces import (
+    ACTION_DIM,
+    ACTION_SLICES,
+    MODES,
+    STATE_DIM,
+    STATE_SLICES,
+    null_action,
+    start_action,
+)
 
 if TYPE_CHECKING:
     from teleskill.skills.hsn import HSN
@@ -371,10 +379,20 @@ class ConservativeSkillPolicy:
             closed = bool(getattr(model.cfg, "decoder_closed_loop", False))
             actions = model.decode(zt, feat if closed else None)
             actions = model.normalizer.denormalize_actions(actions)[0]
+            wanted = None  # with a mode head, the mode it wants (0 forward, 1 downward) decides mode changes
+            if getattr(model, "mode_head", None) is not None:
+                logits = model.mode_logits(feat, st)[0]
+                wanted = int(logits.argmax()) if torch.isfinite(logits).all() else -1
             timing["decode"] = (time.perf_counter() - t) * 1e3
         a = actions.double().numpy()
         if a.shape != (self.horizon, ACTION_DIM) or not np.isfinite(a).all():
             return "the skill decoder produced NaN/inf or a wrong shape: holding still; check the checkpoint"
+        if wanted is not None:
+            if wanted < 0:
+                return "the mode head produced NaN/inf: holding still; check the checkpoint and inputs"
+            a[:, ACTION_SLICES["mode_change"]] = 0.0
+            if wanted != int(np.argmax(state[STATE_SLICES["mode"]])):
+                a[0, ACTION_SLICES["mode_change"]] = 1.0 if MODES[wanted] == "downward" else -1.0
         self._queue.extend(a)
         self._z_prev = z_np if cfg.blend_with == "predicted" else z_exec
         self._z = z_exec

@@ -60,6 +60,13 @@ class HSNConfig(Config):
             same to the prior (docs/results.md, pouring ladder).
         history_noise_std: standard deviation of Gaussian noise added to the normalised previous action in
             training only, so the prior cannot simply copy the last action ("copycat" behaviour cloning).
+        mode_head: add a classifier of the configuration mode the demonstration wants at this tick (forward /
+            downward), on the prior's input; at run time it alone decides configuration changes (the decoded
+            ``mode_change`` is replaced). A demonstration's mode change is a one-tick impulse in a chunk of H, which
+            the skill decoder learns as noise (multi-skill: 0 of 27 needed transitions, docs/results.md); the head
+            instead learns, at every tick, which mode the scene needs.
+        mode_mismatch_weight: loss weight of the rare ticks whose wanted mode differs from the current one (the
+            few ticks before a demonstrated change), against 1 for the others.
     """
 
     horizon: int = num(10, ge=1, le=1000)
@@ -90,6 +97,8 @@ class HSNConfig(Config):
     prior_action_weight: float = num(0.0, ge=0.0, le=1e6)
     prior_history: Literal["none", "prev_action"] = "none"
     history_noise_std: float = num(0.1, ge=0.0, le=100.0)
+    mode_head: bool = False
+    mode_mismatch_weight: float = num(50.0, ge=0.0, le=1e6)
 
     def check(self) -> None:
         if not self.log_std_min < self.log_std_max:

@@ -27,7 +27,7 @@ from teleskill.skills.prior import SkillPrior
 from teleskill.skills.privileged import PrivilegedEncoder, privileged_features
 from teleskill.skills.resnet import IMAGENET_MEAN, IMAGENET_STD, ResNet18, load_pretrained
 from teleskill.skills.skill_encoder import SkillEncoder
-from teleskill.spaces import start_action
+from teleskill.spaces import ACTION_SLICES, STATE_SLICES, start_action
 
 ENCODERS = ("conv", "resnet18")
 OBSERVATIONS = ("image", "privileged")
@@ -51,6 +51,27 @@ def _check(cfg: HSNConfig) -> None:
         raise ConfigError("model: need horizon >= 1, nz >= 1 and image_size of at least 8x8 pixels")
     if cfg.pretrained_weights and cfg.encoder != "resnet18":
         raise ConfigError("model.pretrained_weights is a ResNet18 file: set model.encoder='resnet18' or clear it")
+
+
+def wanted_mode(state: Tensor, actions: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]:
+    """The configuration mode a demonstration is in and the one it wants at the start of each chunk.
+
+    Args:
+        state: raw states (B, 16) (mode one-hot ``[forward, downward]``).
+        actions: raw action chunks (B, H, 9) (``mode_change`` +1 = to downward, -1 = to forward).
+        mask: (B, H), 1 = real step.
+
+    Returns:
+        ``(current, wanted)``, each (B,) long, 0 = forward, 1 = downward: wanted is the target of the chunk's first
+        mode change (``|mode_change| > 0.5`` on a real step), else the current mode.
+    """
+    current = state[:, STATE_SLICES["mode"]].argmax(dim=-1)
+    mc = actions[..., ACTION_SLICES["mode_change"]][..., 0] * (mask > 0)
+    fired = mc.abs() > 0.5
+    first = fired.float().argmax(dim=-1)  # index of the first change (0 when there is none)
+    sign = mc.gather(1, first[:, None])[:, 0]
+    wanted = torch.where(fired.any(dim=-1), (sign > 0).long(), current)
+    return current, wanted
 
 
 class HSN(nn.Module):
@@ -90,6 +111,11 @@ class HSN(nn.Module):
             self.feature_dim + cfg.state_dim + self.history_dim, cfg.nz, cfg.prior_hidden, cfg.prior_layers, cfg.prior_dropout,
             cfg.log_std_min, cfg.log_std_max,
         )
+        self.mode_head: nn.Module | None = None
+        if cfg.mode_head:
+            self.mode_head = nn.Sequential(
+                nn.Linear(self.feature_dim + cfg.state_dim + self.history_dim, 64), nn.LeakyReLU(0.2), nn.Linear(64, 2)
+            )
         self.register_buffer("img_mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("img_std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
 
@@ -171,6 +197,13 @@ class HSN(nn.Module):
         """Skill prior on :meth:`prior_state` (B, 16 [+ 9]) -> mu, log_std (B, nz); dropout follows
         ``self.training``."""
         return self.skill_prior(torch.cat([feat, state], dim=-1))
+
+    def mode_logits(self, feat: Tensor, state: Tensor) -> Tensor:
+        """Logits (B, 2) of the configuration mode wanted now, ``[forward, downward]`` (the order of
+        :data:`teleskill.spaces.MODES`), from the image feature and :meth:`prior_state`; needs ``cfg.mode_head``."""
+        if self.mode_head is None:
+            raise ValueError("this HSN has no mode head (model.mode_head = false)")
+        return self.mode_head(torch.cat([feat, state], dim=-1))
 
     def sample_dropout_masks(self, k: int, b: int, generator: torch.Generator | None = None) -> list[Tensor]:
         """Dropout masks for :meth:`prior_mc`: one per prior hidden layer, each (k, b, width), 0 or 1/(1-p)."""
@@ -263,6 +296,12 @@ class HSN(nn.Module):
             "prior": losses.weighted_mean(prior_term, weight),
         }
         terms["loss"] = terms["recon"] + self.cfg.kl_weight * terms["kl"] + terms["prior"]
+        if self.mode_head is not None:
+            current, wanted = wanted_mode(state, actions, mask)
+            ce = F.cross_entropy(self.mode_logits(feat, s), wanted, reduction="none")
+            balance = torch.where(wanted != current, self.cfg.mode_mismatch_weight, 1.0).to(ce.dtype)
+            terms["mode"] = losses.weighted_mean(ce * balance, weight)
+            terms["loss"] = terms["loss"] + terms["mode"]
         w_act = self.cfg.prior_action_weight
         if w_act > 0.0 or not self.training:
             pred_p = self.decode(mu_p, feat)

@@ -54,7 +54,7 @@ from teleskill.skills.hsn import HSN
 
 _log = logging.getLogger(__name__)
 
-TERMS = ("loss", "recon", "kl", "prior", "prior_recon")
+TERMS = ("loss", "recon", "kl", "prior", "prior_recon", "mode")  # "mode": 0 without model.mode_head
 KEYS = ("state", "prev_action", "actions", "mask", "weight")
 
 
@@ -286,7 +286,7 @@ def _validate(ddp: torch.nn.Module, model: HSN, loader: DataLoader, ctx: D.DistC
             terms = model(**kw, sample=False)
             b = len(kw["state"])
             for k in TERMS:
-                sums[k] += float(terms[k]) * b
+                sums[k] += float(terms.get(k, 0.0)) * b
             n += b
     model.train()
     sums["_n"] = float(n)
