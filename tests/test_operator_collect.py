@@ -71,3 +71,10 @@ def test_episode_ids_follow_seed_order_whatever_order_workers_finish_in(tmp_path
         rows = sorted(repo.episodes(task="pick_place"), key=lambda r: r.id)
         assert [r.seed for r in rows] == [20, 21, 22]  # ids 1, 2, 3 in seed order, not arrival order
     assert sorted(e.episode_id for e in rep.episodes) == [r.id for r in rows]
+
+
+def test_the_operators_plan_is_part_of_the_collect_config():
+    from teleskill.config import apply_overrides
+
+    cfg = apply_overrides(CollectConfig(), ["planner.grasp_dwell_s=0.3", "planner.pouring.approach_back_m=0.08"])
+    assert cfg.planner.grasp_dwell_s == 0.3 and cfg.planner.pouring.approach_back_m == 0.08

@@ -26,6 +26,7 @@ from typing import Any
 
 from teleskill.config import Config, num
 from teleskill.operator.human_factors import HumanFactors
+from teleskill.operator.planner import PlannerConfig
 from teleskill.sim.config import SimConfig
 
 
@@ -46,6 +47,7 @@ class CollectConfig(Config):
         keep_failed: save failed episodes (success False, reason in metadata); False: skip them.
         max_episode_s: simulated time cap of one episode [s].
         factors: the operator's :class:`HumanFactors`.
+        planner: the operator's task plan (:class:`PlannerConfig`: waypoints, dwell times).
         sim: simulator settings (``--set sim.pick_place.fruit_x=[0.3, 0.34]``).
     """
 
@@ -61,6 +63,7 @@ class CollectConfig(Config):
     keep_failed: bool = True
     max_episode_s: float = num(25.0, gt=0.0, le=86400.0)
     factors: HumanFactors = field(default_factory=HumanFactors)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
     sim: SimConfig = field(default_factory=SimConfig)
 
 
@@ -167,7 +170,8 @@ class EpisodeRunner:
         self.config = config
         self.workcell = make_workcell(config.task, config=config.sim, seed=config.seed,
                                       dynamic=config.dynamic)
-        self.operator = ScriptedOperator(self.workcell, config.task, config.factors, seed=config.seed)
+        self.operator = ScriptedOperator(self.workcell, config.task, config.factors, seed=config.seed,
+                                         planner_config=config.planner)
         size = (config.image_size, config.image_size)
         images = SimImageSource(self.workcell, {c: size for c in config.cameras}) if repository is not None else None
         self.session = TeleopSession(
