@@ -60,6 +60,9 @@ class HSNConfig(Config):
             same to the prior (docs/results.md, pouring ladder).
         history_noise_std: standard deviation of Gaussian noise added to the normalised previous action in
             training only, so the prior cannot simply copy the last action ("copycat" behaviour cloning).
+        prior_heads: M independently initialised skill priors trained side by side (a deep ensemble, 1 = the
+            paper's single prior). The K MC-dropout passes are shared out among them, so z is their mean and every
+            uncertainty measure sees their disagreement (:class:`teleskill.skills.prior.PriorEnsemble`).
         mode_head: add a classifier of the configuration mode the demonstration wants at this tick (forward /
             downward), on the prior's input; at run time it alone decides configuration changes (the decoded
             ``mode_change`` is replaced). A demonstration's mode change is a one-tick impulse in a chunk of H, which
@@ -97,6 +100,7 @@ class HSNConfig(Config):
     prior_action_weight: float = num(0.0, ge=0.0, le=1e6)
     prior_history: Literal["none", "prev_action"] = "none"
     history_noise_std: float = num(0.1, ge=0.0, le=100.0)
+    prior_heads: int = num(1, ge=1, le=64)
     mode_head: bool = False
     mode_mismatch_weight: float = num(50.0, ge=0.0, le=1e6)
 

@@ -23,7 +23,7 @@ from teleskill.skills.config import HSNConfig
 from teleskill.skills.conv_encoder import ConvEncoder
 from teleskill.skills.decoder import SkillDecoder
 from teleskill.skills.normalizer import Normalizer
-from teleskill.skills.prior import SkillPrior
+from teleskill.skills.prior import PriorEnsemble, SkillPrior
 from teleskill.skills.privileged import PrivilegedEncoder, privileged_features
 from teleskill.skills.resnet import IMAGENET_MEAN, IMAGENET_STD, ResNet18, load_pretrained
 from teleskill.skills.skill_encoder import SkillEncoder
@@ -107,10 +107,10 @@ class HSN(nn.Module):
         )
         self.decoder = SkillDecoder(cfg.nz, cfg.horizon, cfg.action_dim, cfg.decoder_hidden, cfg.decoder_layers, cond)
         self.history_dim = cfg.action_dim if cfg.prior_history == "prev_action" else 0
-        self.skill_prior = SkillPrior(
-            self.feature_dim + cfg.state_dim + self.history_dim, cfg.nz, cfg.prior_hidden, cfg.prior_layers, cfg.prior_dropout,
-            cfg.log_std_min, cfg.log_std_max,
-        )
+        prior_args = (self.feature_dim + cfg.state_dim + self.history_dim, cfg.nz, cfg.prior_hidden, cfg.prior_layers,
+                      cfg.prior_dropout, cfg.log_std_min, cfg.log_std_max)
+        self.skill_prior: nn.Module = (PriorEnsemble(cfg.prior_heads, *prior_args) if cfg.prior_heads > 1
+                                       else SkillPrior(*prior_args))
         self.mode_head: nn.Module | None = None
         if cfg.mode_head:
             self.mode_head = nn.Sequential(
@@ -194,8 +194,8 @@ class HSN(nn.Module):
 
     # ---- the three heads ----------------------------------------------------------------------
     def prior(self, feat: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
-        """Skill prior on :meth:`prior_state` (B, 16 [+ 9]) -> mu, log_std (B, nz); dropout follows
-        ``self.training``."""
+        """Skill prior on :meth:`prior_state` (B, 16 [+ 9]) -> mu, log_std (B, nz), or (M, B, nz) per member with
+        ``cfg.prior_heads`` = M > 1; dropout follows ``self.training``."""
         return self.skill_prior(torch.cat([feat, state], dim=-1))
 
     def mode_logits(self, feat: Tensor, state: Tensor) -> Tensor:
@@ -290,6 +290,8 @@ class HSN(nn.Module):
             prior_term = losses.kl_gaussians(mu_sg, ls_sg, mu_p, ls_p)
         else:
             prior_term = losses.gaussian_nll(z.detach(), mu_p, ls_p)
+        if mu_p.ndim == 3:  # an ensemble: each member fits the posterior; its mean is what runs
+            prior_term, mu_p = prior_term.mean(dim=0), mu_p.mean(dim=0)
         terms = {
             "recon": losses.weighted_mean(losses.masked_recon(pred, a, mask), weight),
             "kl": losses.weighted_mean(losses.kl_standard_normal(mu_q, ls_q), weight),

@@ -62,3 +62,48 @@ class SkillPrior(nn.Module):
                 h = h * masks[i]
         mu, log_std = self.out(h).chunk(2, dim=-1)
         return mu, log_std.clamp(self.log_std_min, self.log_std_max)
+
+
+class PriorEnsemble(nn.Module):
+    """``heads`` independently initialised :class:`SkillPrior` members on the same input.
+
+    Training sees every member (:meth:`forward` gives (M, ..., nz)), each fitted to the posterior on its own.
+    K Monte-Carlo passes (:meth:`forward` with ``masks``, inputs (K, B, in_dim)) are shared out round-robin, pass k
+    to member k mod M, so one batched call returns (K, B, nz) as a single prior does: the passes then spread by
+    dropout *and* by how far the members disagree (the epistemic part), and their mean is the ensemble's mean.
+    A single prior trained twice on the same data lands on different closed-loop success (docs/results.md);
+    averaging members is the usual cure for that seed variance (deep ensembles).
+    """
+
+    def __init__(self, heads: int, *args, **kwargs) -> None:
+        super().__init__()
+        if heads < 2:
+            raise ValueError(f"an ensemble needs at least 2 heads, got {heads}")
+        self.members = nn.ModuleList(SkillPrior(*args, **kwargs) for _ in range(heads))
+        self.p, self.width = self.members[0].p, self.members[0].width
+
+    @property
+    def heads(self) -> int:
+        return len(self.members)
+
+    def sample_masks(
+        self, shape: tuple[int, ...], generator: torch.Generator | None = None, device: torch.device | None = None
+    ) -> list[Tensor]:
+        """As :meth:`SkillPrior.sample_masks` (members share the layer widths)."""
+        return self.members[0].sample_masks(shape, generator=generator, device=device)
+
+    def forward(self, x: Tensor, masks: list[Tensor] | None = None) -> tuple[Tensor, Tensor]:
+        """Without ``masks``: every member on ``x`` (..., in_dim) -> mu, log_std (M, ..., nz) (dropout follows
+        ``self.training``). With ``masks`` (each (K, ..., width)) and ``x`` (K, ..., in_dim): pass k through member
+        k mod M -> (K, ..., nz)."""
+        if masks is None:
+            outs = [m(x) for m in self.members]
+            return torch.stack([o[0] for o in outs]), torch.stack([o[1] for o in outs])
+        k = x.shape[0]
+        mu = x.new_empty((*x.shape[:-1], self.members[0].out.out_features // 2))
+        log_std = torch.empty_like(mu)
+        for i, member in enumerate(self.members):
+            idx = torch.arange(i, k, self.heads, device=x.device)
+            if idx.numel():
+                mu[idx], log_std[idx] = member(x[idx], [m[idx] for m in masks])
+        return mu, log_std
