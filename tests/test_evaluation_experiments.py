@@ -80,6 +80,7 @@ def test_the_shipped_paper_config_trains_each_task_with_its_own_recipe():
     assert pour.model.encoder_pretrain_steps > 0 and not pick.model.encoder_pretrain_steps
     assert pick.model.prior_history == "none" and not pick.model.encoder_frozen
     assert multi.model.mode_head and not pour.model.mode_head and not pick.model.mode_head
+    assert pour.model.prior_heads == 4 and pick.model.prior_heads == multi.model.prior_heads == 1
     assert pour.steps == 6000 and pick.steps == cfg.train.steps == multi.steps
     assert cfg.collect.episodes_for("pick_place") == 200 and cfg.collect.episodes_for("multi_skill") == 70
     assert "wrist" in cfg.scene.recorded_cameras()

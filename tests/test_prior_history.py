@@ -141,6 +141,7 @@ def test_demo_applies_its_per_task_model_changes_and_refuses_unknown_fields():
     pour, pick = cfg.model_for("pouring"), cfg.model_for("pick_place")
     assert pour.prior_history == "prev_action" and pour.encoder_frozen and pour.encoder_pretrain_steps > 0
     assert pick.prior_history == "none" and not pick.encoder_frozen and not pick.encoder_pretrain_steps
+    assert pour.prior_heads == 4 and pick.prior_heads == 1
     assert pour.horizon == pick.horizon == cfg.train.model.horizon  # everything else follows train.model
     assert paper_config().model_for("pouring").prior_history == "prev_action"
     assert not paper_config().model_for("pouring").encoder_frozen

@@ -63,7 +63,9 @@ class DemoConfig(Config):
             previous action (``prior_history``: without it the prior could not tell a tilting bottle from one
             being set upright, docs/results.md) and uses a frozen, randomly initialised conv encoder whose
             features are computed once (``encoder_frozen``: training runs at thousands of samples/s instead of
-            ~300, so the time goes into demonstrations and steps).
+            ~300, so the time goes into demonstrations and steps), and 4 prior heads (``prior_heads``: two training
+            seeds of the single prior gave 42/60 and 18/60 on the tuning seeds 50000-50059, of the 4-head ensemble
+            37/60 and 30/60).
         encoder_pretrain_steps: per task, steps of keyframe pretraining of a frozen encoder before it is frozen
             (``HSNConfig.encoder_pretrain_steps``; a task missing here gets ``train.model``'s). Pouring's is trained
             to locate the next keyframe (the grasp: the random one let the policy
@@ -104,7 +106,7 @@ class DemoConfig(Config):
     train: TrainConfig = field(default_factory=lambda: dataclasses.replace(demo_config(), threads=1))
     train_steps: dict[str, int] = num({"pick_place": 3000, "pouring": 6000}, ge=1)
     task_model: dict[str, dict[str, Any]] = field(
-        default_factory=lambda: {"pouring": {"prior_history": "prev_action", "encoder_frozen": True}})
+        default_factory=lambda: {"pouring": {"prior_history": "prev_action", "encoder_frozen": True, "prior_heads": 4}})
     encoder_pretrain_steps: dict[str, int] = num({"pouring": 3000}, ge=0, le=10_000_000)
     calibrate_quantile: float = num(0.95, gt=0.0, lt=1.0)
     calibrate_level: float = num(0.5, gt=0.0, lt=1.0)
