@@ -60,7 +60,8 @@ def bench(name: str, cfg: HSNConfig, k: int, repeats: int) -> dict[str, float | 
         policy.act(image, state)
 
     img_t = torch.from_numpy(image).permute(2, 0, 1)[None]
-    st = torch.as_tensor(state, dtype=torch.float32)[None]
+    st_raw = torch.as_tensor(state, dtype=torch.float32)[None]
+    st = model.prior_state(st_raw)  # the prior's input: + the previous action with a history
     gen = torch.Generator().manual_seed(0)
     with torch.no_grad():
         feat = model.encode_image(img_t)
@@ -98,7 +99,7 @@ def bench(name: str, cfg: HSNConfig, k: int, repeats: int) -> dict[str, float | 
 
     def rnd_score() -> None:
         with torch.no_grad():
-            policy.rnd.score(feat, st)
+            policy.rnd.score(feat, st_raw)
 
     per_measure = {
         "det_std": lambda: ms.skill_uncertainty(ls_np), "logdet_std": lambda: ms.logdet_spread(ls_np),
@@ -130,6 +131,8 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     results = [
         bench("conv_64x64", HSNConfig(), args.k, args.repeats),
+        # the demo's pouring policy: previous-action history and a 4-head prior ensemble
+        bench("conv_64x64_4heads", HSNConfig(prior_heads=4, prior_history="prev_action"), args.k, args.repeats),
         bench("resnet18_224x224", HSNConfig(encoder="resnet18", image_size=(224, 224)), args.k, max(args.repeats // 5, 5)),
     ]
     for r in results:

@@ -35,6 +35,8 @@ def test_mc_passes_go_round_robin_to_the_members():
         torch.testing.assert_close(mu[k], m_mu)
         torch.testing.assert_close(log_std[k], m_ls)
     assert not torch.allclose(mu[0], mu[1])  # members start apart
+    one, _ = ens(x[:1], [m[:1] for m in ones])  # fewer passes than members: the first ones
+    torch.testing.assert_close(one[0], mu[0])
     every_mu, _ = ens(x[0])
     assert every_mu.shape == (3, 2, 4)
     with pytest.raises(ValueError):

@@ -102,8 +102,7 @@ class PriorEnsemble(nn.Module):
         k = x.shape[0]
         mu = x.new_empty((*x.shape[:-1], self.members[0].out.out_features // 2))
         log_std = torch.empty_like(mu)
-        for i, member in enumerate(self.members):
+        for i, member in enumerate(self.members[:k]):  # K < M passes: the first K members
             idx = torch.arange(i, k, self.heads, device=x.device)
-            if idx.numel():
-                mu[idx], log_std[idx] = member(x[idx], [m[idx] for m in masks])
+            mu[idx], log_std[idx] = member(x[idx], [m[idx] for m in masks])
         return mu, log_std
