@@ -286,12 +286,15 @@ def _validate(ddp: torch.nn.Module, model: HSN, loader: DataLoader, ctx: D.DistC
             terms = model(**kw, sample=False)
             b = len(kw["state"])
             for k in TERMS:
-                sums[k] += float(terms.get(k, 0.0)) * b
+                if k in terms:
+                    sums[k] += float(terms[k]) * b
+                else:
+                    sums.pop(k, None)  # a term this model does not have ("mode" without a mode head)
             n += b
     model.train()
     sums["_n"] = float(n)
     tot = D.all_reduce_mean(sums, ctx)
-    return {k: tot[k] / max(tot["_n"], 1.0) for k in TERMS}
+    return {k: tot[k] / max(tot["_n"], 1.0) for k in TERMS if k in tot}
 
 
 class _Log:
