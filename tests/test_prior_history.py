@@ -151,3 +151,14 @@ def test_demo_applies_its_per_task_model_changes_and_refuses_unknown_fields():
         apply_overrides(DemoConfig(), ['task_model={pouring={prior_histroy="prev_action"}}'])
     with pytest.raises(ConfigError):
         apply_overrides(DemoConfig(), ['task_model={pouring={prior_history="velocity"}}'])
+
+
+def test_demo_calibration_level_per_task():
+    from teleskill.config import apply_overrides
+    from teleskill.demo import DemoConfig
+
+    cfg = apply_overrides(DemoConfig(), ["calibrate_level=0.4", "task_calibrate_level={pouring=0.1}"])
+    assert cfg.level_for("pouring") == 0.1 and cfg.level_for("pick_place") == 0.4
+    for bad in ("task_calibrate_level={pourng=0.1}", "task_calibrate_level={pouring=1.0}"):
+        with pytest.raises(ConfigError):
+            apply_overrides(DemoConfig(), [bad])

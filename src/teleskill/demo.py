@@ -63,9 +63,7 @@ class DemoConfig(Config):
             previous action (``prior_history``: without it the prior could not tell a tilting bottle from one
             being set upright, docs/results.md) and uses a frozen, randomly initialised conv encoder whose
             features are computed once (``encoder_frozen``: training runs at thousands of samples/s instead of
-            ~300, so the time goes into demonstrations and steps), and 4 prior heads (``prior_heads``: two training
-            seeds of the single prior gave 42/60 and 18/60 on the tuning seeds 50000-50059, of the 4-head ensemble
-            37/60 and 30/60).
+            ~300, so the time goes into demonstrations and steps).
         encoder_pretrain_steps: per task, steps of keyframe pretraining of a frozen encoder before it is frozen
             (``HSNConfig.encoder_pretrain_steps``; a task missing here gets ``train.model``'s). Pouring's is trained
             to locate the next keyframe (the grasp: the random one let the policy
@@ -73,8 +71,12 @@ class DemoConfig(Config):
             pouring went from 22/60 (random frozen encoder) to 34/60 (1000 pretraining steps) and 42/60 (3000).
             Neither history nor freezing helped pick-and-place, which keeps the trained encoder. The tasks train
             side by side, one process each, when ``collect_workers`` >= 2.
+        prior_heads: per task, ``HSNConfig.prior_heads`` (a prior ensemble; others get ``train.model``'s). Pouring
+            trains 4: two training seeds of one prior gave 42/60 and 18/60 on the tuning seeds 50000-50059, of the
+            4-head ensemble 37/60 and 30/60 (docs/results.md).
         calibrate_quantile: quantile of in-distribution xi mapped to ``calibrate_level``.
         calibrate_level: xi_hat at that quantile.
+        task_calibrate_level: per task, a ``calibrate_level`` in place of the common one.
         eval_trials: static evaluation trials per arm (CSI on, CSI off, after SAP).
         eval_seed: seed of evaluation trial 0 (trial i of every arm uses ``eval_seed + i``). 70000.. is held
             out: no tuning ever ran on it (the 2026-12-12 variants used 10000..11139, the learning ladder 50000..,
@@ -106,10 +108,12 @@ class DemoConfig(Config):
     train: TrainConfig = field(default_factory=lambda: dataclasses.replace(demo_config(), threads=1))
     train_steps: dict[str, int] = num({"pick_place": 3000, "pouring": 6000}, ge=1)
     task_model: dict[str, dict[str, Any]] = field(
-        default_factory=lambda: {"pouring": {"prior_history": "prev_action", "encoder_frozen": True, "prior_heads": 4}})
+        default_factory=lambda: {"pouring": {"prior_history": "prev_action", "encoder_frozen": True}})
     encoder_pretrain_steps: dict[str, int] = num({"pouring": 3000}, ge=0, le=10_000_000)
+    prior_heads: dict[str, int] = num({"pouring": 4}, ge=1, le=64)
     calibrate_quantile: float = num(0.95, gt=0.0, lt=1.0)
     calibrate_level: float = num(0.5, gt=0.0, lt=1.0)
+    task_calibrate_level: dict[str, float] = num({}, gt=0.0, lt=1.0)
     eval_trials: int = num(20, ge=1, le=1_000_000)
     eval_seed: int = num(70_000, ge=0)
     sap_rounds: int = num(1, ge=1, le=1000)
@@ -123,12 +127,19 @@ class DemoConfig(Config):
     def check(self) -> None:
         if not self.tasks:
             raise ConfigError("tasks is empty: name at least one task (e.g. tasks=[\"pick_place\"])")
-        for task in {*self.task_model, *self.encoder_pretrain_steps}:
+        for task in {*self.task_model, *self.encoder_pretrain_steps, *self.prior_heads}:
             self.model_for(task)  # unknown fields or bad values are refused here, before anything runs
+        unknown = sorted(set(self.task_calibrate_level) - {"pouring", "pick_place"})
+        if unknown:
+            raise ConfigError(f"task_calibrate_level: unknown task(s) {unknown}; the demo's tasks are pouring, pick_place")
 
     def model_for(self, task: str) -> HSNConfig:
         """``train.model`` with ``task_model[task]`` applied (ConfigError naming a bad field or value)."""
-        return task_hsn_config(self.train.model, task, self.task_model, self.encoder_pretrain_steps)
+        return task_hsn_config(self.train.model, task, self.task_model, self.encoder_pretrain_steps, self.prior_heads)
+
+    def level_for(self, task: str) -> float:
+        """The calibration level of ``task``: ``task_calibrate_level[task]``, else ``calibrate_level``."""
+        return float(self.task_calibrate_level.get(task, self.calibrate_level))
 
     def camera_for(self, task: str) -> str:
         """The policy camera of ``task``: ``task_cameras[task]``, else ``camera``."""
@@ -149,7 +160,7 @@ def paper_config() -> DemoConfig:
     return DemoConfig(
         tasks=["pouring", "pick_place"], demos_per_task={"pouring": 300, "pick_place": 300}, image_size=96,
         eval_trials=50, sap_rollouts=50, train_steps={"pouring": 20000, "pick_place": 20000}, sim=SimConfig(),
-        sap_finetune_steps=2000, task_model={"pouring": {"prior_history": "prev_action"}}, encoder_pretrain_steps={},
+        sap_finetune_steps=2000, task_model={"pouring": {"prior_history": "prev_action"}}, encoder_pretrain_steps={}, prior_heads={},
         train=TrainConfig(model=HSNConfig(image_size=(96, 96)), steps=20000, epochs=0, lr=3e-4, batch_size=64),
     )
 
@@ -287,7 +298,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
     stages.start("calibrate", "eps of xi_hat = 1 - exp(-eps xi) from demonstration frames")
     for task in cfg.tasks:
         cal, _ = calibrate_checkpoint(ckpts[task], repo_dir, quantile=cfg.calibrate_quantile,
-                                      level=cfg.calibrate_level, task=task, seed=cfg.seed, camera=cfg.camera_for(task))
+                                      level=cfg.level_for(task), task=task, seed=cfg.seed, camera=cfg.camera_for(task))
         results["tasks"][task]["calibration"] = cal.to_dict() if hasattr(cal, "to_dict") else dataclasses.asdict(cal)
         console.print(f"{task}: eps = {cal.eps:.4g}")
 
@@ -323,7 +334,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
     tuned = Path(rounds[-1].checkpoint)
     # the fine-tuned policy gets its own eps, chosen like the first one's (otherwise it would run on the
     # default eps while the CSI-on arm runs on a calibrated one)
-    cal, _ = calibrate_checkpoint(tuned, repo_dir, quantile=cfg.calibrate_quantile, level=cfg.calibrate_level,
+    cal, _ = calibrate_checkpoint(tuned, repo_dir, quantile=cfg.calibrate_quantile, level=cfg.level_for(task),
                                   task=task, seed=cfg.seed, camera=cfg.camera_for(task))
     results["tasks"][task]["after_sap_calibration"] = cal.to_dict() if hasattr(cal, "to_dict") else dataclasses.asdict(cal)
     console.print(f"{task} after SAP: eps = {cal.eps:.4g}")

@@ -180,6 +180,7 @@ class PaperExperimentConfig(Config):
         task_model: per-task changes to ``train.model`` (HSNConfig field -> value), as in the demo's
             :class:`teleskill.demo.DemoConfig`: e.g. ``{pouring = {prior_history = "prev_action"}}``.
         encoder_pretrain_steps: per task, keyframe pretraining steps of a frozen encoder (as in the demo).
+        prior_heads: per task, the size of the prior ensemble (``HSNConfig.prior_heads``; as in the demo).
         eval: the settings every evaluation arm shares (:class:`EvalConfig`); ``policy``, ``task``, ``trials``,
             ``dynamic``, ``csi``, ``supervisor`` (and ``reaction_delay_s`` in the delay sweep) are set per arm by
             the parts, ``camera`` and ``sim`` come from ``scene``.
@@ -191,6 +192,7 @@ class PaperExperimentConfig(Config):
     train_steps: dict[str, int] = num({}, ge=1)
     task_model: dict[str, dict[str, Any]] = field(default_factory=dict)
     encoder_pretrain_steps: dict[str, int] = num({}, ge=0, le=10_000_000)
+    prior_heads: dict[str, int] = num({}, ge=1, le=64)
     policies: PoliciesSection = field(default_factory=PoliciesSection)
     calibrate: CalibrateSection = field(default_factory=CalibrateSection)
     eval: EvalConfig = field(default_factory=EvalConfig)
@@ -202,18 +204,20 @@ class PaperExperimentConfig(Config):
     rotation: RotationSweepConfig = field(default_factory=RotationSweepConfig)
 
     def check(self) -> None:
-        for name in (*self.train_steps, *self.task_model, *self.encoder_pretrain_steps, *self.scene.task_cameras):
+        for name in (*self.train_steps, *self.task_model, *self.encoder_pretrain_steps, *self.prior_heads,
+                     *self.scene.task_cameras):
             if name not in TASK_NAMES:
-                raise ConfigError(f"unknown task {name!r} in train_steps / task_model / encoder_pretrain_steps / scene.task_cameras; "
+                raise ConfigError(f"unknown task {name!r} in train_steps / task_model / encoder_pretrain_steps / prior_heads / scene.task_cameras; "
                                   f"use {', '.join(TASK_NAMES)}")
-        for task in {*self.task_model, *self.encoder_pretrain_steps}:
+        for task in {*self.task_model, *self.encoder_pretrain_steps, *self.prior_heads}:
             self.train_for(task)  # a bad field or value is refused here, before anything runs
 
     def train_for(self, task: str) -> TrainConfig:
         """The training of ``task``'s policy: ``train`` with that task's steps, model changes and camera."""
         return replace(self.train, task="all" if task == "multi_skill" else task, camera=self.scene.camera_for(task),
                        steps=int(self.train_steps.get(task, self.train.steps)),
-                       model=task_hsn_config(self.train.model, task, self.task_model, self.encoder_pretrain_steps))
+                       model=task_hsn_config(self.train.model, task, self.task_model, self.encoder_pretrain_steps,
+                                              self.prior_heads))
 
 
 class PaperExperiment:

@@ -236,12 +236,17 @@ def model_with(model: HSNConfig, changes: object, where: str) -> HSNConfig:
     return from_dict(HSNConfig, {**to_dict(model), **changes}, where)
 
 
-def task_hsn_config(model: HSNConfig, task: str, task_model: dict, pretrain_steps: dict[str, int]) -> HSNConfig:
-    """A per-task recipe's model: ``model`` with ``task_model[task]`` (HSNConfig fields) and
-    ``pretrain_steps[task]`` (``encoder_pretrain_steps``) applied, where given."""
+def task_hsn_config(model: HSNConfig, task: str, task_model: dict, pretrain_steps: dict[str, int],
+                    prior_heads: dict[str, int] | None = None) -> HSNConfig:
+    """A per-task recipe's model: ``model`` with ``task_model[task]`` (HSNConfig fields),
+    ``pretrain_steps[task]`` (``encoder_pretrain_steps``) and ``prior_heads[task]`` applied, where given. (The
+    numbers live in their own typed, ranged fields of the recipe configs, not inside ``task_model``.)"""
     changes = task_model.get(task, {})
-    if task in pretrain_steps and isinstance(changes, dict):
-        changes = {**changes, "encoder_pretrain_steps": int(pretrain_steps[task])}
+    if isinstance(changes, dict):
+        if task in pretrain_steps:
+            changes = {**changes, "encoder_pretrain_steps": int(pretrain_steps[task])}
+        if prior_heads and task in prior_heads:
+            changes = {**changes, "prior_heads": int(prior_heads[task])}
     return model_with(model, changes, f"task_model.{task}")
 
 
