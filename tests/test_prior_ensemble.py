@@ -74,3 +74,15 @@ def test_an_ensemble_checkpoint_loads_and_runs_in_the_policy(tmp_path):
     # the members' disagreement is part of the spread the measures see: a single prior has less of it
     single = _model(replace(TINY, prior_heads=1))
     assert single.skill_prior.__class__.__name__ == "SkillPrior"
+
+
+def test_deterministic_z_is_the_members_dropout_free_mean():
+    model = _model()
+    image, state = np.zeros((16, 16, 3), np.uint8), np.zeros(16)
+    feat = model.encode_image(torch.zeros(1, 3, 16, 16, dtype=torch.uint8))
+    with torch.no_grad():
+        mus, _ = model.prior(feat, model.prior_state(torch.zeros(1, 16)))  # (M, 1, nz), eval: no dropout
+    det = ConservativeSkillPolicy(model, InferenceConfig(k=12, eps=0.0, z_source="deterministic")).act(image, state)
+    np.testing.assert_allclose(det.z, mus.mean(0)[0].numpy(), atol=1e-5)
+    mc = ConservativeSkillPolicy(model, InferenceConfig(k=12, eps=0.0)).act(image, state)
+    assert not np.allclose(mc.z, det.z, atol=1e-5)  # the MC-dropout mean is another skill

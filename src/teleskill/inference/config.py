@@ -37,6 +37,8 @@ class InferenceConfig(Config):
             of the skills, so a sample adds aleatoric noise to every planned skill: on the 30 tuning scenes of
             the pick-and-place ladder (docs/results.md) ``mu_mean`` gave 21/30 against 18/30 (image policy)
             and 16/30 against 13/30 (privileged prior), with MC dropout, blending and slow-down unchanged.
+            ``"deterministic"`` = the prior's mean without dropout (with an ensemble: the members' mean), as the
+            CSI-off policy plans; the K MC-dropout passes then serve the uncertainty measures only.
         seed: seed of the generator that draws dropout masks and sample noise.
         help_threshold: ``xi_hat`` above which the help monitor starts counting.
         help_dwell_s: how long ``xi_hat`` must stay above the threshold before help is requested [s].
@@ -54,7 +56,7 @@ class InferenceConfig(Config):
     measure: Literal["auto", "det_std", "logdet_std", "mean_spread", "mixture_mi", "tcp_spread", "chunk_shift",
                      "rnd"] = "auto"
     csi: bool = True
-    z_source: Literal["sample_mean", "mu_mean"] = "mu_mean"
+    z_source: Literal["sample_mean", "mu_mean", "deterministic"] = "mu_mean"
     blend_with: Literal["predicted", "executed"] = "predicted"
     seed: int = num(0, ge=0)
     help_threshold: float = num(0.5, ge=0.0, le=1.0)

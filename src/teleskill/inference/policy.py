@@ -122,8 +122,8 @@ class ConservativeSkillPolicy:
             self.cfg = replace(self.cfg, measure=PAPER_MEASURE)
         if self.cfg.measure not in MEASURES:
             raise ConfigError(f"measure = {self.cfg.measure!r}: use one of {', '.join(MEASURES)} (det_std: the paper)")
-        if self.cfg.z_source not in ("sample_mean", "mu_mean"):
-            raise ConfigError(f"z_source = {self.cfg.z_source!r}: use 'sample_mean' or 'mu_mean'")
+        if self.cfg.z_source not in ("sample_mean", "mu_mean", "deterministic"):
+            raise ConfigError(f"z_source = {self.cfg.z_source!r}: use 'mu_mean', 'sample_mean' or 'deterministic'")
         if not self.cfg.eps >= 0.0:
             raise ConfigError(f"eps = {self.cfg.eps}: must be >= 0 (paper 2e-3; see `teleskill calibrate`)")
         if self.cfg.torch_threads > 0 and torch.get_num_threads() > self.cfg.torch_threads:
@@ -359,6 +359,10 @@ class ConservativeSkillPolicy:
             else:
                 z_k = mu
             z_t = z_k.mean(0)
+            if cfg.z_source == "deterministic":  # one dropout-free pass per ensemble member, their mean
+                heads = int(getattr(model.skill_prior, "heads", 1))
+                ones = [torch.ones_like(m) for m in model.sample_dropout_masks(heads, 1)]
+                z_t = model.prior_mc(feat, st, heads, masks=ones)[0][:, 0].mean(0)
             timing["prior"] = (time.perf_counter() - t) * 1e3
             t = time.perf_counter()
             measures, dpos = self._measure(model, feat, st, mu, log_std, z_k)
