@@ -159,6 +159,7 @@ def test_demo_calibration_level_per_task():
 
     cfg = apply_overrides(DemoConfig(), ["calibrate_level=0.4", "task_calibrate_level={pouring=0.1}"])
     assert cfg.level_for("pouring") == 0.1 and cfg.level_for("pick_place") == 0.4
+    assert DemoConfig().level_for("pick_place") == DemoConfig().calibrate_level > DemoConfig().level_for("pouring")
     for bad in ("task_calibrate_level={pourng=0.1}", "task_calibrate_level={pouring=1.0}"):
         with pytest.raises(ConfigError):
             apply_overrides(DemoConfig(), [bad])

@@ -76,7 +76,10 @@ class DemoConfig(Config):
             4-head ensemble 37/60 and 30/60 (docs/results.md).
         calibrate_quantile: quantile of in-distribution xi mapped to ``calibrate_level``.
         calibrate_level: xi_hat at that quantile.
-        task_calibrate_level: per task, a ``calibrate_level`` in place of the common one.
+        task_calibrate_level: per task, a ``calibrate_level`` in place of the common one. Pouring's 0.042 (eps 1/16
+            of the common level's): on the tuning seeds 50000-50059 its policy succeeded 16/60 at the common level,
+            22/60 at 1/4 of that eps, 30/60 at 1/16 and 36/60 with CSI off: CSI's blend and slow-down cost pouring
+            success at every eps tried, the least at the lowest (docs/results.md).
         eval_trials: static evaluation trials per arm (CSI on, CSI off, after SAP).
         eval_seed: seed of evaluation trial 0 (trial i of every arm uses ``eval_seed + i``). 70000.. is held
             out: no tuning ever ran on it (the 2026-12-12 variants used 10000..11139, the learning ladder 50000..,
@@ -113,7 +116,7 @@ class DemoConfig(Config):
     prior_heads: dict[str, int] = num({"pouring": 4}, ge=1, le=64)
     calibrate_quantile: float = num(0.95, gt=0.0, lt=1.0)
     calibrate_level: float = num(0.5, gt=0.0, lt=1.0)
-    task_calibrate_level: dict[str, float] = num({}, gt=0.0, lt=1.0)
+    task_calibrate_level: dict[str, float] = num({"pouring": 0.042}, gt=0.0, lt=1.0)
     eval_trials: int = num(20, ge=1, le=1_000_000)
     eval_seed: int = num(70_000, ge=0)
     sap_rounds: int = num(1, ge=1, le=1000)
