@@ -81,12 +81,13 @@ def test_the_shipped_paper_config_trains_each_task_with_its_own_recipe():
     assert pick.model.prior_history == "none" and not pick.model.encoder_frozen
     assert multi.model.mode_head and not pour.model.mode_head and not pick.model.mode_head
     assert pour.model.prior_heads == 4 and pick.model.prior_heads == multi.model.prior_heads == 1
+    assert cfg.calibrate.task_level["pouring"] < cfg.calibrate.level and "pick_place" not in cfg.calibrate.task_level
     assert pour.steps == 6000 and pick.steps == cfg.train.steps == multi.steps
     assert cfg.collect.episodes_for("pick_place") == 200 and cfg.collect.episodes_for("multi_skill") == 70
     assert "wrist" in cfg.scene.recorded_cameras()
     assert cfg.eval.seed >= 80000  # held out: no tuning range reaches it
     for bad in ('task_model={pouring={prior_histroy="prev_action"}}', "collect.episodes_per_task={pourng=3}",
-                "train_steps={pick=3}"):
+                "train_steps={pick=3}", "calibrate.task_level={pourng=0.1}", "calibrate.task_level={pouring=1.0}"):
         with pytest.raises(ConfigError):
             load_config(PaperExperimentConfig, "configs/experiment_paper.toml", [bad])
 

@@ -79,13 +79,22 @@ class PoliciesSection(Config):
 
 @dataclass
 class CalibrateSection(Config):
-    """``eps`` calibration on the demonstrations (see :mod:`teleskill.inference.calibrate`)."""
+    """``eps`` calibration on the demonstrations (see :mod:`teleskill.inference.calibrate`).
+
+    ``task_level`` gives a task its own ``level`` (as the demo's ``task_calibrate_level``).
+    """
 
     enabled: bool = True
     quantile: float = num(0.95, gt=0.0, lt=1.0)
     level: float = num(0.5, gt=0.0, lt=1.0)
+    task_level: dict[str, float] = num({}, gt=0.0, lt=1.0)
     median_max: float = num(0.1, ge=0.0, le=1.0)
     n_samples: int = num(256, ge=2, le=1_000_000)
+
+    def check(self) -> None:
+        bad = set(self.task_level) - set(TASK_NAMES)
+        if bad:
+            raise ConfigError(f"calibrate.task_level: unknown task(s) {sorted(bad)}; use {', '.join(TASK_NAMES)}")
 
 
 @dataclass
@@ -300,7 +309,7 @@ class PaperExperiment:
         from teleskill.inference.calibrate import calibrate_checkpoint
 
         c = self.cfg.calibrate
-        cal, _ = calibrate_checkpoint(ckpt, repo_dir, c.quantile, c.level, c.median_max, c.n_samples,
+        cal, _ = calibrate_checkpoint(ckpt, repo_dir, c.quantile, c.task_level.get(task, c.level), c.median_max, c.n_samples,
                                       k=self.cfg.eval.inference.k, task=None if task == "multi_skill" else task,
                                       camera=self.cfg.scene.camera_for(task))
         return float(cal.eps)
