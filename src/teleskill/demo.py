@@ -29,6 +29,7 @@ from teleskill.config import Config, num, to_dict
 from teleskill.errors import ConfigError
 from teleskill.sim.config import SimConfig
 from teleskill.sim.tasks.config_pick_place import PickPlaceConfig
+from teleskill.sim.tasks.registry import SCENE_TASKS
 from teleskill.skills.config import HSNConfig, TrainConfig, demo_config, task_hsn_config
 
 
@@ -132,9 +133,9 @@ class DemoConfig(Config):
             raise ConfigError("tasks is empty: name at least one task (e.g. tasks=[\"pick_place\"])")
         for task in {*self.task_model, *self.encoder_pretrain_steps, *self.prior_heads}:
             self.model_for(task)  # unknown fields or bad values are refused here, before anything runs
-        unknown = sorted(set(self.task_calibrate_level) - {"pouring", "pick_place"})
+        unknown = sorted(set(self.task_calibrate_level) - set(SCENE_TASKS))
         if unknown:
-            raise ConfigError(f"task_calibrate_level: unknown task(s) {unknown}; the demo's tasks are pouring, pick_place")
+            raise ConfigError(f"task_calibrate_level: unknown task(s) {unknown}; use {', '.join(SCENE_TASKS)}")
 
     def model_for(self, task: str) -> HSNConfig:
         """``train.model`` with ``task_model[task]`` applied (ConfigError naming a bad field or value)."""
