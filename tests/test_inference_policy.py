@@ -85,6 +85,22 @@ def test_high_uncertainty_moves_slower_than_csi_off():
         assert np.sign(a.action[7]) == np.sign(b.action[7])
 
 
+def test_blend_and_slow_down_switch_off_separately():
+    off = run(ConservativeSkillPolicy(make_model(), InferenceConfig(k=16, eps=0.5, csi=False)), 2 * H + 1)
+    slow_only = run(ConservativeSkillPolicy(make_model(), InferenceConfig(k=16, eps=0.5, blend=False)), 2 * H + 1)
+    blend_only = run(ConservativeSkillPolicy(make_model(), InferenceConfig(k=16, eps=0.5, slow_down=False)),
+                     2 * H + 1)
+    both = run(ConservativeSkillPolicy(make_model(), InferenceConfig(k=16, eps=0.5)), 2 * H + 1)
+    for a, b in zip(slow_only, off, strict=True):  # no blend: the CSI-off skills, slowed
+        np.testing.assert_allclose(a.z, b.z, rtol=1e-6, atol=1e-7)
+        assert a.speed_factor == pytest.approx(1.0 / (1.0 + a.xi_hat)) and a.speed_factor < 0.99
+    for a, b in zip(blend_only, both, strict=True):  # no slow-down: the blended skills at full speed
+        np.testing.assert_allclose(a.z, b.z, rtol=1e-6, atol=1e-7)
+        assert a.speed_factor == 1.0
+        np.testing.assert_array_equal(a.action[:3], a.raw_action[:3])
+    assert not np.allclose(blend_only[2 * H].z, off[2 * H].z, rtol=1e-6, atol=1e-7)
+
+
 @pytest.mark.parametrize("blend_with", ["predicted", "executed"])
 def test_blend_towards_previous_skill(blend_with):
     cfg = InferenceConfig(k=16, eps=0.5, blend_with=blend_with)

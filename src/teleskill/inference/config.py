@@ -27,6 +27,9 @@ class InferenceConfig(Config):
             ``teleskill novelty``). Every measure is logged per decision anyway.
         csi: conservative skill inference on (blend towards the previous skill, slow down). Off: the
             executed actions equal the decoder's; ``xi`` is still computed and reported.
+        blend: with ``csi`` on, blend the planned skill toward the previous one (the paper's conservative skill).
+            Off: CSI slows down only. An ablation switch: it separates what the blend and the slow-down cost.
+        slow_down: with ``csi`` on, scale the executed actions by ``1 / (1 + xi_hat)``. Off: CSI blends only.
         blend_with: the ``z_{t-1}`` of the blend ``(1 - xi_hat) z_t + xi_hat z_{t-1}``: ``"predicted"`` = the
             previous decision's own skill before blending (default), ``"executed"`` = the previously executed,
             already blended skill. ``"executed"`` makes the blend a recursive filter that locks at xi_hat = 1:
@@ -56,6 +59,8 @@ class InferenceConfig(Config):
     measure: Literal["auto", "det_std", "logdet_std", "mean_spread", "mixture_mi", "tcp_spread", "chunk_shift",
                      "rnd"] = "auto"
     csi: bool = True
+    blend: bool = True
+    slow_down: bool = True
     z_source: Literal["sample_mean", "mu_mean", "deterministic"] = "mu_mean"
     blend_with: Literal["predicted", "executed"] = "predicted"
     seed: int = num(0, ge=0)

@@ -302,7 +302,7 @@ class ConservativeSkillPolicy:
         self._step_in_skill = (self._step_in_skill + 1) % self.horizon
         if 0 < self.cfg.execute_steps <= step_in_skill + 1:
             self._queue.clear()  # receding horizon: plan the next skill from a fresh image
-        if self.cfg.csi:
+        if self.cfg.csi and self.cfg.slow_down:
             sf = speed_factor(self._xi_hat)
             action = scale_action(raw, sf, self.cfg.mode_deadband)
         else:
@@ -377,7 +377,7 @@ class ConservativeSkillPolicy:
                 xi_hat = normalise_uncertainty(xi, cfg.eps)
             timing["measures"] = (time.perf_counter() - t) * 1e3
             z_np = z_t.double().numpy()
-            z_exec = blend_skill(z_np, self._z_prev, xi_hat) if cfg.csi else z_np
+            z_exec = blend_skill(z_np, self._z_prev, xi_hat) if cfg.csi and cfg.blend else z_np
             t = time.perf_counter()
             zt = torch.as_tensor(z_exec, dtype=mu.dtype)[None]
             closed = bool(getattr(model.cfg, "decoder_closed_loop", False))
