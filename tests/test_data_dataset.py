@@ -142,3 +142,42 @@ def test_cache_entry_from_an_unverified_build_is_rebuilt(tmp_path):
         np.savez(p, **data)
     again = SkillDataset(repo, image_size=(16, 16), cache_dir=cache)
     assert (again.cache_hits, again.cache_misses) == (0, 2)
+
+
+def test_failed_episodes_without_corrections_are_left_out(tmp_path):
+    """A failed scripted demonstration is no target; a failed rollout that holds a human correction is."""
+    from dataclasses import replace as dc_replace
+
+    repo = Repository(tmp_path / "repo")
+    ids = {}
+    for name, success, intervene in (("ok", True, False), ("failed", False, False), ("corrected", False, True)):
+        with repo.begin_episode("pouring", "teleop") as w:
+            for i, s in enumerate(synthetic_steps(8, cameras=("front",), seed=len(ids))):
+                w.append(dc_replace(s, intervention=intervene and 2 <= i < 5))
+            ids[name] = w.save(success)
+    kept = {r.id for r in SkillDataset(repo, horizon=4, camera="front").rows}
+    assert kept == {ids["ok"], ids["corrected"]}
+    every = {r.id for r in SkillDataset(repo, horizon=4, camera="front", skip_failed=False).rows}
+    assert every == set(ids.values())
+
+
+def test_training_counts_max_episodes_after_leaving_failed_out(tmp_path):
+    from teleskill.skills.config import HSNConfig, TrainConfig
+    from teleskill.skills.hsn import HSN
+    from teleskill.skills.train import _open_dataset
+
+    repo = Repository(tmp_path / "repo")
+    ids = []
+    for success in (False, True, True):
+        with repo.begin_episode("pouring", "teleop") as w:
+            for s in synthetic_steps(8, cameras=("front",), seed=len(ids)):
+                w.append(s)
+            ids.append(w.save(success))
+    repo.close()
+    model = HSN(HSNConfig(horizon=4, nz=4, image_size=(16, 16), feature_dim=8, prior_hidden=16, prior_layers=1,
+                          decoder_hidden=16, decoder_layers=1, encoder_rnn_hidden=8))
+    ds = _open_dataset(tmp_path / "repo", TrainConfig(task="pouring", camera="front", max_episodes=2), model)
+    assert [r.id for r in ds.rows] == ids[1:]
+    with pytest.raises(DataError, match="skip_failed"):
+        _open_dataset(tmp_path / "repo", TrainConfig(task="pouring", camera="front", max_episodes=1,
+                                                     sources=["correction"]), model)

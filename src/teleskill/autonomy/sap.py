@@ -107,6 +107,7 @@ def finetune(cfg: SapConfig, repository: Any, init: str | Path, out_dir: Path, i
         repository, horizon=horizon, image_size=image_size, camera=cfg.run.rollout.camera, task=task,
         sources=[*cfg.demo_sources, "correction"], correction_weight=cfg.correction_weight,
         cache_dir=out_dir.parent / "cache", exclude_actors=tuple(cfg.train.exclude_actors),
+        skip_failed=cfg.train.skip_failed,
     )
     tcfg = replace(cfg.train, steps=cfg.finetune_steps, epochs=0, correction_weight=cfg.correction_weight,
                    model=model_cfg)

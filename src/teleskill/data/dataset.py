@@ -65,6 +65,13 @@ def _stats(x: np.ndarray) -> FeatureStats:
     return FeatureStats(x.mean(0), x.std(0), x.min(0), x.max(0), int(len(x)))
 
 
+def failed_without_correction(row: EpisodeRow) -> bool:
+    """An episode its evaluator judged failed (``success`` False) with no human correction in it: no
+    demonstration of the task, so training leaves it out by default (``skip_failed``). An episode without an
+    evaluator (hardware: ``success`` None) and a failed one that holds corrections are kept."""
+    return row.success is False and not row.n_interventions
+
+
 class SkillDataset(Dataset):
     """Windows of ``horizon`` actions from a repository's episodes (see the module docstring).
 
@@ -81,6 +88,7 @@ class SkillDataset(Dataset):
             selected episode must have one).
         on_corrupt: ``"refuse"`` (DataError naming the episode) or ``"skip"`` (leave it out, log a warning)
             for an episode whose file fails its checksum or cannot be read.
+        skip_failed: leave out episodes :func:`failed_without_correction` (logged with their ids).
     """
 
     def __init__(
@@ -98,6 +106,7 @@ class SkillDataset(Dataset):
         exclude_actors: tuple[str, ...] = (),
         privileged: dict[int, np.ndarray] | None = None,
         on_corrupt: str = "refuse",
+        skip_failed: bool = True,
     ) -> None:
         self.repo = repo if isinstance(repo, Repository) else Repository(repo, create=False)
         if horizon < 1:
@@ -112,6 +121,11 @@ class SkillDataset(Dataset):
         rows = self.repo.episodes(task=task)
         rows = [r for r in rows if (sources is None or r.source in sources) and (rounds is None or r.round in rounds)
                 and (episode_ids is None or r.id in episode_ids)]
+        failed = [r.id for r in rows if failed_without_correction(r)] if skip_failed else []
+        if failed:
+            _log.warning("training leaves out %d failed episode(s) without corrections (ids %s); "
+                        "skip_failed=false keeps them", len(failed), failed)
+            rows = [r for r in rows if r.id not in set(failed)]
         if not rows:
             raise DataError(f"no episodes in {self.repo.root} match task={task} sources={sources} rounds={rounds} "
                             f"episode_ids={episode_ids}; list them with `teleskill data ls`")

@@ -177,7 +177,11 @@ class TrainConfig(Config):
         sim: the simulator settings the episodes were recorded with (``--set sim.pick_place.fruit_x=[0.3, 0.34]``);
             used only by ``model.observation = "privileged"`` to rebuild each episode's seeded start scene.
         max_episodes: use only the first N matching episodes, by catalog id (0 = all); for learning curves
-            over the number of demonstrations.
+            over the number of demonstrations. Counted after ``skip_failed``.
+        skip_failed: leave out episodes the evaluator judged failed that hold no human correction
+            (:func:`teleskill.data.dataset.failed_without_correction`): a failed scripted demonstration is no
+            target. ``teleskill collect`` keeps failed episodes by default, so without this one failed pouring
+            demonstration in 40 trained the experiment's pouring policy.
     """
 
     model: HSNConfig = field(default_factory=HSNConfig)
@@ -208,6 +212,7 @@ class TrainConfig(Config):
     threads: int = num(0, ge=0, le=1024)
     sim: SimConfig = field(default_factory=SimConfig)
     max_episodes: int = num(0, ge=0)
+    skip_failed: bool = True
 
 
 def demo_config() -> TrainConfig:

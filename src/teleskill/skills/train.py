@@ -131,12 +131,17 @@ def _open_dataset(data: Dataset | str | Path, cfg: TrainConfig, model: HSN) -> D
             f"(e.g. `teleskill collect`), or rebuild the catalog of a folder of episode files with "
             f"`teleskill data check --reindex --repo {root}`"
         )
-    from teleskill.data.dataset import SkillDataset
+    from teleskill.data.dataset import SkillDataset, failed_without_correction
     from teleskill.data.repository import Repository
 
     with Repository(root, create=False) as repo:
         rows = [r for r in repo.episodes(task=None if cfg.task == "all" else cfg.task)
-                if (not cfg.sources or r.source in cfg.sources) and (not cfg.rounds or r.round in cfg.rounds)]
+                if (not cfg.sources or r.source in cfg.sources) and (not cfg.rounds or r.round in cfg.rounds)
+                and not (cfg.skip_failed and failed_without_correction(r))]
+        if not rows:
+            raise DataError(f"no episodes in {root} to train on for task={cfg.task} sources={cfg.sources} "
+                            f"rounds={cfg.rounds}{' (failed ones left out: skip_failed)' if cfg.skip_failed else ''}; "
+                            f"list them with `teleskill data ls`")
         ids = sorted(r.id for r in rows)[: cfg.max_episodes or None]
         privileged = None
         if model.cfg.observation == "privileged":
@@ -157,6 +162,7 @@ def _open_dataset(data: Dataset | str | Path, cfg: TrainConfig, model: HSN) -> D
         privileged=privileged,
         episode_ids=ids or None,
         on_corrupt=cfg.on_corrupt,
+        skip_failed=cfg.skip_failed,
     )
 
 
