@@ -146,7 +146,7 @@ def pretrain_encoder(model: nn.Module, images: Sequence[np.ndarray], targets: Se
         opt.step()
         if bar is not None:
             bar.update(1)
-            bar.set_postfix(loss=f"{float(loss):.3f}")
+            bar.set_postfix(loss=f"{loss.item():.3f}")
     if bar is not None:
         bar.close()
     enc.eval()
