@@ -115,6 +115,24 @@ def test_policy_feeds_its_last_executed_action_and_the_humans_on_hand_back():
     assert not torch.allclose(mu_a, mu_b)
 
 
+def test_planned_history_feeds_the_action_before_the_slow_down():
+    m = _model()
+    pol = ConservativeSkillPolicy(m, InferenceConfig(k=4, csi=True, eps=1e6, help_enabled=False, history="planned"),
+                                  control_hz=30.0)
+    pol.reset(0)
+    seen = []
+    orig = m.prior_state
+
+    def spy(state, prev_action=None, noise_std=0.0):
+        seen.append(None if prev_action is None else prev_action.numpy().copy())
+        return orig(state, prev_action, noise_std)
+
+    m.prior_state = spy
+    steps = [pol.act(np.zeros((32, 32, 3), np.uint8), np.zeros(16)) for _ in range(5)]
+    assert steps[3].speed_factor < 1.0 and not np.allclose(steps[3].action[:3], steps[3].raw_action[:3])
+    np.testing.assert_allclose(seen[1][0], steps[3].raw_action, rtol=1e-6, atol=1e-6)  # raw, not the slowed one
+
+
 def test_history_model_trains_on_cached_features_and_its_loss_falls(tmp_path):
     from teleskill.skills.checkpoint import load_checkpoint
     from teleskill.skills.config import TrainConfig

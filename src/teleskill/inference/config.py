@@ -30,6 +30,9 @@ class InferenceConfig(Config):
         blend: with ``csi`` on, blend the planned skill toward the previous one (the paper's conservative skill).
             Off: CSI slows down only. An ablation switch: it separates what the blend and the slow-down cost.
         slow_down: with ``csi`` on, scale the executed actions by ``1 / (1 + xi_hat)``. Off: CSI blends only.
+        history: the previous action a prior with ``prior_history="prev_action"`` sees: ``"executed"`` (default,
+            what the rollout records: slowed by CSI) or ``"planned"`` (the decoded action before the slow-down, so
+            CSI's slow-down never looks to the prior like the deceleration before a grasp).
         blend_with: the ``z_{t-1}`` of the blend ``(1 - xi_hat) z_t + xi_hat z_{t-1}``: ``"predicted"`` = the
             previous decision's own skill before blending (default), ``"executed"`` = the previously executed,
             already blended skill. ``"executed"`` makes the blend a recursive filter that locks at xi_hat = 1:
@@ -61,6 +64,7 @@ class InferenceConfig(Config):
     csi: bool = True
     blend: bool = True
     slow_down: bool = True
+    history: Literal["executed", "planned"] = "executed"
     z_source: Literal["sample_mean", "mu_mean", "deterministic"] = "mu_mean"
     blend_with: Literal["predicted", "executed"] = "predicted"
     seed: int = num(0, ge=0)

@@ -311,7 +311,7 @@ class ConservativeSkillPolicy:
         self._last_grip = float(action[ACTION_SLICES["grip"]][0])
         # the history is what was executed (slowed by CSI), as the rollout records it: on the pouring tuning seeds
         # with a calibrated eps, the raw full-speed action gave 4/20 (7 timeouts), the executed one 7/20 (1)
-        self._last_action = action.copy()
+        self._last_action = action.copy() if self.cfg.history == "executed" else raw.copy()
         help_req = self._update_help()
         timing["total"] = (time.perf_counter() - t0) * 1e3
         return PolicyStep(
