@@ -84,7 +84,8 @@ def test_dataset_item_carries_the_action_of_the_previous_tick(tmp_path):
 def test_policy_feeds_its_last_executed_action_and_the_humans_on_hand_back():
     m = _model()
     # CSI on with a huge eps: every action is slowed, so the executed action differs from the raw one
-    pol = ConservativeSkillPolicy(m, InferenceConfig(k=4, csi=True, eps=1e6, help_enabled=False), control_hz=30.0)
+    pol = ConservativeSkillPolicy(m, InferenceConfig(k=4, csi=True, eps=1e6, help_enabled=False, history="executed"),
+                                  control_hz=30.0)
     pol.reset(0)
     seen = []
     orig = m.prior_state
@@ -115,10 +116,9 @@ def test_policy_feeds_its_last_executed_action_and_the_humans_on_hand_back():
     assert not torch.allclose(mu_a, mu_b)
 
 
-def test_planned_history_feeds_the_action_before_the_slow_down():
+def test_planned_history_by_default_feeds_the_action_before_the_slow_down():
     m = _model()
-    pol = ConservativeSkillPolicy(m, InferenceConfig(k=4, csi=True, eps=1e6, help_enabled=False, history="planned"),
-                                  control_hz=30.0)
+    pol = ConservativeSkillPolicy(m, InferenceConfig(k=4, csi=True, eps=1e6, help_enabled=False), control_hz=30.0)
     pol.reset(0)
     seen = []
     orig = m.prior_state

@@ -34,10 +34,13 @@ class InferenceConfig(Config):
             the speed factor s, so a skill of H actions covers s times its path before the next decision, and its
             grip and mode commands fire where the full-speed skill would have been; ``"time"`` also runs each
             decoded action for 1/s ticks (the skill's clock advances by s per tick), so the slowed skill follows
-            the whole decoded path, at most 2H ticks per skill, and closes the gripper where it planned to.
-        history: the previous action a prior with ``prior_history="prev_action"`` sees: ``"executed"`` (default,
-            what the rollout records: slowed by CSI) or ``"planned"`` (the decoded action before the slow-down, so
-            CSI's slow-down never looks to the prior like the deceleration before a grasp).
+            the whole decoded path, at most 2H ticks per skill, and closes the gripper where it planned to. Measured
+            on pouring (tuning seeds, common calibration, executed history): 11/60 against 16/60 for ``"velocity"``.
+        history: the previous action a prior with ``prior_history="prev_action"`` sees: ``"planned"`` (default: the
+            decoded action before the slow-down, so CSI's slow-down never looks to the prior like the deceleration
+            before a grasp) or ``"executed"`` (what the rollout records: slowed by CSI). Pouring, tuning seeds, 60
+            trials, CSI on: planned 30/60 against executed 16/60 at the common calibration, 34 against 30 at the
+            demo's soft one, 27 against 21 on a second checkpoint. A human's hand-back action is fed either way.
         blend_with: the ``z_{t-1}`` of the blend ``(1 - xi_hat) z_t + xi_hat z_{t-1}``: ``"predicted"`` = the
             previous decision's own skill before blending (default), ``"executed"`` = the previously executed,
             already blended skill. ``"executed"`` makes the blend a recursive filter that locks at xi_hat = 1:
@@ -70,7 +73,7 @@ class InferenceConfig(Config):
     blend: bool = True
     slow_down: bool = True
     slow_down_by: Literal["velocity", "time"] = "velocity"
-    history: Literal["executed", "planned"] = "executed"
+    history: Literal["planned", "executed"] = "planned"
     z_source: Literal["sample_mean", "mu_mean", "deterministic"] = "mu_mean"
     blend_with: Literal["predicted", "executed"] = "predicted"
     seed: int = num(0, ge=0)

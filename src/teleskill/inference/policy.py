@@ -321,8 +321,9 @@ class ConservativeSkillPolicy:
                 self._queue.clear()  # receding horizon: plan the next skill from a fresh image
         action = scale_action(raw, sf, self.cfg.mode_deadband) if self.cfg.csi and self.cfg.slow_down else raw.copy()
         self._last_grip = float(action[ACTION_SLICES["grip"]][0])
-        # the history is what was executed (slowed by CSI), as the rollout records it: on the pouring tuning seeds
-        # with a calibrated eps, the raw full-speed action gave 4/20 (7 timeouts), the executed one 7/20 (1)
+        # the prior's history (``inference.history``): by default the planned action before CSI's slow-down. On the
+        # pouring tuning seeds (60 trials) planned against executed: 30 vs 16 and 34 vs 30 (one checkpoint, two eps),
+        # 27 vs 21 (another); the slowed action looks to the prior like the deceleration before a grasp
         self._last_action = action.copy() if self.cfg.history == "executed" else raw.copy()
         help_req = self._update_help()
         timing["total"] = (time.perf_counter() - t0) * 1e3
