@@ -86,8 +86,13 @@ def test_the_shipped_paper_config_trains_each_task_with_its_own_recipe():
     assert cfg.collect.episodes_for("pick_place") == 200 and cfg.collect.episodes_for("multi_skill") == 70
     assert "wrist" in cfg.scene.recorded_cameras()
     assert cfg.eval.seed >= 80000  # held out: no tuning range reaches it
+    assert cfg.select.candidates == {"pouring": 2}
+    sel = range(cfg.select.seed, cfg.select.seed + cfg.select.trials)  # selection seeds: apart from every other range
+    assert not set(sel) & set(range(cfg.eval.seed, cfg.eval.seed + cfg.table2.trials))
+    assert cfg.select.seed + cfg.select.trials <= cfg.collect.seed and cfg.select.seed > 70019
     for bad in ('task_model={pouring={prior_histroy="prev_action"}}', "collect.episodes_per_task={pourng=3}",
-                "train_steps={pick=3}", "calibrate.task_level={pourng=0.1}", "calibrate.task_level={pouring=1.0}"):
+                "train_steps={pick=3}", "calibrate.task_level={pourng=0.1}", "calibrate.task_level={pouring=1.0}",
+                "select.candidates={pourng=2}"):
         with pytest.raises(ConfigError):
             load_config(PaperExperimentConfig, "configs/experiment_paper.toml", [bad])
 
@@ -127,3 +132,46 @@ def test_the_sap_part_measures_autonomous_success_before_the_first_round_and_aft
     after = json.loads((out / "arms" / "sap_after" / "results.json").read_text())
     assert before["config"]["policy"] == ckpt and after["config"]["policy"] == tuned
     assert [t["seed"] for t in before["trials"]] == [t["seed"] for t in after["trials"]] == [0, 1]
+
+
+def test_candidate_selection_keeps_the_policy_that_succeeds_most_on_the_selection_seeds(tmp_path, monkeypatch):
+    """Training and the selection rollouts are stand-ins; the runner must train candidate i with seed + i, run each
+    on the selection seeds (static, CSI on), keep the best (the first on a tie) and not retrain on a resume."""
+    from types import SimpleNamespace
+
+    import teleskill.evaluation.experiments as ex
+    import teleskill.skills.train as tr
+    from teleskill.config import load_config
+
+    trained, evaluated = [], []
+    wins = {0: 3, 1: 7, 2: 7}  # candidate -> successes of 10
+
+    def fake_train(cfg, repo, out_dir, progress=False, **kw):
+        trained.append(cfg.seed)
+        return SimpleNamespace(checkpoint=tiny_checkpoint(out_dir / "final"), steps=1, metrics={})
+
+    def fake_eval(cfg, out_dir):
+        i = int(out_dir.parent.name.split("_")[-1])
+        evaluated.append((i, cfg.seed, cfg.trials, cfg.dynamic, cfg.csi, cfg.supervisor))
+        return SimpleNamespace(summary=SimpleNamespace(successes=wins[i], trials=cfg.trials))
+
+    monkeypatch.setattr(tr, "train", fake_train)
+    monkeypatch.setattr(ex, "evaluate", fake_eval)
+    monkeypatch.setattr(ex.PaperExperiment, "_collect", lambda self, task: None)
+    cfg = load_config(ex.PaperExperimentConfig, "configs/experiment_tiny.toml",
+                      ["select.candidates={pouring=3}", "select.trials=10", "select.seed=90000",
+                       "calibrate.enabled=false", "train.seed=5"])
+    run = ex.PaperExperiment(cfg, tmp_path / "exp", progress=False)
+    ckpt = run.policy("pouring")
+    assert trained == [5, 6, 7]
+    assert evaluated == [(i, 90000, 10, False, True, False) for i in range(3)]
+    assert "candidate_1" in ckpt  # 7 of 10, before candidate 2's tie
+    rows = run.results["pipeline"]["select_pouring"]
+    assert [(r["candidate"], r["seed"], r["successes"]) for r in rows] == [(0, 5, 3), (1, 6, 7), (2, 7, 7)]
+    assert run.results["pipeline"]["train_pouring"]["selected_candidate"] == 1
+    # resumed after candidate 1 (the checkpoint file gone): nothing trained twice, the same choice
+    (tmp_path / "exp" / "policies" / "pouring" / "checkpoint.txt").unlink()
+    trained.clear()
+    again = ex.PaperExperiment(cfg, tmp_path / "exp", progress=False)
+    again.results["pipeline"]["select_pouring"] = rows[:2]
+    assert again.policy("pouring") == ckpt and trained == [7]

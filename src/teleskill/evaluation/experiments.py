@@ -98,6 +98,32 @@ class CalibrateSection(Config):
 
 
 @dataclass
+class SelectSection(Config):
+    """Train several candidates of a task's policy and keep the one that succeeds most often on selection seeds.
+
+    One recipe's training runs differ a lot (pouring, 60 tuning trials: 42 and 18 successes for two training
+    seeds of one recipe). Candidate i trains with ``train.seed + i``; each is calibrated and run ``trials`` static,
+    CSI-on rollouts on seeds ``seed`` .. ``seed + trials - 1``, a range no report and no tuning uses; the one with
+    the most successes (the first on a tie) becomes the task's policy. Every candidate's figure is kept in
+    ``results.json`` (``pipeline.select_<task>``).
+
+    Attributes:
+        candidates: per task, how many to train (a task missing here trains one).
+        trials: selection rollouts per candidate.
+        seed: seed of the first selection rollout.
+    """
+
+    candidates: dict[str, int] = num({}, ge=1, le=16)
+    trials: int = num(20, ge=1, le=1_000_000)
+    seed: int = num(90000, ge=0)
+
+    def check(self) -> None:
+        bad = set(self.candidates) - set(TASK_NAMES)
+        if bad:
+            raise ConfigError(f"select.candidates: unknown task(s) {sorted(bad)}; use {', '.join(TASK_NAMES)}")
+
+
+@dataclass
 class Table2Section(Config):
     """Table II: trials per cell, the tasks, and whether a supervisor watches (paper: fully autonomous)."""
 
@@ -204,6 +230,7 @@ class PaperExperimentConfig(Config):
     prior_heads: dict[str, int] = num({}, ge=1, le=64)
     policies: PoliciesSection = field(default_factory=PoliciesSection)
     calibrate: CalibrateSection = field(default_factory=CalibrateSection)
+    select: SelectSection = field(default_factory=SelectSection)
     eval: EvalConfig = field(default_factory=EvalConfig)
     table2: Table2Section = field(default_factory=Table2Section)
     csi: CsiSection = field(default_factory=CsiSection)
@@ -285,24 +312,57 @@ class PaperExperiment:
         if done.exists():
             self._policies[task] = done.read_text().strip()
             return self._policies[task]
-        from teleskill.skills.train import train
-
         for sub in (tuple(SCENE_TASKS) if task == "multi_skill" else (task,)):
             self._collect(sub)
         if task == "multi_skill":
             self._collect("multi_skill")
         tcfg = self.cfg.train_for(task)
+        n = int(self.cfg.select.candidates.get(task, 1))
+        if n > 1:
+            ckpt = self._select(task, tcfg, n)
+        else:
+            ckpt = self._train_one(task, tcfg, self.out / "policies" / task, f"train_{task}")
+        done.write_text(ckpt)
+        self._save()
+        self._policies[task] = ckpt
+        return ckpt
+
+    def _train_one(self, task: str, tcfg: Any, out_dir: Path, key: str) -> str:
+        """Train (and calibrate) one policy of ``task`` into ``out_dir``; its figures go to ``pipeline[key]``."""
+        from teleskill.skills.train import train
+
         t0 = time.perf_counter()
-        res = train(tcfg, self.repo_dir, self.out / "policies" / task, progress=self.progress)
+        res = train(tcfg, self.repo_dir, out_dir, progress=self.progress)
         info: dict[str, Any] = {"checkpoint": str(res.checkpoint), "steps": res.steps, "metrics": res.metrics,
-                                "wall_s": time.perf_counter() - t0}
+                                "wall_s": time.perf_counter() - t0, "seed": tcfg.seed}
         if self.cfg.calibrate.enabled:
             info["eps"] = self._calibrate(res.checkpoint, task, self.repo_dir)
-        self.results["pipeline"][f"train_{task}"] = info
-        done.write_text(str(res.checkpoint))
+        self.results["pipeline"][key] = info
         self._save()
-        self._policies[task] = str(res.checkpoint)
-        return self._policies[task]
+        return str(res.checkpoint)
+
+    def _select(self, task: str, tcfg: Any, n: int) -> str:
+        """Train ``n`` candidates of ``task`` and return the checkpoint of the best on the selection seeds."""
+        sel = self.cfg.select
+        rows: list[dict[str, Any]] = self.results["pipeline"].setdefault(f"select_{task}", [])
+        for i in range(n):
+            cand = self.out / "policies" / task / f"candidate_{i}"
+            if i < len(rows) and Path(rows[i]["checkpoint"]).exists():
+                continue  # resumed: trained and selected before
+            ckpt = self._train_one(task, replace(tcfg, seed=tcfg.seed + i), cand, f"train_{task}_candidate_{i}")
+            ecfg = replace(self.cfg.eval, policy=ckpt, task=task, trials=sel.trials, seed=sel.seed, dynamic=False,
+                           csi=True, supervisor=False, videos=[], progress=self.progress,
+                           camera=self.cfg.scene.camera_for(task), sim=self.cfg.scene.sim)
+            res = evaluate(ecfg, cand / "select")
+            rows[i:] = [{"candidate": i, "seed": tcfg.seed + i, "checkpoint": ckpt,
+                         "successes": res.summary.successes, "trials": res.summary.trials}]
+            self._save()
+        best = max(range(n), key=lambda i: (rows[i]["successes"], -i))
+        log.info("%s: candidate %d of %d selected (%s successes on the selection seeds)", task, best, n,
+                 ", ".join(f"{r['successes']}/{r['trials']}" for r in rows))
+        pipe = self.results["pipeline"]
+        pipe[f"train_{task}"] = {**pipe.get(f"train_{task}_candidate_{best}", {}), "selected_candidate": best}
+        return str(rows[best]["checkpoint"])
 
     def _calibrate(self, ckpt: str | Path, task: str, repo_dir: Path) -> float:
         """eps of ``ckpt`` from ``repo_dir``'s demonstrations (``calibrate`` section; written beside the checkpoint)."""
