@@ -81,20 +81,25 @@ def test_dataset_item_carries_the_action_of_the_previous_tick(tmp_path):
         np.testing.assert_allclose(ds[t]["prev_action"].numpy(), ep.action[t - 1].astype(np.float32))
 
 
-def test_policy_feeds_its_last_executed_action_and_the_humans_on_hand_back():
-    m = _model()
-    # CSI on with a huge eps: every action is slowed, so the executed action differs from the raw one
-    pol = ConservativeSkillPolicy(m, InferenceConfig(k=4, csi=True, eps=1e6, help_enabled=False, history="executed"),
-                                  control_hz=30.0)
-    pol.reset(0)
-    seen = []
-    orig = m.prior_state
+def _spy_history(m):
+    """Record the previous action every prior call of ``m`` sees; returns (that list, the real prior_state)."""
+    seen, orig = [], m.prior_state
 
     def spy(state, prev_action=None, noise_std=0.0):
         seen.append(None if prev_action is None else prev_action.numpy().copy())
         return orig(state, prev_action, noise_std)
 
     m.prior_state = spy
+    return seen, orig
+
+
+def test_policy_feeds_its_last_executed_action_and_the_humans_on_hand_back():
+    m = _model()
+    # CSI on with a huge eps: every action is slowed, so the executed action differs from the raw one
+    pol = ConservativeSkillPolicy(m, InferenceConfig(k=4, csi=True, eps=1e6, help_enabled=False, history="executed"),
+                                  control_hz=30.0)
+    pol.reset(0)
+    seen, orig = _spy_history(m)
     img = np.zeros((32, 32, 3), np.uint8)
     steps = [pol.act(img, np.zeros(16)) for _ in range(5)]  # plans at tick 0 and tick 4 (H = 4)
     assert len(seen) == 2
@@ -120,14 +125,7 @@ def test_planned_history_by_default_feeds_the_action_before_the_slow_down():
     m = _model()
     pol = ConservativeSkillPolicy(m, InferenceConfig(k=4, csi=True, eps=1e6, help_enabled=False), control_hz=30.0)
     pol.reset(0)
-    seen = []
-    orig = m.prior_state
-
-    def spy(state, prev_action=None, noise_std=0.0):
-        seen.append(None if prev_action is None else prev_action.numpy().copy())
-        return orig(state, prev_action, noise_std)
-
-    m.prior_state = spy
+    seen, _ = _spy_history(m)
     steps = [pol.act(np.zeros((32, 32, 3), np.uint8), np.zeros(16)) for _ in range(5)]
     assert steps[3].speed_factor < 1.0 and not np.allclose(steps[3].action[:3], steps[3].raw_action[:3])
     np.testing.assert_allclose(seen[1][0], steps[3].raw_action, rtol=1e-6, atol=1e-6)  # raw, not the slowed one

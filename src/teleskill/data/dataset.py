@@ -72,6 +72,15 @@ def failed_without_correction(row: EpisodeRow) -> bool:
     return row.success is False and not row.n_interventions
 
 
+def drop_failed(rows: list[EpisodeRow]) -> list[EpisodeRow]:
+    """``rows`` without the :func:`failed_without_correction` episodes, naming the ones it leaves out."""
+    failed = [r.id for r in rows if failed_without_correction(r)]
+    if failed:
+        _log.warning("training leaves out %d failed episode(s) without corrections (ids %s); "
+                     "--set skip_failed=false keeps them", len(failed), failed)
+    return [r for r in rows if not failed_without_correction(r)]
+
+
 class SkillDataset(Dataset):
     """Windows of ``horizon`` actions from a repository's episodes (see the module docstring).
 
@@ -121,11 +130,8 @@ class SkillDataset(Dataset):
         rows = self.repo.episodes(task=task)
         rows = [r for r in rows if (sources is None or r.source in sources) and (rounds is None or r.round in rounds)
                 and (episode_ids is None or r.id in episode_ids)]
-        failed = [r.id for r in rows if failed_without_correction(r)] if skip_failed else []
-        if failed:
-            _log.warning("training leaves out %d failed episode(s) without corrections (ids %s); "
-                        "skip_failed=false keeps them", len(failed), failed)
-            rows = [r for r in rows if r.id not in set(failed)]
+        if skip_failed:
+            rows = drop_failed(rows)
         if not rows:
             raise DataError(f"no episodes in {self.repo.root} match task={task} sources={sources} rounds={rounds} "
                             f"episode_ids={episode_ids}; list them with `teleskill data ls`")

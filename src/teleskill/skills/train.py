@@ -131,17 +131,14 @@ def _open_dataset(data: Dataset | str | Path, cfg: TrainConfig, model: HSN) -> D
             f"(e.g. `teleskill collect`), or rebuild the catalog of a folder of episode files with "
             f"`teleskill data check --reindex --repo {root}`"
         )
-    from teleskill.data.dataset import SkillDataset, failed_without_correction
+    from teleskill.data.dataset import SkillDataset, drop_failed
     from teleskill.data.repository import Repository
 
     with Repository(root, create=False) as repo:
         rows = [r for r in repo.episodes(task=None if cfg.task == "all" else cfg.task)
                 if (not cfg.sources or r.source in cfg.sources) and (not cfg.rounds or r.round in cfg.rounds)]
-        failed = [r.id for r in rows if failed_without_correction(r)] if cfg.skip_failed else []
-        if failed:
-            _log.warning("training leaves out %d failed episode(s) without corrections (ids %s); "
-                         "--set skip_failed=false keeps them", len(failed), failed)
-            rows = [r for r in rows if r.id not in set(failed)]
+        if cfg.skip_failed:
+            rows = drop_failed(rows)
         if not rows:
             raise DataError(f"no episodes in {root} to train on for task={cfg.task} sources={cfg.sources} "
                             f"rounds={cfg.rounds}{' (failed ones left out: skip_failed)' if cfg.skip_failed else ''}; "
