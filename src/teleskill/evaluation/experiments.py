@@ -41,6 +41,13 @@ log = logging.getLogger(__name__)
 PART_NAMES = ("table2", "csi", "delay", "uncertainty", "sap", "rotation")
 
 
+def check_task_names(names: Any, where: str) -> None:
+    """Refuse task names (dict keys or list items) outside the task registry, naming the setting."""
+    bad = set(names) - set(TASK_NAMES)
+    if bad:
+        raise ConfigError(f"{where}: unknown task(s) {sorted(bad)}; use {', '.join(TASK_NAMES)}")
+
+
 @dataclass
 class CollectSection(Config):
     """Scripted demonstrations per task (seeds ``seed + 10000 * task_index + i``).
@@ -58,9 +65,7 @@ class CollectSection(Config):
     seed: int = num(100000, ge=0)
 
     def check(self) -> None:
-        bad = set(self.episodes_per_task) - set(TASK_NAMES)
-        if bad:
-            raise ConfigError(f"collect.episodes_per_task: unknown task(s) {sorted(bad)}; use {', '.join(TASK_NAMES)}")
+        check_task_names(self.episodes_per_task, "collect.episodes_per_task")
 
     def episodes_for(self, task: str) -> int:
         return int(self.episodes_per_task.get(task, self.episodes))
@@ -92,9 +97,7 @@ class CalibrateSection(Config):
     n_samples: int = num(256, ge=2, le=1_000_000)
 
     def check(self) -> None:
-        bad = set(self.task_level) - set(TASK_NAMES)
-        if bad:
-            raise ConfigError(f"calibrate.task_level: unknown task(s) {sorted(bad)}; use {', '.join(TASK_NAMES)}")
+        check_task_names(self.task_level, "calibrate.task_level")
 
 
 @dataclass
@@ -118,9 +121,7 @@ class SelectSection(Config):
     seed: int = num(90000, ge=0)
 
     def check(self) -> None:
-        bad = set(self.candidates) - set(TASK_NAMES)
-        if bad:
-            raise ConfigError(f"select.candidates: unknown task(s) {sorted(bad)}; use {', '.join(TASK_NAMES)}")
+        check_task_names(self.candidates, "select.candidates")
 
 
 @dataclass
@@ -132,9 +133,7 @@ class Table2Section(Config):
     supervisor: bool = False
 
     def check(self) -> None:
-        bad = set(self.tasks) - set(TASK_NAMES)
-        if bad:
-            raise ConfigError(f"table2.tasks: unknown {sorted(bad)}; use {', '.join(TASK_NAMES)}")
+        check_task_names(self.tasks, "table2.tasks")
 
 
 @dataclass
