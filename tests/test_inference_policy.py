@@ -101,52 +101,6 @@ def test_blend_and_slow_down_switch_off_separately():
     assert not np.allclose(blend_only[2 * H].z, off[2 * H].z, rtol=1e-6, atol=1e-7)
 
 
-def test_time_scaled_slow_down_follows_the_whole_decoded_path():
-    """``slow_down_by="time"``: each decoded action runs 1/s ticks at s times its speed, so the skill covers its
-    decoded path (grip and mode commands where planned, a mode change once); ``"velocity"`` covers s of it."""
-    cfg = InferenceConfig(k=16, eps=1e6, help_enabled=False)
-    vel = ConservativeSkillPolicy(make_model(), cfg)
-    tim = ConservativeSkillPolicy(make_model(), replace(cfg, slow_down_by="time"))
-    image, state = obs(0)
-    first = tim.act(image, state)
-    sf = first.speed_factor
-    assert 0.5 <= sf < 0.53
-    steps = [first]
-    while True:
-        s = tim.act(image, state)
-        if s.new_skill:
-            break
-        steps.append(s)
-    assert len(steps) == int(np.ceil(H / sf - 1e-9))  # the chunk lasts H / s ticks
-    assert [s.step_in_skill for s in steps] == sorted(s.step_in_skill for s in steps)
-    assert {s.step_in_skill for s in steps} == set(range(H))
-    path = sum(s.action[:3] for s in steps)
-    decoded = sum(np.unique(np.array([s.raw_action[:3] for s in steps]), axis=0))
-    np.testing.assert_allclose(path, decoded, atol=0.06 * np.abs(decoded).max())  # whole path, one tick's rounding
-    v = [vel.act(image, state) for _ in range(H)]
-    np.testing.assert_allclose(sum(s.action[:3] for s in v), sf * decoded, rtol=1e-5, atol=1e-8)
-
-
-def test_time_scaled_mode_change_fires_once():
-    model = make_model()
-    tim = ConservativeSkillPolicy(model, InferenceConfig(k=16, eps=1e6, help_enabled=False, slow_down_by="time"))
-    image, state = obs(1)
-    chunk = np.zeros((H, 9))
-    chunk[:, 3:7] = (0.0, 0.0, 0.0, 1.0)
-    chunk[1, 8] = 1.0  # a mode change in the second action
-
-    def plan(*args, **kwargs):
-        tim._queue.extend(chunk.copy())
-        tim._xi_hat, tim._executed, tim._step_in_skill = 0.9, 0, 0
-        tim._phase, tim._revisit = 0.0, False
-        return ""
-
-    tim._plan = plan
-    steps = [tim.act(image, state) for _ in range(7)]
-    assert [s.step_in_skill for s in steps][:4] == [0, 0, 1, 1]
-    assert sum(abs(s.action[8]) for s in steps) == 1.0
-
-
 @pytest.mark.parametrize("blend_with", ["predicted", "executed"])
 def test_blend_towards_previous_skill(blend_with):
     cfg = InferenceConfig(k=16, eps=0.5, blend_with=blend_with)

@@ -30,12 +30,6 @@ class InferenceConfig(Config):
         blend: with ``csi`` on, blend the planned skill toward the previous one (the paper's conservative skill).
             Off: CSI slows down only. An ablation switch: it separates what the blend and the slow-down cost.
         slow_down: with ``csi`` on, scale the executed actions by ``1 / (1 + xi_hat)``. Off: CSI blends only.
-        slow_down_by: how the slow-down slows: ``"velocity"`` (default, the paper's) scales every executed action by
-            the speed factor s, so a skill of H actions covers s times its path before the next decision, and its
-            grip and mode commands fire where the full-speed skill would have been; ``"time"`` also runs each
-            decoded action for 1/s ticks (the skill's clock advances by s per tick), so the slowed skill follows
-            the whole decoded path, at most 2H ticks per skill, and closes the gripper where it planned to. Measured
-            on pouring (tuning seeds, common calibration, executed history): 11/60 against 16/60 for ``"velocity"``.
         history: the previous action a prior with ``prior_history="prev_action"`` sees: ``"planned"`` (default: the
             decoded action before the slow-down, so CSI's slow-down never looks to the prior like the deceleration
             before a grasp) or ``"executed"`` (what the rollout records: slowed by CSI). Pouring, tuning seeds, 60
@@ -72,7 +66,6 @@ class InferenceConfig(Config):
     csi: bool = True
     blend: bool = True
     slow_down: bool = True
-    slow_down_by: Literal["velocity", "time"] = "velocity"
     history: Literal["planned", "executed"] = "planned"
     z_source: Literal["sample_mean", "mu_mean", "deterministic"] = "mu_mean"
     blend_with: Literal["predicted", "executed"] = "predicted"

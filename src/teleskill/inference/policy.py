@@ -235,7 +235,6 @@ class ConservativeSkillPolicy:
         self._decisions: deque[tuple[float, float]] = deque()  # (time [s], score) inside the score window
         self._score = float("nan")
         self._step_in_skill = 0
-        self._phase, self._revisit = 0.0, False
         self._ticks = 0
         self._last_grip = -1.0  # open until a decoded action says otherwise
         self._last_action = start_action()  # the prior's history input (``prior_history="prev_action"``)
@@ -297,29 +296,18 @@ class ConservativeSkillPolicy:
                 fault = f"the skill network failed ({e}): holding still; check the checkpoint and inputs"
             if fault:
                 return self._hold(fault, t0, timing)
-        sf = speed_factor(self._xi_hat) if self.cfg.csi and self.cfg.slow_down else 1.0
+        raw = self._queue.popleft()
+        self._executed += 1
         step_in_skill = self._step_in_skill
-        if self.cfg.slow_down_by == "time" and sf < 1.0:
-            # the skill's clock advances by sf per tick: each decoded action runs for 1/sf ticks, at sf times its
-            # speed, so the slowed skill still follows the decoded path and closes the gripper where it planned to
-            raw = self._queue[0].copy()
-            if self._revisit:  # this action already ran on an earlier tick: a mode change fires once
-                raw[ACTION_SLICES["mode_change"]] = 0.0
-            self._phase += sf
-            advance = self._phase >= 1.0 - 1e-9
-            if advance:
-                self._queue.popleft()
-                self._phase -= 1.0
-            self._revisit = not advance
+        self._step_in_skill = (self._step_in_skill + 1) % self.horizon
+        if 0 < self.cfg.execute_steps <= step_in_skill + 1:
+            self._queue.clear()  # receding horizon: plan the next skill from a fresh image
+        if self.cfg.csi and self.cfg.slow_down:
+            sf = speed_factor(self._xi_hat)
+            action = scale_action(raw, sf, self.cfg.mode_deadband)
         else:
-            raw = self._queue.popleft()
-            advance = True
-        if advance:
-            self._executed += 1
-            self._step_in_skill = (self._step_in_skill + 1) % self.horizon
-            if 0 < self.cfg.execute_steps <= step_in_skill + 1:
-                self._queue.clear()  # receding horizon: plan the next skill from a fresh image
-        action = scale_action(raw, sf, self.cfg.mode_deadband) if self.cfg.csi and self.cfg.slow_down else raw.copy()
+            sf = 1.0
+            action = raw.copy()
         self._last_grip = float(action[ACTION_SLICES["grip"]][0])
         # the prior's history (``inference.history``): by default the planned action before CSI's slow-down. On the
         # pouring tuning seeds (60 trials) planned against executed: 30 vs 16 and 34 vs 30 (one checkpoint, two eps),
@@ -418,7 +406,6 @@ class ConservativeSkillPolicy:
         self._prev_dpos = dpos
         self._executed = 0
         self._step_in_skill = 0
-        self._phase, self._revisit = 0.0, False  # the skill clock of ``slow_down_by="time"``
         now = self._ticks / self.control_hz
         self._decisions.append((now, xi))
         while self._decisions and self._decisions[0][0] <= now - cfg.score_window_s:
