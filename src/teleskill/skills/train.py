@@ -285,23 +285,22 @@ def _inputs(batch: dict[str, torch.Tensor], model: HSN, augment: Augmenter | Non
 
 def _validate(ddp: torch.nn.Module, model: HSN, loader: DataLoader, ctx: D.DistContext) -> dict[str, float]:
     model.eval()
-    sums = dict.fromkeys(TERMS, 0.0)
+    sums: dict[str, float] | None = None  # the terms this model has ("mode" only with a mode head)
     n = 0
     with torch.no_grad():
         for batch in loader:
             kw = _inputs(batch, model, None, ctx.device)
             terms = model(**kw, sample=False)
             b = len(kw["state"])
-            for k in TERMS:
-                if k in terms:
-                    sums[k] += float(terms[k]) * b
-                else:
-                    sums.pop(k, None)  # a term this model does not have ("mode" without a mode head)
+            if sums is None:
+                sums = {k: 0.0 for k in TERMS if k in terms}
+            for k in sums:
+                sums[k] += float(terms[k]) * b
             n += b
     model.train()
-    sums["_n"] = float(n)
+    sums = {**(sums if sums is not None else dict.fromkeys(TERMS, 0.0)), "_n": float(n)}  # no batch: zeros, as before
     tot = D.all_reduce_mean(sums, ctx)
-    return {k: tot[k] / max(tot["_n"], 1.0) for k in TERMS if k in tot}
+    return {k: tot[k] / max(tot["_n"], 1.0) for k in sums if k != "_n"}
 
 
 class _Log:
