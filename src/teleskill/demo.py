@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from teleskill.cameras.views import view_names
 from teleskill.config import Config, num, to_dict
 from teleskill.errors import ConfigError
 from teleskill.sim.config import SimConfig
@@ -269,7 +270,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
             rep = collect(repo_dir, CollectConfig(task=task, episodes=wanted - have if reports else wanted,
                                                   workers=cfg.collect_workers, backend=cfg.backend,
                                                   ray_address=cfg.ray_address, seed=seed, image_size=cfg.image_size,
-                                                  cameras=tuple(dict.fromkeys(("rear", "front", cfg.camera_for(task)))),
+                                                  cameras=tuple(dict.fromkeys(("rear", "front", *view_names(cfg.camera_for(task))))),
                                                   keep_failed=False, max_episode_s=cfg.max_episode_s,
                                                   sim=cfg.sim))
             reports.append(rep.as_dict())

@@ -42,6 +42,7 @@ import numpy as np
 from teleskill.autonomy.alerts import AlertPolicy
 from teleskill.autonomy.config import RolloutConfig
 from teleskill.cameras.resize import resize_frames
+from teleskill.cameras.views import render_views
 from teleskill.constraints import CLIP_NAMES
 from teleskill.devices.base import Device
 from teleskill.errors import ConfigError
@@ -207,7 +208,8 @@ class Rollout:
     # -- helpers ---------------------------------------------------------------------------------------
     def _images(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         h, w = self.config.record_size
-        rec = {self.config.camera: self.workcell.render(camera=self.config.camera, height=h, width=w)}
+        # a view set ("wrist+front") is its views side by side, each h x w (teleskill.cameras.views)
+        rec = {self.config.camera: render_views(self.workcell.render, self.config.camera, h, w)}
         for name, (ch, cw) in self.config.record_cameras.items():
             rec[name] = self.workcell.render(camera=name, height=ch, width=cw)
         img = rec[self.config.camera]

@@ -34,7 +34,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from teleskill.cameras.resize import resize_frames
+from teleskill.cameras.views import view_frames, view_names
 from teleskill.data.catalog import EpisodeRow
 from teleskill.data.repository import Repository
 from teleskill.data.schema import ACTORS
@@ -159,6 +159,9 @@ class SkillDataset(Dataset):
             raise DataError(f"on_corrupt must be 'refuse' or 'skip', got {on_corrupt!r}")
         #: (episode id, reason) of the corrupt episodes left out (``on_corrupt="skip"``).
         self.skipped: list[tuple[int, str]] = []
+        if self.privileged is None:
+            for row in rows:  # a camera that was never recorded is not a corrupt file: refuse before reading any
+                self._cameras_of(row)
         episodes, kept = [], []
         for row in rows:
             try:
@@ -174,6 +177,16 @@ class SkillDataset(Dataset):
         if not kept:
             raise DataError(f"every selected episode of {self.repo.root} is corrupt: {self.skipped[:5]}")
         return episodes, kept
+
+    def _cameras_of(self, row: EpisodeRow) -> list[str]:
+        """The recorded cameras that make up ``camera`` in episode ``row`` (a view set recorded whole, else its
+        views); DataError naming the episode and the missing camera."""
+        cams = [self.camera] if self.camera in row.cameras else list(view_names(self.camera))
+        missing = [c for c in cams if c not in row.cameras]
+        if missing:
+            raise DataError(f"episode {row.id} has no {missing[0]!r} camera (policy camera {self.camera!r}); "
+                            f"recorded: {sorted(row.cameras)}. Train on a recorded camera (--set camera=...)")
+        return cams
 
     def _prepare(self, row: EpisodeRow) -> dict[str, np.ndarray]:
         if self.privileged is not None:  # no images: the arrays are cheap to read, nothing is cached
@@ -194,9 +207,9 @@ class SkillDataset(Dataset):
                 except (OSError, ValueError, KeyError):
                     path.unlink(missing_ok=True)  # a damaged cache entry is rebuilt from the episode file
         self.cache_misses += 1
-        ep = self.repo.load(row.id, cameras=[self.camera], verify=True)
+        ep = self.repo.load(row.id, cameras=self._cameras_of(row), verify=True)
         data = {
-            "images": resize_frames(ep.images[self.camera], self.image_size),
+            "images": view_frames(ep.images, self.camera, tuple(self.image_size)),
             "state": ep.state.astype(np.float32),
             "action": ep.action.astype(np.float32),
             "correction": np.array([a == "correction" for a in ep.actor]),

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from teleskill.autonomy.config import SapConfig
+from teleskill.cameras.views import view_names
 from teleskill.config import Config, num, to_dict
 from teleskill.errors import ConfigError
 from teleskill.evaluation.harness import EvalConfig, evaluate
@@ -200,7 +201,10 @@ class SceneSection(Config):
         return self.task_cameras.get(task, self.camera)
 
     def recorded_cameras(self) -> tuple[str, ...]:
-        return tuple(dict.fromkeys(("rear", "front", self.camera, *self.task_cameras.values())))
+        """The cameras collection records: rear, front and every policy camera's views
+        (:func:`teleskill.cameras.views.view_names`)."""
+        policy = (self.camera, *self.task_cameras.values())
+        return tuple(dict.fromkeys(("rear", "front", *(v for c in policy for v in view_names(c)))))
 
 
 @dataclass

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
+from teleskill.cameras.views import view_frames, view_names
 from teleskill.inference.uncertainty import normalise_uncertainty
 from teleskill.spaces import start_action
 
@@ -185,14 +186,16 @@ def sample_frames(
         for idx in np.unique(picks):
             row = rows[int(idx)]
             cam = camera or next(iter(row.cameras), "")
-            if not cam or (camera and camera not in row.cameras):
+            cams = [cam] if cam in row.cameras else list(view_names(cam)) if cam else []
+            if not cams or any(c not in row.cameras for c in cams):
                 raise DataError(f"episode {row.id} has no camera {camera or '(none)'!r}; cameras: {list(row.cameras)}")
-            ep = repo.load(row.id, cameras=[cam])
+            ep = repo.load(row.id, cameras=cams)
+            frames = view_frames(ep.images, cam)
             eligible = np.flatnonzero(np.array([a != "robot" for a in ep.actor], dtype=bool))
             if eligible.size == 0:
                 continue
             for t in rng.choice(eligible, size=int((picks == idx).sum())):
-                images.append(ep.images[cam][int(t)])
+                images.append(frames[int(t)])
                 states.append(ep.state[int(t)])
                 prev.append(ep.action[int(t) - 1] if t > 0 else start_action())
     if not states:

@@ -24,7 +24,11 @@ class HSNConfig(Config):
         nz: skill embedding size.
         state_dim: robot state size (16, see :mod:`teleskill.spaces`).
         action_dim: action size (9).
-        image_size: (h, w) [pixels] the image encoder sees; larger inputs are down-sized.
+        image_size: (h, w) [pixels] the image encoder sees; larger inputs are down-sized. With ``views`` > 1 it is
+            the whole side-by-side frame, (h, views * w).
+        views: camera views side by side in each image (a view set such as ``camera="wrist+front"``,
+            :mod:`teleskill.cameras.views`); each is encoded by one shared encoder and the features are concatenated
+            (:class:`teleskill.skills.multi_view.MultiViewEncoder`). Training sets it from the camera name.
         encoder: ``"conv"`` (small CPU encoder, default) or ``"resnet18"`` (the paper's).
         observation: what the prior sees beside the state: ``"image"`` (the camera; default) or
             ``"privileged"`` (the true start positions of the object and its target,
@@ -77,6 +81,7 @@ class HSNConfig(Config):
     state_dim: int = num(16, ge=1, le=4096)
     action_dim: int = num(9, ge=1, le=4096)
     image_size: tuple[int, int] = num((64, 64), ge=8, le=4096)
+    views: int = num(1, ge=1, le=16)
     encoder: Literal["conv", "resnet18"] = "conv"
     observation: Literal["image", "privileged"] = "image"
     encoder_frozen: bool = False

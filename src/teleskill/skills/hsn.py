@@ -22,6 +22,7 @@ from teleskill.skills import losses
 from teleskill.skills.config import HSNConfig
 from teleskill.skills.conv_encoder import ConvEncoder
 from teleskill.skills.decoder import SkillDecoder
+from teleskill.skills.multi_view import MultiViewEncoder
 from teleskill.skills.normalizer import Normalizer
 from teleskill.skills.prior import PriorEnsemble, SkillPrior
 from teleskill.skills.privileged import PrivilegedEncoder, privileged_features
@@ -49,6 +50,9 @@ def _check(cfg: HSNConfig) -> None:
         raise ConfigError(f"model.prior_loss={cfg.prior_loss!r}: choose one of {PRIOR_LOSSES}")
     if cfg.horizon < 1 or cfg.nz < 1 or min(cfg.image_size) < 8:
         raise ConfigError("model: need horizon >= 1, nz >= 1 and image_size of at least 8x8 pixels")
+    if cfg.views > 1 and cfg.image_size[1] % cfg.views:
+        raise ConfigError(f"model.image_size={tuple(cfg.image_size)}: its width must split into model.views={cfg.views} "
+                          "equal views (e.g. [64, 128] for 2 views of 64x64)")
     if cfg.pretrained_weights and cfg.encoder != "resnet18":
         raise ConfigError("model.pretrained_weights is a ResNet18 file: set model.encoder='resnet18' or clear it")
 
@@ -97,6 +101,8 @@ class HSN(nn.Module):
                 load_pretrained(enc, cfg.pretrained_weights)
         else:
             enc = ConvEncoder(cfg.feature_dim, tuple(cfg.conv_channels), tuple(cfg.conv_strides), cfg.conv_pool)
+        if cfg.views > 1 and cfg.observation == "image":
+            enc = MultiViewEncoder(enc, cfg.views)
         self.image_encoder: nn.Module = enc
         self.feature_dim = int(enc.out_dim)
         self._set_encoder_grad()

@@ -37,6 +37,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, DistributedSampler, Subset
 
+from teleskill.cameras.views import view_names
 from teleskill.config import dump_toml, to_dict
 from teleskill.errors import ConfigError, DataError, TeleskillError
 from teleskill.skills import distributed as D
@@ -235,6 +236,25 @@ def _pretrain_encoder(model: HSN, dataset: Dataset, cfg: TrainConfig, progress: 
     return rep
 
 
+def with_camera_views(cfg: TrainConfig) -> TrainConfig:
+    """``cfg`` with the model's ``views`` set from the camera name: a view set of n cameras ("wrist+front") makes the
+    model see n views side by side, its image (h, n * w) for the single-view (h, w) of ``model.image_size``. A model
+    already configured for n views is kept; any other mismatch is a ConfigError."""
+    try:
+        n = len(view_names(cfg.camera))
+    except ValueError as e:
+        raise ConfigError(f"camera: {e}") from e
+    m = cfg.model
+    if m.views == n or m.observation != "image":
+        return cfg
+    if m.views == 1:
+        h, w = m.image_size
+        _log.info("camera %s: %d views side by side, the model sees %dx%d px", cfg.camera, n, h, n * w)
+        return replace(cfg, model=replace(m, views=n, image_size=(h, n * w)))
+    raise ConfigError(f"camera {cfg.camera!r} has {n} view(s) but model.views={m.views}; leave model.views at 1 "
+                      "(training sets it from the camera) or name as many cameras")
+
+
 def _build_model(cfg: TrainConfig, init: Path | None, resume: Path | None) -> tuple[HSN, bool]:
     """The model to train and whether its normaliser is already set (from ``init``/``resume``)."""
     src = resume or init
@@ -374,6 +394,7 @@ def train(
         raise ConfigError("give either --init (fine-tune) or --resume (continue a run), not both")
     if cfg.lr_schedule not in LR_SCHEDULES:
         raise ConfigError(f"lr_schedule={cfg.lr_schedule!r}: choose one of {LR_SCHEDULES}")
+    cfg = with_camera_views(cfg)
     ctx = D.init_distributed(cfg.device)
     try:
         return _train(cfg, dataset_or_repo, Path(out_dir), init and Path(init), resume and Path(resume), progress, ctx)
