@@ -181,3 +181,23 @@ def test_training_counts_max_episodes_after_leaving_failed_out(tmp_path):
     with pytest.raises(DataError, match="skip_failed"):
         _open_dataset(tmp_path / "repo", TrainConfig(task="pouring", camera="front", max_episodes=1,
                                                      sources=["correction"]), model)
+
+
+def test_task_balance_gives_every_task_the_same_total_weight(tmp_path):
+    from teleskill.data.dataset import task_balance_factors
+
+    f = task_balance_factors(["a", "a", "b"], np.array([10, 30, 20]))
+    np.testing.assert_allclose(f, [60 / (2 * 40), 60 / (2 * 40), 60 / (2 * 20)])
+    np.testing.assert_allclose(f[0] * 10 + f[1] * 30, f[2] * 20)  # each task's frames: N / G
+    repo = Repository(tmp_path / "repo")
+    for task, sub, n in (("pick_place", None, 12), ("pick_place", None, 12), ("multi_skill", "pouring", 8)):
+        with repo.begin_episode(task, "teleop", metadata={"sub_task": sub} if sub else None) as w:
+            for s in synthetic_steps(n, cameras=("rear",), seed=n):
+                w.append(s)
+            w.save(True)
+    plain = SkillDataset(repo, horizon=4, image_size=(16, 16), camera="rear")
+    bal = SkillDataset(repo, horizon=4, image_size=(16, 16), camera="rear", task_balance=True)
+    assert {float(plain[i]["weight"]) for i in range(len(plain))} == {1.0}
+    w = np.array([float(bal[i]["weight"]) for i in range(len(bal))])
+    np.testing.assert_allclose(w[:24].sum(), w[24:].sum())  # 24 pick-and-place frames against 8 of pouring
+    np.testing.assert_allclose(w[24:], 32 / (2 * 8))

@@ -81,6 +81,25 @@ def drop_failed(rows: list[EpisodeRow]) -> list[EpisodeRow]:
     return [r for r in rows if not failed_without_correction(r)]
 
 
+def episode_task(row: EpisodeRow) -> str:
+    """The task an episode shows: a multi-skill episode's drawn ``sub_task`` (its metadata), else its task."""
+    sub = (row.metadata or {}).get("sub_task")
+    return str(sub) if sub else row.task
+
+
+def task_balance_factors(tasks: list[str], lengths: np.ndarray) -> np.ndarray:
+    """Per episode, ``N / (G * N_g)``: N frames in all, G distinct tasks, N_g the frames of the episode's task, so
+    that every task's frames sum to the same total weight N / G."""
+    lengths = np.asarray(lengths, np.float64)
+    if len(tasks) != len(lengths):
+        raise ValueError(f"{len(tasks)} tasks but {len(lengths)} lengths")
+    per_task: dict[str, float] = {}
+    for task, n in zip(tasks, lengths, strict=True):
+        per_task[task] = per_task.get(task, 0.0) + float(n)
+    total, groups = float(lengths.sum()), len(per_task)
+    return np.array([total / (groups * per_task[t]) if per_task[t] > 0 else 0.0 for t in tasks])
+
+
 class SkillDataset(Dataset):
     """Windows of ``horizon`` actions from a repository's episodes (see the module docstring).
 
@@ -98,6 +117,9 @@ class SkillDataset(Dataset):
         on_corrupt: ``"refuse"`` (DataError naming the episode) or ``"skip"`` (leave it out, log a warning)
             for an episode whose file fails its checksum or cannot be read.
         skip_failed: leave out episodes :func:`failed_without_correction` (logged with their ids).
+        task_balance: weight every frame by ``N / (G * N_g)`` (N frames in all, G tasks, N_g frames of the frame's
+            task; a multi-skill episode counts for its drawn ``sub_task``), so each task carries the same share of
+            the loss however many demonstrations it has.
     """
 
     def __init__(
@@ -116,6 +138,7 @@ class SkillDataset(Dataset):
         privileged: dict[int, np.ndarray] | None = None,
         on_corrupt: str = "refuse",
         skip_failed: bool = True,
+        task_balance: bool = False,
     ) -> None:
         self.repo = repo if isinstance(repo, Repository) else Repository(repo, create=False)
         if horizon < 1:
@@ -147,6 +170,9 @@ class SkillDataset(Dataset):
         self._episodes, self.rows = self._prepare_all(rows, on_corrupt)
         lengths = np.array([len(e["state"]) for e in self._episodes])
         self._starts = np.concatenate([[0], np.cumsum(lengths)])
+        #: per episode (in ``rows`` order), the factor on its frames' weights (1 without ``task_balance``)
+        self.task_factor = task_balance_factors([episode_task(r) for r in self.rows], lengths) if task_balance \
+            else np.ones(len(self.rows))
 
     # -- preprocessing -------------------------------------------------------------------------------
     def _cache_path(self, row: EpisodeRow) -> Path:
@@ -254,7 +280,7 @@ class SkillDataset(Dataset):
             window[len(real):] = pad
         mask = np.zeros(self.horizon, np.float32)
         mask[: len(real)] = 1.0
-        weight = self.correction_weight if ep["correction"][t] else 1.0
+        weight = (self.correction_weight if ep["correction"][t] else 1.0) * float(self.task_factor[k])
         if ACTORS[int(ep["actor"][t])] in self.exclude_actors:
             weight = 0.0
         obs = ({"priv": torch.from_numpy(self.privileged[self.rows[k].id])} if self.privileged is not None else

@@ -187,6 +187,10 @@ class TrainConfig(Config):
             (:func:`teleskill.data.dataset.failed_without_correction`): a failed scripted demonstration is no
             target. ``teleskill collect`` keeps failed episodes by default, so without this one failed pouring
             demonstration in 40 trained the experiment's pouring policy.
+        task_balance: give every task the same share of the loss (frame weights ``N / (G * N_g)``,
+            :func:`teleskill.data.dataset.task_balance_factors`; a multi-skill episode counts for its sub-task). For
+            multi-task training, where one task's demonstrations outnumber another's (200 pick-and-place, 40
+            pouring).
     """
 
     model: HSNConfig = field(default_factory=HSNConfig)
@@ -218,6 +222,7 @@ class TrainConfig(Config):
     sim: SimConfig = field(default_factory=SimConfig)
     max_episodes: int = num(0, ge=0)
     skip_failed: bool = True
+    task_balance: bool = False
 
 
 def demo_config() -> TrainConfig:

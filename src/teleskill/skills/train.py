@@ -165,6 +165,7 @@ def _open_dataset(data: Dataset | str | Path, cfg: TrainConfig, model: HSN) -> D
         episode_ids=ids or None,
         on_corrupt=cfg.on_corrupt,
         skip_failed=cfg.skip_failed,
+        task_balance=cfg.task_balance,
     )
 
 
