@@ -74,15 +74,19 @@ def test_the_shipped_paper_config_trains_each_task_with_its_own_recipe():
 
     cfg = load_config(PaperExperimentConfig, "configs/experiment_paper.toml", [])
     pour, pick, multi = (cfg.train_for(t) for t in ("pouring", "pick_place", "multi_skill"))
-    assert (pour.camera, pick.camera, multi.camera) == ("front", "wrist", "front")
+    assert (pour.camera, pick.camera, multi.camera) == ("front", "wrist", "wrist+front")
+    from teleskill.skills.train import with_camera_views
+    assert with_camera_views(multi).model.views == 2 and with_camera_views(pour).model.views == 1
     assert (pour.task, pick.task, multi.task) == ("pouring", "pick_place", "all")
     assert pour.model.prior_history == "prev_action" and pour.model.encoder_frozen
     assert pour.model.encoder_pretrain_steps > 0 and not pick.model.encoder_pretrain_steps
     assert pick.model.prior_history == "none" and not pick.model.encoder_frozen
+    assert multi.model.prior_history == "prev_action" and multi.model.encoder_frozen  # pouring's recipe
+    assert multi.model.encoder_pretrain_steps == pour.model.encoder_pretrain_steps
     assert multi.model.mode_head and not pour.model.mode_head and not pick.model.mode_head
-    assert pour.model.prior_heads == 4 and pick.model.prior_heads == multi.model.prior_heads == 1
+    assert pour.model.prior_heads == multi.model.prior_heads == 4 and pick.model.prior_heads == 1
     assert cfg.calibrate.task_level["pouring"] < cfg.calibrate.level and "pick_place" not in cfg.calibrate.task_level
-    assert pour.steps == 6000 and pick.steps == cfg.train.steps == multi.steps
+    assert pour.steps == multi.steps == 6000 and pick.steps == cfg.train.steps
     assert cfg.collect.episodes_for("pick_place") == 200 and cfg.collect.episodes_for("multi_skill") == 70
     assert "wrist" in cfg.scene.recorded_cameras()
     assert cfg.eval.seed >= 80000  # held out: no tuning range reaches it
