@@ -87,7 +87,7 @@ def test_the_shipped_paper_config_trains_each_task_with_its_own_recipe():
     assert pour.model.prior_heads == multi.model.prior_heads == 4 and pick.model.prior_heads == 1
     assert cfg.calibrate.task_level["pouring"] < cfg.calibrate.level and "pick_place" not in cfg.calibrate.task_level
     assert pour.steps == multi.steps == 6000 and pick.steps == cfg.train.steps
-    assert multi.task_balance  # the three tasks weigh the same in the multi-skill loss
+    assert not multi.task_balance  # measured worse on held-out seeds (docs/results.md)
     assert cfg.collect.episodes_for("pick_place") == 200 and cfg.collect.episodes_for("multi_skill") == 70
     assert "wrist" in cfg.scene.recorded_cameras()
     assert cfg.eval.seed >= 80000  # held out: no tuning range reaches it
