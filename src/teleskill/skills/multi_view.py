@@ -27,4 +27,4 @@ class MultiViewEncoder(nn.Module):
             raise ValueError(f"image width {w} px does not split into {self.views} views")
         v = w // self.views
         parts = x.view(b, c, h, self.views, v).permute(0, 3, 1, 2, 4).reshape(b * self.views, c, h, v)
-        return self.encoder(parts).view(b, self.views * (self.out_dim // self.views))
+        return self.encoder(parts).reshape(b, self.out_dim)  # (B * n, F) -> (B, n * F), view by view
