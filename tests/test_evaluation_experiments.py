@@ -71,11 +71,11 @@ def test_the_shipped_paper_config_trains_each_task_with_its_own_recipe():
     from teleskill.config import load_config
     from teleskill.errors import ConfigError
     from teleskill.evaluation.experiments import PaperExperimentConfig
+    from teleskill.skills.train import with_camera_views
 
     cfg = load_config(PaperExperimentConfig, "configs/experiment_paper.toml", [])
     pour, pick, multi = (cfg.train_for(t) for t in ("pouring", "pick_place", "multi_skill"))
     assert (pour.camera, pick.camera, multi.camera) == ("front", "wrist", "wrist+front")
-    from teleskill.skills.train import with_camera_views
     assert with_camera_views(multi).model.views == 2 and with_camera_views(pour).model.views == 1
     assert (pour.task, pick.task, multi.task) == ("pouring", "pick_place", "all")
     assert pour.model.prior_history == "prev_action" and pour.model.encoder_frozen
