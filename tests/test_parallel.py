@@ -37,6 +37,21 @@ def test_local_pool_returns_every_item_once_in_order():
     assert len({r[2] for r in run.results} - {os.getpid()}) >= 1  # ran in worker processes
 
 
+class Closing(Square):
+    """A worker that leaves a ``closed_<pid>`` marker when it is closed."""
+
+    def close(self) -> None:
+        (Path(self.marker_dir) / f"closed_{os.getpid()}").touch()
+
+
+def test_pool_workers_are_closed_when_their_process_ends(tmp_path):
+    run = run_trials(list(range(6)), WorkerSpec(Closing, (str(tmp_path),)), LocalBackend(2), progress=False)
+    pids = {r[2] for r in run.results}
+    assert pids and os.getpid() not in pids
+    closed = {p.name for p in tmp_path.glob("closed_*")}
+    assert closed >= {f"closed_{pid}" for pid in pids} and len(closed) == 2  # both pool processes, idle or not
+
+
 def test_one_worker_runs_in_process():
     run = run_trials([1, 2], WorkerSpec(Square), make_backend("local", 1), progress=False)
     assert {r[2] for r in run.results} == {os.getpid()}

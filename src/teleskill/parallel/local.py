@@ -9,6 +9,7 @@ ignore SIGINT, so Ctrl-C reaches only the caller, which terminates them.
 
 from __future__ import annotations
 
+import atexit
 import multiprocessing as mp
 import signal
 from collections.abc import Generator
@@ -31,6 +32,10 @@ def _init(spec: WorkerSpec) -> None:
         _WORKER = spec.build(*spec.args, **spec.dirs)
     except Exception as e:  # noqa: BLE001 - raised by the first item, so the caller sees the real error
         _BUILD_ERROR = e
+        return
+    # A pool process ends by returning from its loop (spawn children exit through sys.exit, so atexit
+    # runs): the worker then closes its simulator and removes its scratch folders, as in-process ones do.
+    atexit.register(close_worker, _WORKER)
 
 
 def _run(item: Any) -> Any:
