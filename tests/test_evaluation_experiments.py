@@ -92,12 +92,14 @@ def test_the_shipped_paper_config_trains_each_task_with_its_own_recipe():
     assert "wrist" in cfg.scene.recorded_cameras()
     assert cfg.eval.seed >= 80000  # held out: no tuning range reaches it
     assert cfg.select.candidates == {"pouring": 2}
+    assert cfg.inference_for("pouring").execute_steps == 5  # pouring re-plans halfway through each skill ...
+    assert cfg.inference_for("pick_place").execute_steps == cfg.inference_for("multi_skill").execute_steps == 0
     sel = range(cfg.select.seed, cfg.select.seed + cfg.select.trials)  # selection seeds: apart from every other range
     assert not set(sel) & set(range(cfg.eval.seed, cfg.eval.seed + cfg.table2.trials))
     assert cfg.select.seed + cfg.select.trials <= cfg.collect.seed and cfg.select.seed > 70019
     for bad in ('task_model={pouring={prior_histroy="prev_action"}}', "collect.episodes_per_task={pourng=3}",
                 "train_steps={pick=3}", "calibrate.task_level={pourng=0.1}", "calibrate.task_level={pouring=1.0}",
-                "select.candidates={pourng=2}"):
+                "select.candidates={pourng=2}", "execute_steps={pourng=5}", "execute_steps={pouring=-1}"):
         with pytest.raises(ConfigError):
             load_config(PaperExperimentConfig, "configs/experiment_paper.toml", [bad])
 
@@ -157,7 +159,7 @@ def test_candidate_selection_keeps_the_policy_that_succeeds_most_on_the_selectio
 
     def fake_eval(cfg, out_dir):
         i = int(out_dir.parent.name.split("_")[-1])
-        evaluated.append((i, cfg.seed, cfg.trials, cfg.dynamic, cfg.csi, cfg.supervisor))
+        evaluated.append((i, cfg.seed, cfg.trials, cfg.dynamic, cfg.csi, cfg.supervisor, cfg.inference.execute_steps))
         return SimpleNamespace(summary=SimpleNamespace(successes=wins[i], trials=cfg.trials))
 
     monkeypatch.setattr(tr, "train", fake_train)
@@ -165,11 +167,11 @@ def test_candidate_selection_keeps_the_policy_that_succeeds_most_on_the_selectio
     monkeypatch.setattr(ex.PaperExperiment, "_collect", lambda self, task: None)
     cfg = load_config(ex.PaperExperimentConfig, "configs/experiment_tiny.toml",
                       ["select.candidates={pouring=3}", "select.trials=10", "select.seed=90000",
-                       "calibrate.enabled=false", "train.seed=5"])
+                       "calibrate.enabled=false", "train.seed=5", "execute_steps={pouring=4}"])
     run = ex.PaperExperiment(cfg, tmp_path / "exp", progress=False)
     ckpt = run.policy("pouring")
     assert trained == [5, 6, 7]
-    assert evaluated == [(i, 90000, 10, False, True, False) for i in range(3)]
+    assert evaluated == [(i, 90000, 10, False, True, False, 4) for i in range(3)]  # pouring's own re-planning
     assert "candidate_1" in ckpt  # 7 of 10, before candidate 2's tie
     rows = run.results["pipeline"]["select_pouring"]
     assert [(r["candidate"], r["seed"], r["successes"]) for r in rows] == [(0, 5, 3), (1, 6, 7), (2, 7, 7)]

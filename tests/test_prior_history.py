@@ -179,3 +179,16 @@ def test_demo_calibration_level_per_task():
     for bad in ("task_calibrate_level={pourng=0.1}", "task_calibrate_level={pouring=1.0}"):
         with pytest.raises(ConfigError):
             apply_overrides(DemoConfig(), [bad])
+
+
+def test_demo_execute_steps_per_task_reach_every_rollout_of_that_task_only():
+    from teleskill.config import apply_overrides
+    from teleskill.demo import DemoConfig
+
+    cfg = DemoConfig()
+    assert cfg.inference_for("pouring").execute_steps == 5 and cfg.inference_for("pick_place").execute_steps == 0
+    cfg = apply_overrides(DemoConfig(), ["execute_steps={pick_place=3}"])
+    assert cfg.inference_for("pick_place").execute_steps == 3 and cfg.inference_for("pouring").execute_steps == 0
+    for bad in ("execute_steps={pourng=5}", "execute_steps={pouring=-1}"):
+        with pytest.raises(ConfigError):
+            apply_overrides(DemoConfig(), [bad])

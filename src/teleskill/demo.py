@@ -28,6 +28,7 @@ from typing import Any
 from teleskill.cameras.views import view_names
 from teleskill.config import Config, num, to_dict
 from teleskill.errors import ConfigError
+from teleskill.inference.config import InferenceConfig
 from teleskill.sim.config import SimConfig
 from teleskill.sim.tasks.config_pick_place import PickPlaceConfig
 from teleskill.sim.tasks.registry import SCENE_TASKS
@@ -76,6 +77,11 @@ class DemoConfig(Config):
         prior_heads: per task, ``HSNConfig.prior_heads`` (a prior ensemble; others get ``train.model``'s). Pouring
             trains 4: two training seeds of one prior gave 42/60 and 18/60 on the tuning seeds 50000-50059, of the
             4-head ensemble 37/60 and 30/60 (docs/results.md).
+        execute_steps: per task, ``inference.execute_steps`` of its policy in every rollout (others: the
+            paper's H, all of each skill). Pouring re-plans after 5 of its H = 10 actions: on the tuning seeds
+            50000-50059 one pouring checkpoint succeeded 39/60 so against 24/60 executing whole skills (16 trials
+            won, 1 lost; bottles dropped 11 against 21), on fresh seeds 310000-310039 19/40 against 9/40.
+            Pick-and-place gave 34/40 against 36/40 (tuning seeds) and keeps whole skills (docs/results.md).
         calibrate_quantile: quantile of in-distribution xi mapped to ``calibrate_level``.
         calibrate_level: xi_hat at that quantile.
         task_calibrate_level: per task, a ``calibrate_level`` in place of the common one. Pouring's 0.042 (eps 1/16
@@ -116,6 +122,7 @@ class DemoConfig(Config):
         default_factory=lambda: {"pouring": {"prior_history": "prev_action", "encoder_frozen": True}})
     encoder_pretrain_steps: dict[str, int] = num({"pouring": 3000}, ge=0, le=10_000_000)
     prior_heads: dict[str, int] = num({"pouring": 4}, ge=1, le=64)
+    execute_steps: dict[str, int] = num({"pouring": 5}, ge=0, le=1000)
     calibrate_quantile: float = num(0.95, gt=0.0, lt=1.0)
     calibrate_level: float = num(0.5, gt=0.0, lt=1.0)
     task_calibrate_level: dict[str, float] = num({"pouring": 0.042}, gt=0.0, lt=1.0)
@@ -134,9 +141,10 @@ class DemoConfig(Config):
             raise ConfigError("tasks is empty: name at least one task (e.g. tasks=[\"pick_place\"])")
         for task in {*self.task_model, *self.encoder_pretrain_steps, *self.prior_heads}:
             self.model_for(task)  # unknown fields or bad values are refused here, before anything runs
-        unknown = sorted(set(self.task_calibrate_level) - set(SCENE_TASKS))
-        if unknown:
-            raise ConfigError(f"task_calibrate_level: unknown task(s) {unknown}; use {', '.join(SCENE_TASKS)}")
+        for name, per_task in (("task_calibrate_level", self.task_calibrate_level), ("execute_steps", self.execute_steps)):
+            unknown = sorted(set(per_task) - set(SCENE_TASKS))
+            if unknown:
+                raise ConfigError(f"{name}: unknown task(s) {unknown}; use {', '.join(SCENE_TASKS)}")
 
     def model_for(self, task: str) -> HSNConfig:
         """``train.model`` with ``task_model[task]`` applied (ConfigError naming a bad field or value)."""
@@ -145,6 +153,12 @@ class DemoConfig(Config):
     def level_for(self, task: str) -> float:
         """The calibration level of ``task``: ``task_calibrate_level[task]``, else ``calibrate_level``."""
         return float(self.task_calibrate_level.get(task, self.calibrate_level))
+
+    def inference_for(self, task: str) -> InferenceConfig:
+        """The inference settings of ``task``'s rollouts: the defaults with ``execute_steps[task]`` where given."""
+        if task in self.execute_steps:
+            return InferenceConfig(execute_steps=int(self.execute_steps[task]))
+        return InferenceConfig()
 
     def camera_for(self, task: str) -> str:
         """The policy camera of ``task``: ``task_cameras[task]``, else ``camera``."""
@@ -313,7 +327,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
     for task in cfg.tasks:
         for arm, csi in (("csi_on", True), ("csi_off", False)):
             ecfg = EvalConfig(policy=str(ckpts[task]), task=task, trials=cfg.eval_trials, seed=eval_seed, csi=csi,
-                              camera=cfg.camera_for(task), sim=cfg.sim,
+                              camera=cfg.camera_for(task), sim=cfg.sim, inference=cfg.inference_for(task),
                               supervisor=False, help_requests=False, workers=cfg.collect_workers,
                               backend=cfg.backend, ray_address=cfg.ray_address,
                               max_duration_s=cfg.trial_max_s, record_size=(cfg.image_size, cfg.image_size),
@@ -328,7 +342,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
     stages.start("shared autonomy", f"{cfg.sap_rounds} round(s) of Algorithm 2 on {task}: {cfg.sap_rollouts} "
                  "supervised rollouts, corrections, fine-tuning")
     sap_cfg = SapConfig(run=RunConfig(task=task, operator="expert", seed=cfg.seed + 20000, display=False,
-                                      sim=cfg.sim),
+                                      sim=cfg.sim, inference=cfg.inference_for(task)),
                         rounds=cfg.sap_rounds, rollouts=cfg.sap_rollouts, finetune_steps=cfg.sap_finetune_steps)
     sap_cfg.run.rollout = dataclasses.replace(sap_cfg.run.rollout, max_duration_s=cfg.trial_max_s, camera=cfg.camera_for(task),
                                               record_size=(cfg.image_size, cfg.image_size))
@@ -344,7 +358,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
     results["tasks"][task]["after_sap_calibration"] = cal.to_dict() if hasattr(cal, "to_dict") else dataclasses.asdict(cal)
     console.print(f"{task} after SAP: eps = {cal.eps:.4g}")
     ecfg = EvalConfig(policy=str(tuned), task=task, trials=cfg.eval_trials, seed=eval_seed, csi=True, camera=cfg.camera_for(task),
-                      sim=cfg.sim,
+                      sim=cfg.sim, inference=cfg.inference_for(task),
                       supervisor=False, help_requests=False, workers=cfg.collect_workers,
                       backend=cfg.backend, ray_address=cfg.ray_address,
                       max_duration_s=cfg.trial_max_s, record_size=(cfg.image_size, cfg.image_size))

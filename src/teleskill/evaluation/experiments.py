@@ -33,6 +33,7 @@ from teleskill.evaluation.harness import EvalConfig, evaluate
 from teleskill.evaluation.results import EvalResult, read_json, software_info, write_json
 from teleskill.evaluation.rotation_validation import RotationSweepConfig
 from teleskill.evaluation.stats import wilson_interval
+from teleskill.inference.config import InferenceConfig
 from teleskill.sim.config import SimConfig
 from teleskill.sim.tasks.registry import SCENE_TASKS, TASK_NAMES
 from teleskill.skills.config import TrainConfig, demo_config, task_hsn_config
@@ -219,6 +220,8 @@ class PaperExperimentConfig(Config):
             :class:`teleskill.demo.DemoConfig`: e.g. ``{pouring = {prior_history = "prev_action"}}``.
         encoder_pretrain_steps: per task, keyframe pretraining steps of a frozen encoder (as in the demo).
         prior_heads: per task, the size of the prior ensemble (``HSNConfig.prior_heads``; as in the demo).
+        execute_steps: per task, ``inference.execute_steps`` of its policy in every rollout of the experiment (the
+            arms, candidate selection and SAP; a task missing here gets ``eval.inference``'s), as in the demo.
         eval: the settings every evaluation arm shares (:class:`EvalConfig`); ``policy``, ``task``, ``trials``,
             ``dynamic``, ``csi``, ``supervisor`` (and ``reaction_delay_s`` in the delay sweep) are set per arm by
             the parts, ``camera`` and ``sim`` come from ``scene``.
@@ -231,6 +234,7 @@ class PaperExperimentConfig(Config):
     task_model: dict[str, dict[str, Any]] = field(default_factory=dict)
     encoder_pretrain_steps: dict[str, int] = num({}, ge=0, le=10_000_000)
     prior_heads: dict[str, int] = num({}, ge=1, le=64)
+    execute_steps: dict[str, int] = num({}, ge=0, le=1000)
     policies: PoliciesSection = field(default_factory=PoliciesSection)
     calibrate: CalibrateSection = field(default_factory=CalibrateSection)
     select: SelectSection = field(default_factory=SelectSection)
@@ -244,12 +248,19 @@ class PaperExperimentConfig(Config):
 
     def check(self) -> None:
         for name in (*self.train_steps, *self.task_model, *self.encoder_pretrain_steps, *self.prior_heads,
-                     *self.scene.task_cameras):
+                     *self.execute_steps, *self.scene.task_cameras):
             if name not in TASK_NAMES:
-                raise ConfigError(f"unknown task {name!r} in train_steps / task_model / encoder_pretrain_steps / prior_heads / scene.task_cameras; "
+                raise ConfigError(f"unknown task {name!r} in train_steps / task_model / encoder_pretrain_steps / prior_heads / "
+                                  "execute_steps / scene.task_cameras; "
                                   f"use {', '.join(TASK_NAMES)}")
         for task in {*self.task_model, *self.encoder_pretrain_steps, *self.prior_heads}:
             self.train_for(task)  # a bad field or value is refused here, before anything runs
+
+    def inference_for(self, task: str) -> InferenceConfig:
+        """The inference settings of ``task``'s rollouts: ``eval.inference`` with ``execute_steps[task]`` where given."""
+        if task in self.execute_steps:
+            return replace(self.eval.inference, execute_steps=int(self.execute_steps[task]))
+        return self.eval.inference
 
     def train_for(self, task: str) -> TrainConfig:
         """The training of ``task``'s policy: ``train`` with that task's steps, model changes and camera."""
@@ -355,7 +366,8 @@ class PaperExperiment:
             ckpt = self._train_one(task, replace(tcfg, seed=tcfg.seed + i), cand, f"train_{task}_candidate_{i}")
             ecfg = replace(self.cfg.eval, policy=ckpt, task=task, trials=sel.trials, seed=sel.seed, dynamic=False,
                            csi=True, supervisor=False, videos=[], progress=self.progress,
-                           camera=self.cfg.scene.camera_for(task), sim=self.cfg.scene.sim)
+                           camera=self.cfg.scene.camera_for(task), sim=self.cfg.scene.sim,
+                           inference=self.cfg.inference_for(task))
             res = evaluate(ecfg, cand / "select")
             rows[i:] = [{"candidate": i, "seed": tcfg.seed + i, "checkpoint": ckpt,
                          "successes": res.summary.successes, "trials": res.summary.trials}]
@@ -383,6 +395,7 @@ class PaperExperiment:
         path = self.out / "arms" / name / "results.json"
         if path.exists():
             return EvalResult.from_dict(read_json(path))
+        kw.setdefault("inference", self.cfg.inference_for(task))
         cfg = replace(self.cfg.eval, policy=self.policy(task), task=task, progress=self.progress,
                       camera=self.cfg.scene.camera_for(task), sim=self.cfg.scene.sim, **kw)
         return evaluate(cfg, path.parent)
@@ -484,7 +497,7 @@ class PaperExperiment:
             if not self.repo_dir.exists():
                 self._collect("pouring" if task == "multi_skill" else task)
             shutil.copytree(self.repo_dir, sap_repo)
-        sap_cfg = replace(s.sap, run=replace(s.sap.run, sim=self.cfg.scene.sim, inference=self.cfg.eval.inference,
+        sap_cfg = replace(s.sap, run=replace(s.sap.run, sim=self.cfg.scene.sim, inference=self.cfg.inference_for(task),
                                              rollout=replace(s.sap.run.rollout, camera=self.cfg.scene.camera_for(task))))
         with Repository(sap_repo) as repo:
             metrics = run_sap(sap_cfg, ckpt, repo, self.out / "sap")
@@ -512,7 +525,7 @@ class PaperExperiment:
                 self._calibrate(tuned, task, repo_dir)
             cfg = replace(self.cfg.eval, policy=str(tuned), task=task, trials=trials, csi=True, dynamic=False,
                           supervisor=False, progress=self.progress, camera=self.cfg.scene.camera_for(task),
-                          sim=self.cfg.scene.sim)
+                          sim=self.cfg.scene.sim, inference=self.cfg.inference_for(task))
             after = evaluate(cfg, path.parent)
 
         def row(arm: str, r: EvalResult) -> dict:
