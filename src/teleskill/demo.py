@@ -79,7 +79,7 @@ class DemoConfig(Config):
             4-head ensemble 37/60 and 30/60 (docs/results.md).
         execute_steps: per task, ``inference.execute_steps`` of its policy in every rollout (others: the
             paper's H, all of each skill). Pouring re-plans after 5 of its H = 10 actions: on the tuning seeds
-            50000-50059 one pouring checkpoint succeeded 39/60 so against 24/60 executing whole skills (16 trials
+            50000-50059 one pouring checkpoint succeeded 39/60 this way against 24/60 executing whole skills (16 trials
             won, 1 lost; bottles dropped 11 against 21), on fresh seeds 310000-310039 19/40 against 9/40.
             Pick-and-place gave 34/40 against 36/40 (tuning seeds) and keeps whole skills (docs/results.md).
         calibrate_quantile: quantile of in-distribution xi mapped to ``calibrate_level``.
