@@ -99,7 +99,8 @@ def test_the_shipped_paper_config_trains_each_task_with_its_own_recipe():
     assert cfg.select.seed + cfg.select.trials <= cfg.collect.seed and cfg.select.seed > 70019
     for bad in ('task_model={pouring={prior_histroy="prev_action"}}', "collect.episodes_per_task={pourng=3}",
                 "train_steps={pick=3}", "calibrate.task_level={pourng=0.1}", "calibrate.task_level={pouring=1.0}",
-                "select.candidates={pourng=2}", "execute_steps={pourng=5}", "execute_steps={pouring=-1}"):
+                "select.candidates={pourng=2}", "execute_steps={pourng=5}", "execute_steps={pouring=-1}",
+                "execute_steps={pouring=11}"):
         with pytest.raises(ConfigError):
             load_config(PaperExperimentConfig, "configs/experiment_paper.toml", [bad])
 

@@ -181,7 +181,7 @@ def test_demo_calibration_level_per_task():
             apply_overrides(DemoConfig(), [bad])
 
 
-def test_demo_execute_steps_per_task_reach_every_rollout_of_that_task_only():
+def test_demo_execute_steps_per_task():
     from teleskill.config import apply_overrides
     from teleskill.demo import DemoConfig
 
@@ -189,6 +189,6 @@ def test_demo_execute_steps_per_task_reach_every_rollout_of_that_task_only():
     assert cfg.inference_for("pouring").execute_steps == 5 and cfg.inference_for("pick_place").execute_steps == 0
     cfg = apply_overrides(DemoConfig(), ["execute_steps={pick_place=3}"])
     assert cfg.inference_for("pick_place").execute_steps == 3 and cfg.inference_for("pouring").execute_steps == 0
-    for bad in ("execute_steps={pourng=5}", "execute_steps={pouring=-1}"):
+    for bad in ("execute_steps={pourng=5}", "execute_steps={pouring=-1}", "execute_steps={pouring=11}"):  # H = 10
         with pytest.raises(ConfigError):
             apply_overrides(DemoConfig(), [bad])

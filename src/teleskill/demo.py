@@ -28,7 +28,7 @@ from typing import Any
 from teleskill.cameras.views import view_names
 from teleskill.config import Config, num, to_dict
 from teleskill.errors import ConfigError
-from teleskill.inference.config import InferenceConfig
+from teleskill.inference.config import InferenceConfig, task_inference_config
 from teleskill.sim.config import SimConfig
 from teleskill.sim.tasks.config_pick_place import PickPlaceConfig
 from teleskill.sim.tasks.registry import SCENE_TASKS
@@ -145,6 +145,8 @@ class DemoConfig(Config):
             unknown = sorted(set(per_task) - set(SCENE_TASKS))
             if unknown:
                 raise ConfigError(f"{name}: unknown task(s) {unknown}; use {', '.join(SCENE_TASKS)}")
+        for task in self.execute_steps:
+            task_inference_config(InferenceConfig(), task, self.execute_steps, self.model_for(task).horizon)
 
     def model_for(self, task: str) -> HSNConfig:
         """``train.model`` with ``task_model[task]`` applied (ConfigError naming a bad field or value)."""
@@ -156,9 +158,7 @@ class DemoConfig(Config):
 
     def inference_for(self, task: str) -> InferenceConfig:
         """The inference settings of ``task``'s rollouts: the defaults with ``execute_steps[task]`` where given."""
-        if task in self.execute_steps:
-            return InferenceConfig(execute_steps=int(self.execute_steps[task]))
-        return InferenceConfig()
+        return task_inference_config(InferenceConfig(), task, self.execute_steps)
 
     def camera_for(self, task: str) -> str:
         """The policy camera of ``task``: ``task_cameras[task]``, else ``camera``."""

@@ -33,7 +33,7 @@ from teleskill.evaluation.harness import EvalConfig, evaluate
 from teleskill.evaluation.results import EvalResult, read_json, software_info, write_json
 from teleskill.evaluation.rotation_validation import RotationSweepConfig
 from teleskill.evaluation.stats import wilson_interval
-from teleskill.inference.config import InferenceConfig
+from teleskill.inference.config import InferenceConfig, task_inference_config
 from teleskill.sim.config import SimConfig
 from teleskill.sim.tasks.registry import SCENE_TASKS, TASK_NAMES
 from teleskill.skills.config import TrainConfig, demo_config, task_hsn_config
@@ -255,12 +255,12 @@ class PaperExperimentConfig(Config):
                                   f"use {', '.join(TASK_NAMES)}")
         for task in {*self.task_model, *self.encoder_pretrain_steps, *self.prior_heads}:
             self.train_for(task)  # a bad field or value is refused here, before anything runs
+        for task in self.execute_steps:
+            task_inference_config(self.eval.inference, task, self.execute_steps, self.train_for(task).model.horizon)
 
     def inference_for(self, task: str) -> InferenceConfig:
         """The inference settings of ``task``'s rollouts: ``eval.inference`` with ``execute_steps[task]`` where given."""
-        if task in self.execute_steps:
-            return replace(self.eval.inference, execute_steps=int(self.execute_steps[task]))
-        return self.eval.inference
+        return task_inference_config(self.eval.inference, task, self.execute_steps)
 
     def train_for(self, task: str) -> TrainConfig:
         """The training of ``task``'s policy: ``train`` with that task's steps, model changes and camera."""

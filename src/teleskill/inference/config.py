@@ -77,3 +77,26 @@ class InferenceConfig(Config):
     torch_threads: int = num(2, ge=1, le=1024)
     execute_steps: int = num(0, ge=0, le=1000)
     score_window_s: float = num(1.0, ge=0.0, le=3600.0)
+
+
+def task_inference_config(base: InferenceConfig, task: str, execute_steps: dict[str, int],
+                          horizon: int | None = None) -> InferenceConfig:
+    """A per-task recipe's inference settings: ``base`` with ``execute_steps[task]`` applied where given.
+
+    Args:
+        base: the settings every task shares.
+        task: the task whose rollouts these are.
+        execute_steps: task -> ``InferenceConfig.execute_steps`` (the demo's and the experiment's per-task table).
+        horizon: the policy's H, when known: a value above it is refused here, before anything runs, instead of
+            when the policy is built.
+    """
+    from dataclasses import replace
+
+    from teleskill.errors import ConfigError
+
+    if task not in execute_steps:
+        return base
+    n = int(execute_steps[task])
+    if horizon is not None and n > horizon:
+        raise ConfigError(f"execute_steps.{task} = {n}: must be 0 (all) .. H = {horizon}, the skill horizon")
+    return replace(base, execute_steps=n)
