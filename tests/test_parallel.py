@@ -6,6 +6,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import textwrap
 from pathlib import Path
 
@@ -67,6 +68,31 @@ def test_killed_local_worker_has_its_item_rerun_once(tmp_path):
     (tmp_path / "never").mkdir()
     with pytest.raises(WorkerLostError, match="died"):
         run_trials([0, 1], class_always, LocalBackend(2), progress=False)
+
+
+class Scratch:
+    """A worker that writes a scratch folder per item; on ``kill`` items it SIGKILLs itself the first time, its
+    scratch folder left behind (the path noted in the marker first)."""
+
+    def __init__(self, marker_dir: str, kill: tuple = ()) -> None:
+        self.marker_dir, self.kill = marker_dir, kill
+
+    def run(self, item: int) -> str:
+        folder = tempfile.mkdtemp(prefix="scratch-")
+        (Path(folder) / "half_written").write_text("x")
+        marker = Path(self.marker_dir) / f"killed_{item}"
+        if item in self.kill and not marker.exists():
+            marker.write_text(folder)
+            os.kill(os.getpid(), signal.SIGKILL)
+        return folder
+
+
+def test_a_killed_workers_scratch_files_are_removed_with_the_pool(tmp_path):
+    run = run_trials(list(range(4)), WorkerSpec(Scratch, (str(tmp_path), (1,))), LocalBackend(2), progress=False)
+    left = [Path(f) for f in run.results] + [Path((tmp_path / "killed_1").read_text())]
+    assert run.retries >= 1 and len(left) == 5
+    assert all(p.parent != Path(tempfile.gettempdir()) for p in left)  # in the pool's own scratch folder
+    assert not any(p.exists() or p.parent.exists() for p in left)  # removed, the killed worker's too
 
 
 def test_ctrl_c_stops_the_workers_and_keeps_what_finished():

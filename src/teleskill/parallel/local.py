@@ -5,13 +5,19 @@ Each process builds its worker once (the pool's initializer) and runs whole item
 that dies (killed, out of memory) breaks the pool: a new pool re-runs the items that had not finished,
 each at most ``WorkerSpec.max_retries`` times, and :attr:`LocalBackend.retries` counts them. Workers
 ignore SIGINT, so Ctrl-C reaches only the caller, which terminates them.
+
+Every pool's processes make their temporary files in one scratch folder the caller owns
+(``tempfile.tempdir`` in the worker), removed when the pool is done: a worker killed mid-item cannot clean up
+after itself, and its half-written scratch repository must not outlive the run.
 """
 
 from __future__ import annotations
 
 import atexit
 import multiprocessing as mp
+import shutil
 import signal
+import tempfile
 from collections.abc import Generator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -24,9 +30,10 @@ _WORKER: Any = None
 _BUILD_ERROR: BaseException | None = None
 
 
-def _init(spec: WorkerSpec) -> None:
+def _init(spec: WorkerSpec, scratch: str) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the driver's to handle
     prepare_process()
+    tempfile.tempdir = scratch  # the pool's scratch folder: removed by the caller, even after a kill
     global _WORKER, _BUILD_ERROR
     try:
         _WORKER = spec.build(*spec.args, **spec.dirs)
@@ -72,11 +79,18 @@ class LocalBackend:
             close_worker(worker)
 
     def _pool(self, spec: WorkerSpec, items: list[Any]) -> Generator[tuple[int, Any], None, None]:
+        scratch = tempfile.mkdtemp(prefix="teleskill-pool-")
+        try:
+            yield from self._rounds(spec, items, scratch)
+        finally:
+            shutil.rmtree(scratch, ignore_errors=True)
+
+    def _rounds(self, spec: WorkerSpec, items: list[Any], scratch: str) -> Generator[tuple[int, Any], None, None]:
         todo = list(range(len(items)))
         attempts = [0] * len(items)
         while todo:
             pool = ProcessPoolExecutor(min(self.workers, len(todo)), mp_context=mp.get_context("spawn"),
-                                       initializer=_init, initargs=(spec,))
+                                       initializer=_init, initargs=(spec, scratch))
             futures: dict[Future, int] = {pool.submit(_run, items[pos]): pos for pos in todo}
             todo = []
             try:
