@@ -7,8 +7,10 @@ import os
 import shutil
 import signal
 import sys
+import tempfile
 import threading
 from dataclasses import asdict, replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -131,7 +133,8 @@ class KillOnce:
 
     def run(self, item):
         if item == self.target and not os.path.exists(self.marker):
-            open(self.marker, "w").close()
+            with open(self.marker, "w") as f:
+                f.write(tempfile.gettempdir())  # the killed actor's scratch folder, which it cannot remove
             threading.Timer(0.2, os.kill, (os.getpid(), signal.SIGKILL)).start()
         return self.inner.run(item)
 
@@ -164,6 +167,8 @@ def test_worker_killed_mid_episode_every_episode_recorded_once(tmp_path):
     contents = episode_contents(tmp_path / "repo")  # asserts: no seed twice, repository check clean
     assert sorted(contents) == [40, 41, 42, 43]
     assert not list((tmp_path / "repo").rglob("*.partial"))
+    left = Path(open(marker).read())  # the killed actor's folder (its half-written scratch repository inside)
+    assert left.name.startswith("teleskill-worker-") and not left.exists() and not left.parent.exists()
 
 
 def test_collect_cli_on_ray_and_eval_flags_reach_the_backend(ckpt, tmp_path):

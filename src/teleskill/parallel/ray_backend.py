@@ -48,13 +48,18 @@ class TrialActor:
     Args:
         spec: the worker to build (``spec.dirs`` is ignored: ``shipped`` replaces it).
         shipped: keyword -> the object-store reference of a :func:`pack_dir` archive, or a path (shared storage).
+        scratch_root: the driver's scratch folder for this run; where it exists (an actor on the driver's node)
+            the actor's own folder is made inside it, so the driver removes it even after the actor was killed.
+            Every temporary file of the worker goes in the actor's folder (``tempfile.tempdir``).
     """
 
-    def __init__(self, spec: WorkerSpec, shipped: dict[str, Any]) -> None:
+    def __init__(self, spec: WorkerSpec, shipped: dict[str, Any], scratch_root: str = "") -> None:
         import ray
 
         prepare_process()
-        self._tmp = tempfile.mkdtemp(prefix="teleskill-worker-")
+        root = scratch_root if scratch_root and Path(scratch_root).is_dir() else None
+        self._tmp = tempfile.mkdtemp(prefix="teleskill-worker-", dir=root)
+        tempfile.tempdir = self._tmp  # the worker's scratch repositories too: close() or the driver removes them
         self._worker: Any = None
         self._error: Exception | None = None
         try:
@@ -135,9 +140,10 @@ class RayBackend:
 
         actor_cls = ray.remote(num_cpus=1, max_restarts=0, max_task_retries=0)(TrialActor)
         shipped = self._shipped(spec)
+        scratch_root = tempfile.mkdtemp(prefix="teleskill-ray-")  # actors on this node work inside it
 
         def start() -> Any:
-            return actor_cls.remote(spec, shipped)
+            return actor_cls.remote(spec, shipped, scratch_root)
 
         cpus = int(ray.cluster_resources().get("CPU", self.workers))
         if cpus < self.workers:
@@ -183,3 +189,4 @@ class RayBackend:
                 except Exception:  # noqa: BLE001 - a dead or stuck actor is killed below anyway
                     pass
                 ray.kill(actor)
+            shutil.rmtree(scratch_root, ignore_errors=True)  # what killed actors on this node left behind
