@@ -201,3 +201,26 @@ def test_task_balance_gives_every_task_the_same_total_weight(tmp_path):
     w = np.array([float(bal[i]["weight"]) for i in range(len(bal))])
     np.testing.assert_allclose(w[:24].sum(), w[24:].sum())  # 24 pick-and-place frames against 8 of pouring
     np.testing.assert_allclose(w[24:], 32 / (2 * 8))
+
+
+def test_correction_items_and_oversampling(tmp_path):
+    from teleskill.data.dataset import oversample_items
+
+    repo, ids = _repo(tmp_path)  # 14 operator frames, then 6 correction frames
+    ds = SkillDataset(repo, horizon=10, image_size=(32, 40), camera="front")
+    flags = ds.correction_items()
+    assert flags.dtype == bool and flags.tolist() == [False] * 14 + [True] * 6
+    assert all(int(ds[i]["episode"]) == ids[1] for i in np.flatnonzero(flags))
+    items = np.arange(len(ds))
+    out = oversample_items(items, flags, 0.5)  # k = round(0.5 * 14 / (0.5 * 6)) = 2: each correction twice
+    assert len(out) == 26 and np.bincount(out, minlength=20).tolist() == [1] * 14 + [2] * 6
+    heavy = oversample_items(items, flags, 0.9)  # k = round(0.9 * 14 / (0.1 * 6)) = 21
+    share = flags[heavy].mean()
+    assert len(heavy) == 14 + 6 * 21 and 0.85 < share < 0.95
+    np.testing.assert_array_equal(oversample_items(items, flags, 0.0), items)
+    np.testing.assert_array_equal(oversample_items(items, flags, 0.1), items)  # below the natural 30 %: as is
+    np.testing.assert_array_equal(oversample_items(items, np.zeros(20, bool), 0.5), items)  # nothing to repeat
+    with pytest.raises(ValueError, match="share"):
+        oversample_items(items, flags, 1.0)
+    with pytest.raises(ValueError, match="shape"):
+        oversample_items(items, flags[:3], 0.5)

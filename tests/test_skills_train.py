@@ -188,3 +188,25 @@ def test_demo_toml_matches_the_demo_preset():
 
     path = Path(__file__).resolve().parents[1] / "configs" / "train_demo.toml"
     assert load_config(TrainConfig, path) == demo_config()
+
+
+def test_correction_share_repeats_the_correction_windows(tmp_path):
+    from teleskill.data import Repository
+    from teleskill.data.dataset import SkillDataset
+    from teleskill.data.synthetic import synthetic_steps
+
+    repo = Repository(tmp_path / "repo")
+    for n, src, actor in ((30, "teleop", "operator"), (30, "teleop", "operator"), (6, "correction", "correction")):
+        with repo.begin_episode("pouring", src) as w:
+            for s in synthetic_steps(n, height=16, width=16, cameras=("front",), actor=actor, seed=n + len(src)):
+                w.append(s)
+            w.save(True)
+    ds = SkillDataset(repo, horizon=5, image_size=(16, 16), camera="front")
+    plain = train(_cfg(steps=2, val_fraction=0.0), ds, tmp_path / "plain", progress=False)
+    heavy = train(_cfg(steps=2, val_fraction=0.0, correction_share=0.5), ds, tmp_path / "heavy", progress=False)
+    items = [load_checkpoint(r.checkpoint)[1]["extra"]["items"] for r in (plain, heavy)]
+    assert items[0] == {"train": 66, "unique_train": 66, "val": 0}
+    assert items[1] == {"train": 60 + 6 * 10, "unique_train": 66, "val": 0}  # k = round(0.5 * 60 / (0.5 * 6))
+    with pytest.raises(ConfigError, match="correction_share"):
+        train(_cfg(steps=1, correction_share=0.5), SyntheticSkillDataset(episodes=2, steps=10, horizon=5,
+                                                                        image_size=(16, 16)), tmp_path / "x")

@@ -107,6 +107,8 @@ class SapConfig(Config):
         rounds: L, number of rounds.
         rollouts: M, rollouts per round; round r uses seeds ``run.seed + r * rollouts + i``.
         correction_weight: loss weight of human correction frames when fine-tuning.
+        correction_share: fine-tuning oversamples the correction windows to about this fraction of the items
+            (``TrainConfig.correction_share``; 0 = as recorded).
         finetune_steps: optimisation steps of each round's fine-tuning.
         demo_sources: repository sources of the initial demonstrations aggregated with the corrections.
         keep_without_corrections: a round whose rollouts needed no correction keeps its policy unchanged (no
@@ -121,6 +123,7 @@ class SapConfig(Config):
     rounds: int = num(3, ge=1, le=1000)
     rollouts: int = num(10, ge=1, le=1_000_000)
     correction_weight: float = num(2.0, ge=0.0, le=1e6)
+    correction_share: float = num(0.0, ge=0.0, lt=1.0)
     finetune_steps: int = num(200, ge=1)
     demo_sources: list[str] = field(default_factory=lambda: ["teleop", "scripted"])
     keep_without_corrections: bool = True

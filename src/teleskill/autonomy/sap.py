@@ -110,7 +110,7 @@ def finetune(cfg: SapConfig, repository: Any, init: str | Path, out_dir: Path, i
         skip_failed=cfg.train.skip_failed,
     )
     tcfg = replace(cfg.train, steps=cfg.finetune_steps, epochs=0, correction_weight=cfg.correction_weight,
-                   model=model_cfg)
+                   correction_share=cfg.correction_share or cfg.train.correction_share, model=model_cfg)
     result = train(tcfg, dataset, out_dir, init=init, progress=progress)
     return Path(result.checkpoint), len(dataset)
 

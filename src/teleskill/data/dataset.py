@@ -100,6 +100,32 @@ def task_balance_factors(tasks: list[str], lengths: np.ndarray) -> np.ndarray:
     return np.array([total / (groups * per_task[t]) if per_task[t] > 0 else 0.0 for t in tasks])
 
 
+def oversample_items(items: np.ndarray, flagged: np.ndarray, share: float) -> np.ndarray:
+    """``items`` with the ``flagged`` ones repeated so that they make up about ``share`` of the result.
+
+    Sirius-style intervention weighting for fine-tuning: a few correction windows among tens of thousands of
+    demonstration windows are otherwise a fraction of a percent of every batch. Each flagged item appears
+    ``k = max(1, round(share * n_other / ((1 - share) * n_flagged)))`` times (never fewer than once, so a share below
+    the natural one changes nothing); the order is the sampler's to shuffle.
+
+    Args:
+        items: item indices (N,).
+        flagged: bool (N,), True for the items to oversample (correction windows).
+        share: wanted fraction of flagged items in [0, 1); 0 returns ``items`` unchanged.
+    """
+    items, flagged = np.asarray(items), np.asarray(flagged, dtype=bool)
+    if items.shape != flagged.shape:
+        raise ValueError(f"items {items.shape} and flagged {flagged.shape} differ in shape")
+    if not 0.0 <= share < 1.0:
+        raise ValueError(f"share must be in [0, 1), got {share}")
+    n_flag = int(flagged.sum())
+    n_other = len(items) - n_flag
+    if share == 0.0 or n_flag == 0 or n_other == 0:
+        return items
+    k = max(1, round(share * n_other / ((1.0 - share) * n_flag)))
+    return np.concatenate([items, np.repeat(items[flagged], k - 1)]) if k > 1 else items
+
+
 class SkillDataset(Dataset):
     """Windows of ``horizon`` actions from a repository's episodes (see the module docstring).
 
@@ -255,6 +281,10 @@ class SkillDataset(Dataset):
         if self.privileged is not None:
             raise DataError("this dataset holds privileged observations, not images")
         return [(r.id, e["images"], e["state"], e["action"]) for r, e in zip(self.rows, self._episodes, strict=True)]
+
+    def correction_items(self) -> np.ndarray:
+        """Per item, in index order: does its window start on a human correction frame (bool (N,))."""
+        return np.concatenate([e["correction"] for e in self._episodes]).astype(bool)
 
     # -- torch Dataset -------------------------------------------------------------------------------
     def __len__(self) -> int:

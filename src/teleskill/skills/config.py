@@ -168,6 +168,10 @@ class TrainConfig(Config):
         sources: repository episode sources to use (empty = all), e.g. ``["teleop", "correction"]``.
         rounds: shared-autonomy rounds to use (empty = all).
         correction_weight: per-sample weight of correction frames (applied by the dataset).
+        correction_share: oversample the training windows that start on a human correction (repeated, Sirius-style)
+            until they are about this fraction of an epoch (0 = as recorded; never fewer than recorded;
+            :func:`teleskill.data.dataset.oversample_items`). For shared-autonomy fine-tuning, where a few
+            corrections sit among tens of thousands of demonstration windows.
         exclude_actors: actors whose frames get weight 0 (HG-DAgger: learn from human labels only).
         camera: which recorded camera the model sees.
         dataset_cache: folder of the dataset's preprocessed episodes ("" = ``<repo>/cache``).
@@ -209,6 +213,7 @@ class TrainConfig(Config):
     sources: list[str] = field(default_factory=list)
     rounds: list[int] = num([], ge=0)
     correction_weight: float = num(2.0, ge=0.0, le=1e6)
+    correction_share: float = num(0.0, ge=0.0, lt=1.0)
     exclude_actors: list[str] = field(default_factory=lambda: ["robot"])
     camera: str = "rear"
     dataset_cache: str = ""

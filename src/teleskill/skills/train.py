@@ -198,6 +198,20 @@ def _scan(
     return arrays, np.concatenate(episodes)
 
 
+def _oversample_corrections(dataset: Dataset, train_idx: np.ndarray, share: float) -> np.ndarray:
+    """``train_idx`` with its correction windows repeated to about ``share`` of the items (``correction_share``)."""
+    from teleskill.data.dataset import oversample_items
+
+    flags_of = getattr(dataset, "correction_items", None)
+    if flags_of is None:
+        raise ConfigError(f"correction_share={share} needs a SkillDataset (it knows which windows are corrections)")
+    flags = flags_of()[train_idx]
+    out = oversample_items(train_idx, flags, share)
+    _log.info("correction_share %.2f: %d correction windows of %d repeated to %d of %d items", share,
+              int(flags.sum()), len(train_idx), len(out) - (len(train_idx) - int(flags.sum())), len(out))
+    return out
+
+
 def _set_stats(model: HSN, arrays: dict[str, torch.Tensor], idx: np.ndarray) -> None:
     """Normaliser statistics over the training items' real steps (each item's first action is real)."""
     s = arrays["state"][idx].double()
@@ -426,6 +440,8 @@ def _train(
     model.eval()
     arrays, episodes = _scan(dataset, model if cache else None, cfg, ctx.device)
     train_idx, val_idx = split_items(episodes, cfg.val_fraction, cfg.seed)
+    if cfg.correction_share > 0.0:
+        train_idx = _oversample_corrections(dataset, train_idx, cfg.correction_share)
     if not stats_set:
         _set_stats(model, arrays, train_idx)
         if model.cfg.observation == "privileged":
@@ -469,6 +485,8 @@ def _train(
         "normalizer_source": "init" if init is not None else ("resume" if resume else "data"),
         "init": str(init) if init else "",
         "episodes": {"train": int(len(np.unique(episodes[train_idx]))), "val": int(len(np.unique(episodes[val_idx])))},
+        # training windows per epoch (with ``correction_share``, the correction windows repeated) and validation ones
+        "items": {"train": int(len(train_idx)), "unique_train": int(len(np.unique(train_idx))), "val": int(len(val_idx))},
         **({"encoder_pretrain": asdict(pretrain)} if pretrain is not None else {}),
     }
     observation = observation_record(getattr(dataset, "camera", cfg.camera), cfg.task, model.cfg)
