@@ -2,6 +2,7 @@
 
 import json
 from dataclasses import replace
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -113,3 +114,41 @@ def test_a_round_without_corrections_keeps_the_policy(tmp_path):
     assert not (tmp_path / "out" / "round_00").exists()
     again = run_sap(replace(cfg, rounds=1, keep_without_corrections=False), init, repo, tmp_path / "out2")
     assert again[0].checkpoint != str(init) and again[0].train_items > 0
+
+
+def test_recalibrate_runs_the_next_round_with_the_fine_tuned_checkpoints_eps(tmp_path, monkeypatch):
+    import teleskill.inference.calibrate as calibrate
+
+    repo = Repository(tmp_path / "repo")
+    for seed in range(2):
+        w = repo.begin_episode("pouring", "teleop", seed=seed)
+        for st in synthetic_steps(40, height=32, width=32, seed=seed, t0=1000.0 + 100 * seed):
+            w.append(st)
+        w.save(success=True)
+    init = save_checkpoint(tmp_path / "init", tiny_model())
+    settings = {"quantile": 0.9, "level": 0.4, "median_max": None, "n_samples": 16, "k": 4, "measure": "det_std"}
+    (init / calibrate.CALIBRATION_FILE).write_text(json.dumps({"eps": 5.0, **settings}))
+    calls = []
+
+    def fake(ckpt, root, **kw):  # records what it was asked, as calibrate_checkpoint would be
+        calls.append((str(ckpt), str(root), kw))
+        return SimpleNamespace(eps=123.0), None
+
+    monkeypatch.setattr(calibrate, "calibrate_checkpoint", fake)
+    cfg = SapConfig(
+        run=RunConfig(task="pouring", operator="expert", seed=0, display=False,
+                      rollout=RolloutConfig(max_duration_s=3.0, record_size=(32, 32)),
+                      inference=InferenceConfig(k=4, help_enabled=False)),
+        rounds=2, rollouts=1, finetune_steps=2, recalibrate=True,
+    )
+    cfg = replace(cfg, train=replace(cfg.train, batch_size=8, threads=1))
+    metrics = run_sap(cfg, init, repo, tmp_path / "out")
+    assert metrics[0].correction_episodes == 1  # round 0 was corrected and fine-tuned
+    assert metrics[0].eps == 5.0 and metrics[1].eps == 123.0  # round 1 ran with the new checkpoint's eps
+    ckpt, root, kw = calls[0]
+    assert ckpt == metrics[0].checkpoint and root == str(repo.root)
+    assert {k: kw[k] for k in settings} == settings and kw["task"] == "pouring"
+    # without it, the initial eps stays and nothing is calibrated
+    n = len(calls)
+    kept = run_sap(replace(cfg, rounds=2, recalibrate=False), init, Repository(tmp_path / "repo"), tmp_path / "out2")
+    assert [m.eps for m in kept] == [5.0, 5.0] and len(calls) == n

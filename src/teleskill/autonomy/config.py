@@ -111,6 +111,10 @@ class SapConfig(Config):
             (``TrainConfig.correction_share``; 0 = as recorded).
         finetune_steps: optimisation steps of each round's fine-tuning.
         demo_sources: repository sources of the initial demonstrations aggregated with the corrections.
+        recalibrate: calibrate each fine-tuned checkpoint as the initial one was (its ``calibration.json``
+            settings, on the round's repository) and run the next round with that eps; False keeps the initial
+            checkpoint's eps every round. Without a ``calibration.json`` on the initial checkpoint there is nothing
+            to repeat and eps is kept.
         keep_without_corrections: a round whose rollouts needed no correction keeps its policy unchanged (no
             fine-tuning: there is no new human-labelled data, and fine-tuning on the same demonstrations only
             perturbs the policy); False fine-tunes every round.
@@ -127,6 +131,7 @@ class SapConfig(Config):
     finetune_steps: int = num(200, ge=1)
     demo_sources: list[str] = field(default_factory=lambda: ["teleop", "scripted"])
     keep_without_corrections: bool = True
+    recalibrate: bool = False
     train: TrainConfig = field(default_factory=lambda: TrainConfig(val_fraction=0.0, batch_size=32, lr=1e-4,
                                                                      log_every=50, device="cpu"))
 

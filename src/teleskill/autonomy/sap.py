@@ -13,7 +13,10 @@ Round ``r = 0 .. L-1``:
    A round without any correction keeps the policy as it is (``SapConfig.keep_without_corrections``);
 3. log the round's :class:`RoundMetrics` (a JSON line in ``OUT/sap_metrics.jsonl``).
 
-The inference ``eps`` of the initial checkpoint (its calibration) is kept for every round.
+The inference ``eps`` of the initial checkpoint (its calibration) is kept for every round, unless
+``SapConfig.recalibrate``: then each fine-tuned checkpoint is calibrated as the initial one was (its
+``calibration.json`` settings, on the round's repository) and the next round runs with its own eps, so that a
+fine-tuning that widens the dropout spread does not turn into more help requests and slow-downs.
 Return on Human Effort: ``ROHE = successes / (correction seconds + 1)``.
 """
 
@@ -51,6 +54,7 @@ class RoundMetrics:
         train_items: training windows of the fine-tuning (human-labelled and demonstration frames).
         rollout_wall_s: wall time of the rollouts [s].
         finetune_wall_s: wall time of the fine-tuning [s].
+        eps: the CSI eps this round's rollouts ran with (NaN: the inference default).
     """
 
     round: int
@@ -70,6 +74,7 @@ class RoundMetrics:
     train_items: int
     rollout_wall_s: float
     finetune_wall_s: float
+    eps: float = math.nan
 
     def to_json(self) -> str:
         d = asdict(self)
@@ -141,6 +146,7 @@ def run_sap(cfg: SapConfig, policy: str | Path, repository: Any, out_dir: str | 
     current = Path(policy)
     pol = load_policy(current, run_cfg)
     run_cfg = replace(run_cfg, inference=replace(run_cfg.inference, eps=pol.cfg.eps))  # keep eps every round
+    initial_cal = _calibration_of(current) if cfg.recalibrate else None
     metrics: list[RoundMetrics] = []
     for r in range(cfg.rounds):
         if r > 0:
@@ -153,6 +159,7 @@ def run_sap(cfg: SapConfig, policy: str | Path, repository: Any, out_dir: str | 
             session.close()
         m = round_metrics(results, r, str(current))
         m.rollout_wall_s = time.perf_counter() - t0
+        m.eps = float(run_cfg.inference.eps) if run_cfg.inference.eps is not None else math.nan
         t1 = time.perf_counter()
         model = pol.model
         if m.correction_episodes == 0 and cfg.keep_without_corrections:
@@ -162,6 +169,9 @@ def run_sap(cfg: SapConfig, policy: str | Path, repository: Any, out_dir: str | 
         else:
             ckpt, items = finetune(cfg, repository, current, out / f"round_{r:02d}", tuple(model.cfg.image_size),
                                    int(model.cfg.horizon), model.cfg, progress)
+        if initial_cal is not None and ckpt != current:
+            eps = _recalibrate(ckpt, repository, initial_cal, cfg)
+            run_cfg = replace(run_cfg, inference=replace(run_cfg.inference, eps=eps))
         m.finetune_wall_s = time.perf_counter() - t1
         m.checkpoint, m.train_items = str(ckpt), items
         with open(log_path, "a") as f:
@@ -171,6 +181,30 @@ def run_sap(cfg: SapConfig, policy: str | Path, repository: Any, out_dir: str | 
             on_round(m)
         current = ckpt
     return metrics
+
+
+def _calibration_of(ckpt: Path) -> dict | None:
+    """The eps calibration settings in ``ckpt/calibration.json``, or None (no file: nothing to repeat)."""
+    from teleskill.inference.calibrate import CALIBRATION_FILE
+
+    path = Path(ckpt) / CALIBRATION_FILE
+    if not path.exists():
+        return None
+    d = json.loads(path.read_text())
+    return d if "eps" in d and "quantile" in d else None
+
+
+def _recalibrate(ckpt: Path, repository: Any, initial: dict, cfg: SapConfig) -> float:
+    """Calibrate ``ckpt`` as the initial checkpoint was (``initial``: its calibration.json) on ``repository``;
+    writes ``ckpt/calibration.json`` and returns the new eps."""
+    from teleskill.inference.calibrate import calibrate_checkpoint
+
+    result, _ = calibrate_checkpoint(
+        ckpt, repository.root, quantile=float(initial["quantile"]), level=float(initial["level"]),
+        median_max=initial.get("median_max"), n_samples=int(initial.get("n_samples", 256)),
+        k=int(initial.get("k", 64)), measure=str(initial.get("measure", "det_std")), camera=cfg.run.rollout.camera,
+        task=None if cfg.run.task == "multi_skill" else cfg.run.task)
+    return float(result.eps)
 
 
 def metrics_table(metrics: list[RoundMetrics]) -> Any:
