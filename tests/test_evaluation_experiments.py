@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pytest
 import torch
 from typer.testing import CliRunner
 
@@ -66,8 +67,6 @@ def test_unknown_part_is_refused(tmp_path):
 def test_the_shipped_paper_config_trains_each_task_with_its_own_recipe():
     """The shipped file names per-task cameras, demonstration counts, steps and model changes (the demo's), and
     every one of them reaches the training, collection and evaluation of that task only."""
-    import pytest
-
     from teleskill.config import load_config
     from teleskill.errors import ConfigError
     from teleskill.evaluation.experiments import PaperExperimentConfig
@@ -128,7 +127,8 @@ def test_the_sap_part_measures_autonomous_success_before_the_first_round_and_aft
     (out / "data" / "repo").mkdir(parents=True)  # an (empty) repository: nothing to collect for the round copy
     res = CliRunner().invoke(app, ["experiment", "paper", "--config", "configs/experiment_tiny.toml", "--out", str(out),
                                    "--set", f'policies.pick_place="{ckpt}"', "--set", "sap.enabled=true",
-                                   "--set", "sap.autonomy_trials=2", "--set", "sap.sap.run.task=pick_place",
+                                   "--set", "sap.autonomy_trials=2", "--set", "sap.supervised_trials=2",
+                                   "--set", "sap.sap.run.task=pick_place",
                                    "--set", "calibrate.enabled=false",
                                    "--only", "sap"])
     assert res.exit_code == 0, res.output
@@ -140,6 +140,19 @@ def test_the_sap_part_measures_autonomous_success_before_the_first_round_and_aft
     after = json.loads((out / "arms" / "sap_after" / "results.json").read_text())
     assert before["config"]["policy"] == ckpt and after["config"]["policy"] == tuned
     assert [t["seed"] for t in before["trials"]] == [t["seed"] for t in after["trials"]] == [0, 1]
+    # the human-action ratio of both policies, supervised, on the same scenes (the rounds draw new ones)
+    part = json.loads((out / "results.json").read_text())["parts"]["sap"]
+    sup = part["supervised"]
+    for when, policy in (("before", ckpt), ("after", tuned)):
+        arm = json.loads((out / "arms" / f"sap_supervised_{when}" / "results.json").read_text())
+        assert arm["config"]["policy"] == policy and arm["config"]["supervisor"] is True
+        assert [t["seed"] for t in arm["trials"]] == [0, 1]
+        har = sum(t["correction_steps"] for t in arm["trials"]) / sum(t["steps"] for t in arm["trials"])
+        assert sup[when]["human_action_ratio"] == pytest.approx(har) and sup[when]["trials"] == 2
+    b, a = sup["before"]["human_action_ratio"], sup["after"]["human_action_ratio"]
+    if b > 0:
+        assert sup["relative_fall"] == pytest.approx(1 - a / b) and sup["fell_by_a_third"] == (1 - a / b >= 1 / 3)
+    assert "same scenes" in (out / "report.md").read_text()
 
 
 def test_candidate_selection_keeps_the_policy_that_succeeds_most_on_the_selection_seeds(tmp_path, monkeypatch):

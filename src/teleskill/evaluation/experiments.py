@@ -20,6 +20,7 @@ are rewritten at the end from whatever parts exist.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -174,11 +175,17 @@ class SapSection(Config):
         sap: the rounds (:class:`teleskill.autonomy.config.SapConfig`).
         autonomy_trials: static autonomous trials (CSI on, no supervisor, the evaluation seeds) of the policy before
             the first round and of the last round's checkpoint (the target: no lower after than before); 0 skips.
+        supervised_trials: static *supervised* trials (the rounds' supervisor and help requests, the evaluation
+            seeds) of the policy before the first round and of the last round's checkpoint: the human-action ratio
+            of both on the same scenes. Each round draws new scenes, so the rounds' own ratios mix what the policy
+            learnt with how hard its scenes were (the initial pick-and-place policy alone gave 20.8 %, 7.6 % and
+            3.6 % on the three rounds' seeds, docs/results.md); this pair holds the scenes fixed. 0 skips.
     """
 
     enabled: bool = True
     sap: SapConfig = field(default_factory=SapConfig)
     autonomy_trials: int = num(50, ge=0, le=1_000_000)
+    supervised_trials: int = num(50, ge=0, le=1_000_000)
 
 
 @dataclass
@@ -506,7 +513,48 @@ class PaperExperiment:
         out: dict[str, Any] = {"rounds": [asdict(m) for m in metrics]}
         if s.autonomy_trials and metrics:
             out["autonomy"] = self._sap_autonomy(task, Path(metrics[-1].checkpoint), s.autonomy_trials, sap_repo)
+        if s.supervised_trials and metrics:
+            out["supervised"] = self._sap_supervised(task, Path(metrics[-1].checkpoint), s.supervised_trials, sap_repo)
         return out
+
+    def _sap_supervised(self, task: str, tuned: Path, trials: int, repo_dir: Path) -> dict:
+        """The human-action ratio of ``task``'s policy before the first round and of ``tuned`` after the last, each
+        supervised (the rounds' help requests, reaction delay and supervisor) on the same evaluation seeds."""
+        run = self.cfg.sap.sap.run
+        kw = {"trials": trials, "csi": True, "dynamic": False, "supervisor": True,
+              "help_requests": run.inference.help_enabled, "reaction_delay_s": run.factors.reaction_delay_s}
+        before = self.arm("sap_supervised_before", task, **kw)
+        after = self._tuned_arm("sap_supervised_after", task, tuned, repo_dir, **kw)
+
+        def row(arm: str, r: EvalResult) -> dict:
+            steps = sum(t.steps for t in r.trials)
+            reasons: dict[str, int] = {}
+            for t in r.trials:
+                first = next((e["reason"] for e in t.events if e["kind"] == "takeover"), None)
+                if first is not None:
+                    reasons[first] = reasons.get(first, 0) + 1
+            return {"arm": arm, "trials": len(r.trials), "successes": r.summary.successes,
+                    "human_action_ratio": sum(t.correction_steps for t in r.trials) / max(steps, 1),
+                    "episodes_with_takeover": sum(t.takeovers > 0 for t in r.trials),
+                    "help_requests": sum(t.help_requests for t in r.trials), "first_takeover_reasons": reasons}
+
+        b, a = row("sap_supervised_before", before), row("sap_supervised_after", after)
+        fall = 1.0 - a["human_action_ratio"] / b["human_action_ratio"] if b["human_action_ratio"] > 0 else math.nan
+        return {"before": b, "after": a, "relative_fall": fall, "fell_by_a_third": bool(fall >= 1.0 / 3.0),
+                "seeds": [self.cfg.eval.seed, self.cfg.eval.seed + trials - 1]}
+
+    def _tuned_arm(self, name: str, task: str, tuned: Path, repo_dir: Path, **kw: Any) -> EvalResult:
+        """Run (or reuse) arm ``name`` of the fine-tuned checkpoint ``tuned`` (calibrated like the first policy, on
+        the round repository, unless it already is)."""
+        path = self.out / "arms" / name / "results.json"
+        if path.exists():
+            return EvalResult.from_dict(read_json(path))
+        if self.cfg.calibrate.enabled and not (tuned / "calibration.json").exists():
+            self._calibrate(tuned, task, repo_dir)
+        cfg = replace(self.cfg.eval, policy=str(tuned), task=task, progress=self.progress,
+                      camera=self.cfg.scene.camera_for(task), sim=self.cfg.scene.sim,
+                      inference=self.cfg.inference_for(task), **kw)
+        return evaluate(cfg, path.parent)
 
     def _sap_autonomy(self, task: str, tuned: Path, trials: int, repo_dir: Path) -> dict:
         """Autonomous success (static, CSI on, no supervisor, seeds ``eval.seed``..) of ``task``'s policy before the
@@ -517,16 +565,8 @@ class PaperExperiment:
         name = (f"table2_{task}_static" if trials == t2.trials and not t2.supervisor
                 and (self.out / "arms" / f"table2_{task}_static" / "results.json").exists() else "sap_before")
         before = self.arm(name, task, trials=trials, csi=True, dynamic=False, supervisor=False)
-        path = self.out / "arms" / "sap_after" / "results.json"
-        if path.exists():
-            after = EvalResult.from_dict(read_json(path))
-        else:
-            if self.cfg.calibrate.enabled:
-                self._calibrate(tuned, task, repo_dir)
-            cfg = replace(self.cfg.eval, policy=str(tuned), task=task, trials=trials, csi=True, dynamic=False,
-                          supervisor=False, progress=self.progress, camera=self.cfg.scene.camera_for(task),
-                          sim=self.cfg.scene.sim, inference=self.cfg.inference_for(task))
-            after = evaluate(cfg, path.parent)
+        after = self._tuned_arm("sap_after", task, tuned, repo_dir, trials=trials, csi=True, dynamic=False,
+                                supervisor=False)
 
         def row(arm: str, r: EvalResult) -> dict:
             s = r.summary

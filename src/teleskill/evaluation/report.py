@@ -222,6 +222,23 @@ def _part_sap(doc: _Doc, part: dict, base: Path, fig_dir: Path) -> None:
     rounds = part.get("rounds", [])
     keys = sorted({k for r in rounds for k in r if not isinstance(r[k], dict | list)})
     doc.table(keys, [[_fmt(r.get(k)) for k in keys] for r in rounds])
+    auto, sup = part.get("autonomy"), part.get("supervised")
+    rows = []
+    for label, d in (("autonomous success (no supervisor)", auto), ("supervised", sup)):
+        if not d:
+            continue
+        for when in ("before", "after"):
+            r = d[when]
+            rows.append([label, f"{when} ({r['arm']})", f"{r['successes']}/{r['trials']}",
+                         _fmt(r.get("human_action_ratio"), True) if "human_action_ratio" in r else "-",
+                         str(r.get("help_requests", "-"))])
+    if rows:
+        seeds = (auto or sup)["seeds"]
+        doc.p(f"Before the first round and after the last, on the same evaluation seeds {seeds[0]}-{seeds[1]}:")
+        doc.table(["measure", "policy", "success", "human-action ratio", "help requests"], rows)
+    if sup:
+        doc.p(f"Human-action ratio on the same scenes fell by {_fmt(sup['relative_fall'], True)} "
+              f"(target: a third): {'met' if sup['fell_by_a_third'] else 'missed'}.")
 
 
 def _part_rotation(doc: _Doc, part: dict, base: Path, fig_dir: Path) -> None:
