@@ -51,13 +51,19 @@ def test_sap_config_checks():
         SapConfig(finetune_steps=0)
 
 
-def test_one_tiny_sap_round(tmp_path):
-    repo = Repository(tmp_path / "repo")
-    for seed in range(2):
+def demonstrations(root, episodes=2):
+    """A repository of ``episodes`` synthetic 40-step pouring demonstrations."""
+    repo = Repository(root)
+    for seed in range(episodes):
         w = repo.begin_episode("pouring", "teleop", seed=seed)
         for st in synthetic_steps(40, height=32, width=32, seed=seed, t0=1000.0 + 100 * seed):
             w.append(st)
         w.save(success=True)
+    return repo
+
+
+def test_one_tiny_sap_round(tmp_path):
+    repo = demonstrations(tmp_path / "repo")
     init = save_checkpoint(tmp_path / "init", tiny_model())
     cfg = SapConfig(
         run=RunConfig(task="pouring", operator="expert", seed=0, display=False,
@@ -119,12 +125,7 @@ def test_a_round_without_corrections_keeps_the_policy(tmp_path):
 def test_recalibrate_runs_the_next_round_with_the_fine_tuned_checkpoints_eps(tmp_path, monkeypatch):
     import teleskill.inference.calibrate as calibrate
 
-    repo = Repository(tmp_path / "repo")
-    for seed in range(2):
-        w = repo.begin_episode("pouring", "teleop", seed=seed)
-        for st in synthetic_steps(40, height=32, width=32, seed=seed, t0=1000.0 + 100 * seed):
-            w.append(st)
-        w.save(success=True)
+    repo = demonstrations(tmp_path / "repo")
     init = save_checkpoint(tmp_path / "init", tiny_model())
     settings = {"quantile": 0.9, "level": 0.4, "median_max": None, "n_samples": 16, "k": 4, "measure": "det_std"}
     (init / calibrate.CALIBRATION_FILE).write_text(json.dumps({"eps": 5.0, **settings}))
