@@ -237,8 +237,10 @@ def _part_sap(doc: _Doc, part: dict, base: Path, fig_dir: Path) -> None:
         doc.p(f"Before the first round and after the last, on the same evaluation seeds {seeds[0]}-{seeds[1]}:")
         doc.table(["measure", "policy", "success", "human-action ratio", "help requests"], rows)
     if sup:
-        doc.p(f"Human-action ratio on the same scenes fell by {_fmt(sup['relative_fall'], True)} "
-              f"(target: a third): {'met' if sup['fell_by_a_third'] else 'missed'}.")
+        fall = sup["relative_fall"]
+        moved = f"rose by {_fmt(-fall, True)}" if fall < 0 else f"fell by {_fmt(fall, True)}"
+        doc.p(f"Human-action ratio on the same scenes {moved} (target: a fall of a third): "
+              f"{'met' if sup['fell_by_a_third'] else 'missed'}.")
 
 
 def _part_rotation(doc: _Doc, part: dict, base: Path, fig_dir: Path) -> None:
