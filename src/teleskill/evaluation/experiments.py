@@ -175,8 +175,8 @@ class SapSection(Config):
         sap: the rounds (:class:`teleskill.autonomy.config.SapConfig`).
         autonomy_trials: static autonomous trials (CSI on, no supervisor, the evaluation seeds) of the policy before
             the first round and of the last round's checkpoint (the target: no lower after than before); 0 skips.
-        supervised_trials: static *supervised* trials (the rounds' supervisor and help requests, the evaluation
-            seeds) of the policy before the first round and of the last round's checkpoint: the human-action ratio
+        supervised_trials: static *supervised* trials (the simulated supervisor with its default thresholds and
+            the rounds' reaction delay and help requests; the evaluation seeds) of the policy before the first round and of the last round's checkpoint: the human-action ratio
             of both on the same scenes. Each round draws new scenes, so the rounds' own ratios mix what the policy
             learnt with how hard its scenes were (the initial pick-and-place policy alone gave 20.8 %, 7.6 % and
             3.6 % on the three rounds' seeds, docs/results.md); this pair holds the scenes fixed. 0 skips.
@@ -519,7 +519,8 @@ class PaperExperiment:
 
     def _sap_supervised(self, task: str, tuned: Path, trials: int, repo_dir: Path) -> dict:
         """The human-action ratio of ``task``'s policy before the first round and of ``tuned`` after the last, each
-        supervised (the rounds' help requests, reaction delay and supervisor) on the same evaluation seeds."""
+        supervised on the same evaluation seeds (the rounds' help requests and reaction delay; the evaluation
+        harness's supervisor, i.e. the default ``SupervisorConfig``)."""
         run = self.cfg.sap.sap.run
         kw = {"trials": trials, "csi": True, "dynamic": False, "supervisor": True,
               "help_requests": run.inference.help_enabled, "reaction_delay_s": run.factors.reaction_delay_s}
