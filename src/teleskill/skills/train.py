@@ -440,12 +440,12 @@ def _train(
     model.eval()
     arrays, episodes = _scan(dataset, model if cache else None, cfg, ctx.device)
     train_idx, val_idx = split_items(episodes, cfg.val_fraction, cfg.seed)
-    if cfg.correction_share > 0.0:
-        train_idx = _oversample_corrections(dataset, train_idx, cfg.correction_share)
     if not stats_set:
         _set_stats(model, arrays, train_idx)
         if model.cfg.observation == "privileged":
             _set_privileged_stats(model, dataset, episodes[train_idx], arrays["state"][train_idx])
+    if cfg.correction_share > 0.0:  # after the statistics, which count every window once
+        train_idx = _oversample_corrections(dataset, train_idx, cfg.correction_share)
     base: Dataset = _CachedFeatures(arrays) if cache else dataset
     train_ds, val_ds = Subset(base, train_idx.tolist()), Subset(base, val_idx.tolist())
 
