@@ -88,6 +88,27 @@ def test_conformal_calibration_sets_xi_hat_map_and_help_threshold(tmp_path):
         ConservativeSkillPolicy.from_checkpoint(ckpt, cfg=InferenceConfig(k=16, measure="tcp_spread"))
 
 
+def test_help_requests_follow_the_conformal_band(tmp_path):
+    ckpt = save_checkpoint(tmp_path / "ckpt", make_model())
+    xi = ConservativeSkillPolicy(make_model(), InferenceConfig(k=16, measure="tcp_spread")).act(*obs()).xi
+    band = {"bin_s": 1.0, "times_s": [0.0, 1.0], "threshold": [10 * xi, xi / 2], "alpha": 0.05}
+    entry = {"measure": "tcp_spread", "alpha": 0.05, "threshold": 10 * xi, "band": band, "n_calibration_episodes": 20,
+             "score_window_s": 1.0, "floor_quantile": 0.5, "values": [0.0, xi / 2, xi * 2], "probs": [0.0, 0.5, 1.0]}
+    write_conformal(ckpt, {"tcp_spread": entry})
+    hz = 10.0  # one decision every H = 4 ticks: 0.4 s
+    for help_band, first in ((True, 1.1), (False, None)):  # the monitor latches on its second tick above
+        policy = ConservativeSkillPolicy.from_checkpoint(
+            ckpt, cfg=InferenceConfig(k=16, measure="tcp_spread", help_band=help_band), control_hz=hz)
+        flags = [policy.act(*obs()).help_requested for _ in range(20)]
+        when = flags.index(True) / hz if any(flags) else None
+        assert when == first  # the band: quiet for its loud first second, then the low threshold; off: 10 xi only
+    data = json.loads((ckpt / CALIBRATION_FILE).read_text())
+    data["conformal"]["tcp_spread"]["band"]["threshold"] = [float("nan"), 1.0]
+    (ckpt / CALIBRATION_FILE).write_text(json.dumps(data))
+    with pytest.raises(CheckpointError, match="invalid band"):
+        ConservativeSkillPolicy.from_checkpoint(ckpt, cfg=InferenceConfig(k=16, measure="tcp_spread"))
+
+
 def _rollouts_file(path):
     """A results.json of 20 successes and 5 failures whose tcp_spread rises 1 s before a drop."""
     from dataclasses import asdict

@@ -180,6 +180,7 @@ class UncertaintyExperiment:
                 write_conformal(self.ckpt, entries, str(read_meta(self.ckpt).get("sha256", "")),
                             f"experiment uncertainty: calibration seeds {c.seed}..{c.seed + c.trials - 1}, static + dynamic")
         return {"thresholds": {m: e["threshold"] for m, e in entries.items()},
+                "bands": {m: e["band"] for m, e in entries.items() if e.get("band")},
                 "episodes": {m: e["n_calibration_episodes"] for m, e in entries.items()}, "skipped": skipped}
 
     def _select(self, trials: list[TrialResult], measures: list[str]) -> tuple[str, dict]:
@@ -196,7 +197,7 @@ class UncertaintyExperiment:
 
     # -- analysis -----------------------------------------------------------------------------------------
     def measure_table(self, pool: list[TrialResult], takeover_pool: list[TrialResult], measures: list[str],
-                      thresholds: dict[str, float]) -> list[dict]:
+                      thresholds: dict[str, float], bands: dict[str, dict] | None = None) -> list[dict]:
         from teleskill.evaluation.uncertainty_quality import measure_auroc, measure_rows, operating_point
 
         c = self.cfg
@@ -206,6 +207,8 @@ class UncertaintyExperiment:
             row["takeover_1s"] = measure_auroc(takeover_pool, m, "takeover", 1.0, c.n_boot) if takeover_pool else None
             if m in thresholds:
                 row["operating"] = operating_point(pool, m, thresholds[m], c.window_s)
+            if bands and m in bands:
+                row["operating_band"] = operating_point(pool, m, bands[m], c.window_s)
         return rows
 
     def csi_table(self, arms: dict[str, list[TrialResult]]) -> list[dict]:
@@ -280,7 +283,8 @@ class UncertaintyExperiment:
         res["pool"] = {"arms": [n for n in arms if n.startswith("csi_on")], "rollouts": len(pool),
                        "successes": sum(bool(t.success) for t in pool), "onsets": onset_table(pool)["labels"],
                        "causes": onset_table(pool)["causes"], "seeds": [rep.seed, rep.seed + rep.trials - 1]}
-        res["measures"] = self.measure_table(pool, takeover_pool, measures, thresholds)
+        res["measures"] = self.measure_table(pool, takeover_pool, measures, thresholds,
+                                             res["calibration"].get("bands", {}))
         res["csi"] = self.csi_table(arms)
         res["delay"] = {"seeds": [d.seed, d.seed + d.trials - 1], "rows": self.csi_table(delay_arms)}
         res["onsets"] = {name: onset_table(trials) for name, trials in {**arms, **delay_arms}.items()}

@@ -151,15 +151,19 @@ def eventual_failure_auroc(trials: list[TrialResult], measure: str, first_s: flo
     return {"auroc": a, "ci95": (lo, hi), "positives": pos, "negatives": len(groups) - pos, "episodes": len(groups)}
 
 
-def first_alarm(trial: TrialResult, measure: str, threshold: float, window_s: float) -> float | None:
-    """Time [s] of the first decision whose running score exceeds ``threshold``, or None."""
+def first_alarm(trial: TrialResult, measure: str, threshold: float | dict, window_s: float) -> float | None:
+    """Time [s] of the first decision whose running score exceeds ``threshold`` (a number, or a time-varying
+    band of :func:`teleskill.inference.conformal_band.fit_band`), or None."""
+    from teleskill.inference.conformal_band import band_threshold
+
     t, r = decision_scores(trial, measure, window_s)
-    above = np.flatnonzero(r > threshold)
+    thr = band_threshold(threshold, t) if isinstance(threshold, dict) else threshold
+    above = np.flatnonzero(r > thr)
     return float(t[above[0]]) if above.size else None
 
 
-def operating_point(trials: list[TrialResult], measure: str, threshold: float, window_s: float) -> dict:
-    """Help requests at a threshold on the running score, per episode.
+def operating_point(trials: list[TrialResult], measure: str, threshold: float | dict, window_s: float) -> dict:
+    """Help requests at a threshold (a number or a time-varying band) on the running score, per episode.
 
     * detection rate: failed trials with an onset whose first alarm came at or before the onset;
     * false-alarm rate: successful trials with any alarm (Wilson 95 % interval);
@@ -186,7 +190,7 @@ def operating_point(trials: list[TrialResult], measure: str, threshold: float, w
                 det += 1
                 leads.append(on.time_s - alarm)
     return {
-        "threshold": threshold, "window_s": window_s,
+        "threshold": threshold if not isinstance(threshold, dict) else "band", "window_s": window_s,
         "detected": det, "failures_with_onset": n_fail, "detection_rate": det / n_fail if n_fail else math.nan,
         "detection_ci95": wilson_interval(det, n_fail),
         "false_alarms": fa, "successes": n_succ, "false_alarm_rate": fa / n_succ if n_succ else math.nan,

@@ -102,22 +102,26 @@ def write_uncertainty_report(res: dict, arms: dict[str, list[TrialResult]], pool
              f"Pool: {res['pool']['rollouts']} CSI-on report rollouts ({', '.join(res['pool']['arms'])}), "
              f"{res['pool']['successes']} successes; onset labels {res['pool']['onsets']}; causes {res['pool']['causes']}.", "",
              "## Measures side by side (report seeds; AUROC [95 % episode bootstrap] (positive/negative decisions))", ""]
-    keys = [k for k in res["measures"][0] if k not in ("measure", "operating")] if res["measures"] else []
+    keys = [k for k in res["measures"][0] if k not in ("measure", "operating", "operating_band")] if res["measures"] else []
     lines.append("| measure | " + " | ".join(keys) + " |")
     lines.append("|---|" + "---|" * len(keys))
     for r in res["measures"]:
         lines.append(f"| {r['measure']} | " + " | ".join(_auc(r.get(k)) for k in keys) + " |")
-    lines += ["", f"## At the conformal operating threshold (alpha {c['alpha']:g}, running mean over {c['window_s']:g} s; "
+    lines += ["", f"## At the conformal operating threshold and band (alpha {c['alpha']:g}, running mean over {c['window_s']:g} s; "
               "report seeds)", "",
               "| measure | threshold | detection (failures with onset) | false alarms on fresh successes [Wilson 95 %] | "
               "median lead [s] | timeouts without event alarmed |", "|---|---|---|---|---|---|"]
-    for r in res["measures"]:
-        op = r.get("operating")
+    bands = res["calibration"].get("bands", {})
+    for r, key in ((r, k) for r in res["measures"] for k in ("operating", "operating_band")):
+        op = r.get(key)
         if not op:
-            lines.append(f"| {r['measure']} | not calibrated | | | | |")
+            if key == "operating":
+                lines.append(f"| {r['measure']} | not calibrated | | | | |")
             continue
         lo, hi = op["false_alarm_ci95"]
-        lines.append(f"| {r['measure']} | {op['threshold']:.4g} | {op['detected']}/{op['failures_with_onset']} = "
+        thr = (f"band ({bands[r['measure']]['bin_s']:g} s bins)" if key == "operating_band"
+               else f"{op['threshold']:.4g}")
+        lines.append(f"| {r['measure']} | {thr} | {op['detected']}/{op['failures_with_onset']} = "
                      f"{_f(op['detection_rate'])} | {op['false_alarms']}/{op['successes']} = {_f(op['false_alarm_rate'])} "
                      f"[{_f(lo)}, {_f(hi)}] | {_f(op['median_lead_s'])} | {op['timeouts_no_event_alarmed']}/"
                      f"{op['timeouts_no_event']} |")

@@ -313,29 +313,43 @@ def quantile_table(scores: npt.ArrayLike, knots: int = 101) -> tuple[list[float]
     return uniq.tolist(), p.tolist()
 
 
-def conformal_entry(trials: list, measure: str, alpha: float, window_s: float, floor_quantile: float = 0.5) -> dict:
+def conformal_entry(trials: list, measure: str, alpha: float, window_s: float, floor_quantile: float = 0.5,
+                    band_bin_s: float = 1.0) -> dict:
     """Calibrate ``measure`` on the successful trials among ``trials`` (``TrialResult`` with decisions).
 
+    Args:
+        band_bin_s: time bin [s] of the time-varying band (:mod:`teleskill.inference.conformal_band`);
+            0 = no band.
+
     Returns:
-        ``{"measure", "alpha", "threshold", "n_calibration_episodes", "score_window_s", "floor_quantile",
-        "values", "probs", "seeds"}``: the conformal threshold on the running score, and the quantile map of
+        ``{"measure", "alpha", "threshold", "band", "n_calibration_episodes", "score_window_s",
+        "floor_quantile", "values", "probs", "seeds"}``: the single conformal threshold on the running score,
+        the time-varying band (None when it cannot be fitted, or ``band_bin_s`` = 0), and the quantile map of
         the held-out per-decision scores that sets ``xi_hat`` (0 below ``floor_quantile``, rising to 1 at
         the held-out maximum).
     """
+    from teleskill.inference.conformal_band import fit_band
     from teleskill.inference.measures import decision_series
 
     ok = [t for t in trials if t.success and t.decisions]
-    maxima, scores = [], []
+    maxima, scores, runs = [], [], []
     for t in ok:
         _, raw = decision_series(t.decisions, measure)
-        _, run = decision_series(t.decisions, measure, window_s)
+        times, run = decision_series(t.decisions, measure, window_s)
         if np.isfinite(run).any():
             maxima.append(float(np.nanmax(run)))
             scores.append(raw)
+            runs.append((times, run))
     if not maxima:
         raise ValueError(f"no successful calibration rollout logged measure {measure!r}")
     values, probs = quantile_table(np.concatenate(scores))
-    return {"measure": measure, "alpha": alpha, "threshold": conformal_threshold(maxima, alpha),
+    band = None
+    if band_bin_s > 0.0:
+        try:
+            band = fit_band(runs, alpha, band_bin_s)
+        except ValueError:  # too few episodes for alpha: conformal_threshold below says so
+            band = None
+    return {"measure": measure, "alpha": alpha, "threshold": conformal_threshold(maxima, alpha), "band": band,
             "n_calibration_episodes": len(maxima), "score_window_s": window_s, "floor_quantile": floor_quantile,
             "values": values, "probs": probs, "seeds": [int(t.seed) for t in ok]}
 

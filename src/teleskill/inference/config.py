@@ -57,6 +57,10 @@ class InferenceConfig(Config):
             horizon); 0 = all H (the paper). Fewer means more frequent re-planning from fresh images.
         score_window_s: the running score a conformal help request thresholds is the mean of the decision
             scores of the last ``score_window_s`` seconds [s] (``teleskill calibrate --alpha``).
+        help_band: with a conformal calibration that holds a time-varying band (``teleskill calibrate --alpha``
+            fits one), a help request fires when the running score crosses the band at the time since the
+            episode start (:mod:`teleskill.inference.conformal_band`); False = the single conformal threshold
+            (the highest running score a successful calibration episode reaches at any time).
     """
 
     k: int = num(64, ge=2, le=4096)
@@ -77,6 +81,7 @@ class InferenceConfig(Config):
     torch_threads: int = num(2, ge=1, le=1024)
     execute_steps: int = num(0, ge=0, le=1000)
     score_window_s: float = num(1.0, ge=0.0, le=3600.0)
+    help_band: bool = True
 
 
 def task_inference_config(base: InferenceConfig, task: str, execute_steps: dict[str, int],

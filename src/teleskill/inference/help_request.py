@@ -41,12 +41,14 @@ class HelpMonitor:
         """True while a help request is latched."""
         return self._latched
 
-    def update(self, xi_hat: float, t: float | None = None) -> bool:
+    def update(self, xi_hat: float, t: float | None = None, threshold: float | None = None) -> bool:
         """Feed one sample.
 
         Args:
-            xi_hat: normalised uncertainty of this control tick (NaN counts as above the threshold).
+            xi_hat: normalised uncertainty (or running score) of this control tick (NaN counts as above the
+                threshold).
             t: time of the sample [s]; defaults to ``ticks / control_hz``.
+            threshold: this sample's threshold (a time-varying band); None = the constructor's.
 
         Returns:
             True while a help request is latched: from the first sample at which ``xi_hat`` has been
@@ -56,7 +58,7 @@ class HelpMonitor:
         self._ticks += 1
         if self._latched:
             return True
-        if not (xi_hat <= self.threshold):  # above, or NaN
+        if not (xi_hat <= (self.threshold if threshold is None else threshold)):  # above, or NaN
             if self._above_since is None:
                 self._above_since = now
             if now - self._above_since > self.dwell_s:

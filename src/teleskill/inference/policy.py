@@ -11,7 +11,8 @@ Every decision also computes every measure of :mod:`teleskill.inference.measures
 checkpoint) and reports them in :attr:`PolicyStep.measures`; ``InferenceConfig.measure`` picks the one
 that drives CSI. With a conformal calibration of that measure in ``calibration.json``
 (``teleskill calibrate --alpha``), ``xi_hat`` is its held-out quantile map and help is requested when the
-running score (mean over ``score_window_s``) crosses the conformal threshold.
+running score (mean over ``score_window_s``) crosses the conformal band at the time since the episode start
+(``InferenceConfig.help_band``; the single conformal threshold when the calibration has no band or it is off).
 
 The policy never talks to the robot: the caller executes :attr:`PolicyStep.action` through
 ``teleskill.teleop.execute.ActionExecutor``. Fail-safe: a non-finite state or model output yields a
@@ -37,6 +38,7 @@ from teleskill.config import apply_overrides
 from teleskill.errors import CheckpointError, ConfigError
 from teleskill.inference.calibrate import CALIBRATION_FILE
 from teleskill.inference.config import DEFAULT_EPS, InferenceConfig
+from teleskill.inference.conformal_band import band_threshold
 from teleskill.inference.conservative import blend_skill, scale_action, speed_factor
 from teleskill.inference.help_request import HelpMonitor
 from teleskill.inference.measures import (
@@ -432,7 +434,10 @@ class ConservativeSkillPolicy:
         self._ticks += 1
         if not self.cfg.help_enabled:
             return False
-        return self.help.update(self._score if self.conformal is not None else self._xi_hat, t)
+        if self.conformal is None:
+            return self.help.update(self._xi_hat, t)
+        band = self.conformal.get("band") if self.cfg.help_band else None
+        return self.help.update(self._score, t, band_threshold(band, t) if band else None)
 
     def _hold(self, fault: str, t0: float, timing: dict[str, float] | None = None) -> PolicyStep:
         self._queue.clear()
@@ -463,7 +468,8 @@ def read_calibration(path: str | Path) -> dict | None:
 
     Raises:
         CheckpointError: the file exists but is not valid JSON, or holds neither a positive finite ``eps``
-            nor a valid ``conformal`` entry (finite ``threshold``, increasing ``values``/``probs``).
+            nor a valid ``conformal`` entry (finite ``threshold``, increasing ``values``/``probs``, and a band,
+            where there is one, with ``bin_s`` > 0 and finite thresholds).
     """
     p = Path(path) / CALIBRATION_FILE
     if not p.exists():
@@ -478,6 +484,10 @@ def read_calibration(path: str | Path) -> dict | None:
             ok = v.shape == q.shape and v.size >= 2 and np.isfinite(v).all() and (np.diff(v) > 0).all()
             if not (ok and np.isfinite(float(c["threshold"])) and 0.0 <= float(c["floor_quantile"]) < 1.0):
                 raise ValueError(f"conformal entry {name!r} is invalid")
+            band = c.get("band")
+            if band is not None and not (float(band["bin_s"]) > 0.0 and len(band["threshold"]) >= 1
+                                         and np.isfinite(np.asarray(band["threshold"], dtype=float)).all()):
+                raise ValueError(f"conformal entry {name!r} has an invalid band")
     except (json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError) as e:
         raise CheckpointError(f"{p} is corrupt ({e}); delete it and re-run `teleskill calibrate`") from e
     if not (np.isfinite(eps) and eps > 0.0):

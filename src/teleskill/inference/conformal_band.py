@@ -1,0 +1,97 @@
+"""A time-varying one-sided conformal band on the running uncertainty score (FAIL-Detect style, issue 16).
+
+A single threshold on the running score must sit above the highest score *any* successful episode reaches
+at *any* time, so it is set by the loudest phase of a successful episode (for the paper's ``det_std``: the
+first second, before the skill prior has settled). A band lets the threshold follow the phase: high where
+successful episodes are loud, low where they are quiet, with the same episode-level guarantee.
+
+Fit on the running scores of successful calibration episodes, in time bins of ``bin_s`` seconds since the
+episode start:
+
+* per episode and bin, the bin's highest running score ``v_ib``;
+* per bin, the mean ``m_b`` and the standard deviation ``s_b`` over the episodes that reached it (``s_b``
+  floored at ``scale_floor`` x the spread of all ``v_ib``, so a bin where every success is equally quiet
+  does not make a tiny difference an alarm); bins that fewer than ``min_episodes`` episodes reached are
+  pooled with every later bin into one last bin;
+* per episode, its normalised excess ``e_i = max_b (v_ib - m_b) / s_b``;
+* ``q``: the split-conformal ``ceil((n + 1)(1 - alpha))``-th smallest ``e_i``;
+* the band: ``threshold_b = m_b + q s_b``; after the last bin, the last bin's threshold.
+
+A fresh successful episode whose bins are exchangeable with the calibration episodes' crosses the band
+with probability <= alpha, up to the slack of estimating ``m_b`` and ``s_b`` on the same episodes
+(report the false-alarm rate measured on fresh successes). Pure math, no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+
+def _bin_maxima(times: np.ndarray, scores: np.ndarray, bin_s: float, n_bins: int) -> np.ndarray:
+    """(n_bins,) highest finite score per time bin; NaN where the episode has none; the last bin takes every
+    later time."""
+    out = np.full(n_bins, np.nan)
+    ok = np.isfinite(scores) & np.isfinite(times)
+    b = np.minimum(np.floor(np.maximum(times[ok], 0.0) / bin_s).astype(int), n_bins - 1)
+    for i, v in zip(b, scores[ok], strict=True):
+        out[i] = v if not np.isfinite(out[i]) else max(out[i], v)
+    return out
+
+
+def fit_band(episodes: list[tuple[npt.ArrayLike, npt.ArrayLike]], alpha: float, bin_s: float = 1.0,
+             min_episodes: int = 10, scale_floor: float = 0.05) -> dict:
+    """Fit the band on successful calibration episodes.
+
+    Args:
+        episodes: per successful episode, ``(times [s] since its start, running scores)`` of its decisions.
+        alpha: target false-alarm rate on successful episodes, in (0, 1).
+        bin_s: width of a time bin [s].
+        min_episodes: a bin fewer episodes reached is pooled with every later bin.
+        scale_floor: ``s_b`` is at least this fraction of the standard deviation of every bin maximum.
+
+    Returns:
+        ``{"bin_s", "times_s" (bin starts), "mean", "scale", "q", "threshold" (per bin), "episodes_per_bin",
+        "alpha"}``, JSON-ready.
+
+    Raises:
+        ValueError: bad arguments, no finite score, or fewer episodes than alpha needs.
+    """
+    from teleskill.inference.calibrate import conformal_threshold
+
+    if not bin_s > 0.0 or min_episodes < 1 or not 0.0 <= scale_floor:
+        raise ValueError(f"bin_s must be > 0, min_episodes >= 1, scale_floor >= 0 (got {bin_s}, {min_episodes}, "
+                         f"{scale_floor})")
+    eps = [(np.asarray(t, dtype=np.float64).ravel(), np.asarray(s, dtype=np.float64).ravel()) for t, s in episodes]
+    eps = [(t, s) for t, s in eps if t.size == s.size and np.isfinite(s).any()]
+    if not eps:
+        raise ValueError("need at least one successful calibration episode with a finite running score")
+    t_end = max(float(np.nanmax(t[np.isfinite(s)])) for t, s in eps)
+    n_bins = int(math.floor(max(t_end, 0.0) / bin_s)) + 1
+    v = np.stack([_bin_maxima(t, s, bin_s, n_bins) for t, s in eps])  # (episodes, bins)
+    reached = np.isfinite(v).sum(0)
+    last = int(np.flatnonzero(reached >= min(min_episodes, len(eps)))[-1]) + 1 if (reached > 0).any() else 1
+    if last < n_bins:  # pool the sparse tail into one last bin
+        tail = np.nanmax(np.where(np.isfinite(v[:, last - 1:]), v[:, last - 1:], -np.inf), axis=1)
+        v = np.concatenate([v[:, :last - 1], np.where(np.isfinite(tail), tail, np.nan)[:, None]], axis=1)
+    reached = np.isfinite(v).sum(0)
+    mean = np.array([np.nanmean(c) if n else np.nan for c, n in zip(v.T, reached, strict=True)])
+    sd = np.array([np.nanstd(c, ddof=1) if n > 1 else 0.0 for c, n in zip(v.T, reached, strict=True)])
+    floor = scale_floor * float(np.nanstd(v)) if np.isfinite(v).sum() > 1 else 0.0
+    scale = np.maximum(np.nan_to_num(sd), max(floor, 1e-300))
+    excess = np.nanmax((v - mean) / scale, axis=1)
+    q = conformal_threshold(excess, alpha)
+    return {"bin_s": float(bin_s), "times_s": (np.arange(v.shape[1]) * bin_s).tolist(), "mean": mean.tolist(),
+            "scale": scale.tolist(), "q": float(q), "threshold": (mean + q * scale).tolist(),
+            "episodes_per_bin": reached.astype(int).tolist(), "alpha": float(alpha)}
+
+
+def band_threshold(band: dict, t_s: float | npt.ArrayLike) -> float | np.ndarray:
+    """The band's threshold at time(s) ``t_s`` [s] since the episode start (the last bin's after its end)."""
+    thr = np.asarray(band["threshold"], dtype=np.float64)
+    t = np.asarray(t_s, dtype=np.float64)
+    i = np.clip(np.floor(np.maximum(t, 0.0) / float(band["bin_s"])).astype(int), 0, thr.size - 1)
+    out = thr[i]
+    return float(out) if out.ndim == 0 else out
