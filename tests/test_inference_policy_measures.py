@@ -158,3 +158,21 @@ def test_calibrate_alpha_from_rollouts_selects_and_auto_uses_it(tmp_path):
     assert auto.cfg.measure == "tcp_spread" and auto.conformal["threshold"] == e["threshold"]
     paper = ConservativeSkillPolicy.from_checkpoint(ckpt, cfg=InferenceConfig(k=8), overrides=["measure=det_std"])
     assert paper.cfg.measure == "det_std" and paper.conformal["measure"] == "det_std"  # one --set away
+    assert e["band"] and len(e["band"]["threshold"]) == 6 and e["band"]["episodes_per_bin"][0] == 20  # 12 decisions, 0.5 s
+
+    # re-calibrate the thresholds only, on rollouts whose scores are twice as high: the maps stay
+    doubled = json.loads(rollouts.read_text())
+    for t in doubled["trials"]:
+        for d in t["decisions"]:
+            d["tcp_spread"] *= 2.0
+    (tmp_path / "doubled.json").write_text(json.dumps(doubled))
+    out = CliRunner().invoke(app, ["calibrate", "--policy", str(ckpt), "--alpha", "0.05", "--rollouts",
+                                   str(tmp_path / "doubled.json"), "--thresholds-only", "--measures", "tcp_spread"])
+    assert out.exit_code == 0, out.output
+    after = json.loads((ckpt / CALIBRATION_FILE).read_text())["conformal"]
+    assert after["tcp_spread"]["threshold"] == pytest.approx(2 * e["threshold"])
+    assert after["tcp_spread"]["values"] == e["values"] and after["mixture_mi"] == data["conformal"]["mixture_mi"]
+    assert "doubled.json" in after["tcp_spread"]["threshold_source"]
+    out = CliRunner().invoke(app, ["calibrate", "--policy", str(ckpt), "--alpha", "0.05", "--rollouts",
+                                   str(rollouts), "--thresholds-only", "--measures", "logdet_std"])
+    assert out.exit_code == 1 and "without --thresholds-only first" in out.output

@@ -77,6 +77,7 @@ class UncertaintyExperimentConfig(Config):
         alpha: the conformal help requests' target false-alarm rate on successful episodes.
         window_s: running-score window [s].
         floor_quantile: held-out decision quantile below which ``xi_hat`` is 0.
+        band_bin_s: time bin [s] of the conformal band of help requests (0 = the single threshold only).
         horizons_s: "failure within h" horizons [s].
         select_horizon_s: the horizon whose calibration AUROC picks the winner.
         early_s: "eventual failure from the first ``early_s`` seconds".
@@ -97,6 +98,7 @@ class UncertaintyExperimentConfig(Config):
     alpha: float = num(0.05, gt=0.0, lt=1.0)
     window_s: float = num(1.0, ge=0.0, le=60.0)
     floor_quantile: float = num(0.5, ge=0.0, lt=1.0)
+    band_bin_s: float = num(1.0, ge=0.0, le=60.0)
     horizons_s: list[float] = num([1.0, 3.0], gt=0.0, le=600.0)
     select_horizon_s: float = num(1.0, gt=0.0, le=60.0)
     early_s: float = num(3.0, gt=0.0, le=60.0)
@@ -165,20 +167,37 @@ class UncertaintyExperiment:
                  time.perf_counter() - t0)
         return res.trials
 
-    def _calibrate(self, trials: list[TrialResult]) -> dict:
-        from teleskill.inference.calibrate import conformal_entry, write_conformal
+    def _calibrate(self, trials: list[TrialResult], csi_measure: str = "") -> dict:
+        """Conformal entries of every logged measure from ``trials``' successes, into ``OUT/policy``;
+        with ``csi_measure`` (the measure whose xi_hat map drove CSI in ``trials``): replace only the
+        help-request thresholds and bands of the existing entries, keep their xi_hat maps."""
+        from teleskill.inference.calibrate import (
+            conformal_entry,
+            conformal_thresholds,
+            update_thresholds,
+            write_conformal,
+        )
         from teleskill.skills.checkpoint import read_meta
 
+        c, cal = self.cfg, self.cfg.calibration
+        thresholds_only = bool(csi_measure)
         entries, skipped = {}, {}
         for m in _measures_logged(trials):
             try:
-                entries[m] = conformal_entry(trials, m, self.cfg.alpha, self.cfg.window_s, self.cfg.floor_quantile)
+                entries[m] = (conformal_thresholds(trials, m, c.alpha, c.window_s, c.band_bin_s) if thresholds_only
+                              else conformal_entry(trials, m, c.alpha, c.window_s, c.floor_quantile, c.band_bin_s))
             except ValueError as e:
                 skipped[m] = str(e)
-        c = self.cfg.calibration
-        if entries:
-                write_conformal(self.ckpt, entries, str(read_meta(self.ckpt).get("sha256", "")),
-                            f"experiment uncertainty: calibration seeds {c.seed}..{c.seed + c.trials - 1}, static + dynamic")
+        source = f"experiment uncertainty: calibration seeds {cal.seed}..{cal.seed + cal.trials - 1}, static + dynamic"
+        if thresholds_only:
+            from teleskill.inference.policy import read_calibration
+
+            known = set((read_calibration(self.ckpt) or {}).get("conformal", {}))
+            entries = {m: e for m, e in entries.items() if m in known}
+            if entries:
+                update_thresholds(self.ckpt, entries, source + f", CSI driven by {csi_measure}")
+        elif entries:
+            write_conformal(self.ckpt, entries, str(read_meta(self.ckpt).get("sha256", "")), source)
         return {"thresholds": {m: e["threshold"] for m, e in entries.items()},
                 "bands": {m: e["band"] for m, e in entries.items() if e.get("band")},
                 "episodes": {m: e["n_calibration_episodes"] for m, e in entries.items()}, "skipped": skipped}
@@ -197,7 +216,10 @@ class UncertaintyExperiment:
 
     # -- analysis -----------------------------------------------------------------------------------------
     def measure_table(self, pool: list[TrialResult], takeover_pool: list[TrialResult], measures: list[str],
-                      thresholds: dict[str, float], bands: dict[str, dict] | None = None) -> list[dict]:
+                      thresholds: dict[str, float], bands: dict[str, dict] | None = None,
+                      op_pool: list[TrialResult] | None = None) -> list[dict]:
+        """Per measure: AUROCs on ``pool``; help requests at ``thresholds`` / ``bands`` on ``op_pool``
+        (default ``pool``), the rollouts that ran under the CSI the thresholds were calibrated under."""
         from teleskill.evaluation.uncertainty_quality import measure_auroc, measure_rows, operating_point
 
         c = self.cfg
@@ -206,9 +228,9 @@ class UncertaintyExperiment:
             m = row["measure"]
             row["takeover_1s"] = measure_auroc(takeover_pool, m, "takeover", 1.0, c.n_boot) if takeover_pool else None
             if m in thresholds:
-                row["operating"] = operating_point(pool, m, thresholds[m], c.window_s)
+                row["operating"] = operating_point(op_pool or pool, m, thresholds[m], c.window_s)
             if bands and m in bands:
-                row["operating_band"] = operating_point(pool, m, bands[m], c.window_s)
+                row["operating_band"] = operating_point(op_pool or pool, m, bands[m], c.window_s)
         return rows
 
     def csi_table(self, arms: dict[str, list[TrialResult]]) -> list[dict]:
@@ -255,6 +277,13 @@ class UncertaintyExperiment:
             from teleskill.inference.calibrate import write_conformal
 
             write_conformal(self.ckpt, {}, selected=winner, selection=res["selection"])
+            # the thresholds above hold for the calibration arms' CSI; the winner's xi_hat map now drives CSI and
+            # changes every score's time course: re-calibrate the thresholds (not the maps) under it
+            deployed = (self.arm(f"cal_{winner}_static", cal.seed, cal.trials, measure=winner, **quiet)
+                        + self.arm(f"cal_{winner}_dynamic", cal.seed, cal.trials, measure=winner, dynamic=True,
+                                   **quiet))
+            res["calibration_deployed"] = {"csi_measure": winner, "seeds": [cal.seed, cal.seed + cal.trials - 1],
+                                           **self._calibrate(deployed, csi_measure=winner)}
         rep = c.report
         arms: dict[str, list[TrialResult]] = {}
         for cond in ("static", "dynamic"):
@@ -271,6 +300,12 @@ class UncertaintyExperiment:
             arms[f"csi_off_{cond}"] = self.arm(f"rep_off_{cond}", rep.seed, rep.trials, measure=winner, dynamic=dyn,
                                                csi=False, **quiet)
         pool = [t for name, trials in arms.items() if name.startswith("csi_on") for t in trials]
+        deployed = res.get("calibration_deployed")
+        if deployed:  # help requests are scored on the arms that run as the thresholds were calibrated
+            op_pool = arms[f"csi_on_{winner}_static"] + arms[f"csi_on_{winner}_dynamic"]
+            op_thr, op_bands = deployed["thresholds"], deployed.get("bands", {})
+        else:
+            op_pool, op_thr, op_bands = pool, res["calibration"]["thresholds"], res["calibration"].get("bands", {})
         d = c.delay
         delay_arms: dict[str, list[TrialResult]] = {}
         for delay in d.delays_s:
@@ -279,12 +314,13 @@ class UncertaintyExperiment:
                 delay_arms[name] = self.arm(name, d.seed, d.trials, measure=winner, csi=csi, dynamic=d.dynamic,
                                             supervisor=True, reaction_delay_s=float(delay))
         takeover_pool = [t for name, trials in delay_arms.items() if name.endswith("csi_on") for t in trials]
-        thresholds = res["calibration"]["thresholds"]
         res["pool"] = {"arms": [n for n in arms if n.startswith("csi_on")], "rollouts": len(pool),
                        "successes": sum(bool(t.success) for t in pool), "onsets": onset_table(pool)["labels"],
                        "causes": onset_table(pool)["causes"], "seeds": [rep.seed, rep.seed + rep.trials - 1]}
-        res["measures"] = self.measure_table(pool, takeover_pool, measures, thresholds,
-                                             res["calibration"].get("bands", {}))
+        res["measures"] = self.measure_table(pool, takeover_pool, measures, op_thr, op_bands, op_pool)
+        res["operating_pool"] = {"rollouts": len(op_pool), "successes": sum(bool(t.success) for t in op_pool),
+                                 "csi_measure": deployed["csi_measure"] if deployed else "the calibration arms' "
+                                 "(thresholds not re-calibrated under the winner's CSI)"}
         res["csi"] = self.csi_table(arms)
         res["delay"] = {"seeds": [d.seed, d.seed + d.trials - 1], "rows": self.csi_table(delay_arms)}
         res["onsets"] = {name: onset_table(trials) for name, trials in {**arms, **delay_arms}.items()}

@@ -107,8 +107,12 @@ def write_uncertainty_report(res: dict, arms: dict[str, list[TrialResult]], pool
     lines.append("|---|" + "---|" * len(keys))
     for r in res["measures"]:
         lines.append(f"| {r['measure']} | " + " | ".join(_auc(r.get(k)) for k in keys) + " |")
+    opp = res.get("operating_pool", {})
     lines += ["", f"## At the conformal operating threshold and band (alpha {c['alpha']:g}, running mean over {c['window_s']:g} s; "
               "report seeds)", "",
+              f"Scored on {opp.get('rollouts', res['pool']['rollouts'])} report rollouts ({opp.get('successes', '?')} "
+              f"successes) with CSI driven by {opp.get('csi_measure', 'the pool')}, thresholds calibrated under the "
+              "same CSI. Band: the time-varying one-sided conformal band (`teleskill.inference.conformal_band`).", "",
               "| measure | threshold | detection (failures with onset) | false alarms on fresh successes [Wilson 95 %] | "
               "median lead [s] | timeouts without event alarmed |", "|---|---|---|---|---|---|"]
     bands = res["calibration"].get("bands", {})

@@ -313,45 +313,77 @@ def quantile_table(scores: npt.ArrayLike, knots: int = 101) -> tuple[list[float]
     return uniq.tolist(), p.tolist()
 
 
-def conformal_entry(trials: list, measure: str, alpha: float, window_s: float, floor_quantile: float = 0.5,
-                    band_bin_s: float = 1.0) -> dict:
-    """Calibrate ``measure`` on the successful trials among ``trials`` (``TrialResult`` with decisions).
+def conformal_thresholds(trials: list, measure: str, alpha: float, window_s: float, band_bin_s: float = 1.0) -> dict:
+    """The help-request thresholds of ``measure`` from the successful trials among ``trials``: the single
+    conformal threshold on the running score and the time-varying band.
+
+    They hold only for rollouts run as the calibration rollouts were (same CSI, same ``xi_hat`` map): CSI
+    that slows the robot changes every score's time course.
 
     Args:
-        band_bin_s: time bin [s] of the time-varying band (:mod:`teleskill.inference.conformal_band`);
-            0 = no band.
+        band_bin_s: time bin [s] of the band (:mod:`teleskill.inference.conformal_band`); 0 = no band.
 
     Returns:
-        ``{"measure", "alpha", "threshold", "band", "n_calibration_episodes", "score_window_s",
-        "floor_quantile", "values", "probs", "seeds"}``: the single conformal threshold on the running score,
-        the time-varying band (None when it cannot be fitted, or ``band_bin_s`` = 0), and the quantile map of
-        the held-out per-decision scores that sets ``xi_hat`` (0 below ``floor_quantile``, rising to 1 at
-        the held-out maximum).
+        ``{"threshold", "band" (None when it cannot be fitted or ``band_bin_s`` = 0), "alpha",
+        "score_window_s", "n_calibration_episodes", "seeds"}``.
+
+    Raises:
+        ValueError: no successful trial logged ``measure``, or too few for ``alpha``.
     """
     from teleskill.inference.conformal_band import fit_band
     from teleskill.inference.measures import decision_series
 
-    ok = [t for t in trials if t.success and t.decisions]
-    maxima, scores, runs = [], [], []
-    for t in ok:
-        _, raw = decision_series(t.decisions, measure)
+    maxima, runs, seeds = [], [], []
+    for t in (t for t in trials if t.success and t.decisions):
         times, run = decision_series(t.decisions, measure, window_s)
         if np.isfinite(run).any():
             maxima.append(float(np.nanmax(run)))
-            scores.append(raw)
             runs.append((times, run))
+            seeds.append(int(t.seed))
     if not maxima:
         raise ValueError(f"no successful calibration rollout logged measure {measure!r}")
-    values, probs = quantile_table(np.concatenate(scores))
-    band = None
-    if band_bin_s > 0.0:
-        try:
-            band = fit_band(runs, alpha, band_bin_s)
-        except ValueError:  # too few episodes for alpha: conformal_threshold below says so
-            band = None
-    return {"measure": measure, "alpha": alpha, "threshold": conformal_threshold(maxima, alpha), "band": band,
-            "n_calibration_episodes": len(maxima), "score_window_s": window_s, "floor_quantile": floor_quantile,
-            "values": values, "probs": probs, "seeds": [int(t.seed) for t in ok]}
+    threshold = conformal_threshold(maxima, alpha)
+    band = fit_band(runs, alpha, band_bin_s) if band_bin_s > 0.0 else None
+    return {"threshold": threshold, "band": band, "alpha": alpha, "score_window_s": window_s,
+            "n_calibration_episodes": len(maxima), "seeds": seeds}
+
+
+def conformal_entry(trials: list, measure: str, alpha: float, window_s: float, floor_quantile: float = 0.5,
+                    band_bin_s: float = 1.0) -> dict:
+    """Calibrate ``measure`` on the successful trials among ``trials`` (``TrialResult`` with decisions).
+
+    Returns:
+        ``{"measure", "alpha", "threshold", "band", "n_calibration_episodes", "score_window_s",
+        "floor_quantile", "values", "probs", "seeds"}``: the help-request thresholds of
+        :func:`conformal_thresholds`, and the quantile map of the held-out per-decision scores that sets
+        ``xi_hat`` (0 below ``floor_quantile``, rising to 1 at the held-out maximum).
+    """
+    from teleskill.inference.measures import decision_series
+
+    entry = {"measure": measure, "floor_quantile": floor_quantile,
+             **conformal_thresholds(trials, measure, alpha, window_s, band_bin_s)}
+    ok = set(entry["seeds"])
+    scores = [decision_series(t.decisions, measure)[1] for t in trials if t.success and t.decisions and t.seed in ok]
+    entry["values"], entry["probs"] = quantile_table(np.concatenate(scores))
+    return entry
+
+
+def update_thresholds(ckpt_dir: str | Path, thresholds: dict[str, dict], source: str) -> Path:
+    """Replace the help-request thresholds (:func:`conformal_thresholds`) of existing conformal entries in
+    ``ckpt_dir/calibration.json``, keeping their ``xi_hat`` maps: re-calibration on rollouts run under the
+    CSI those maps drive (``teleskill calibrate --alpha --thresholds-only``).
+
+    Raises:
+        ValueError: a measure without a conformal entry to update.
+    """
+    p = Path(ckpt_dir) / CALIBRATION_FILE
+    data = json.loads(p.read_text()) if p.exists() else {}
+    missing = sorted(set(thresholds) - set(data.get("conformal", {})))
+    if missing:
+        raise ValueError(f"{p} has no conformal entry for {missing}: calibrate without --thresholds-only first")
+    for m, fields in thresholds.items():
+        data["conformal"][m].update(fields, threshold_source=source)
+    return _write_atomic(p, data)
 
 
 def write_conformal(ckpt_dir: str | Path, entries: dict[str, dict], weights_sha256: str = "", source: str = "",
@@ -370,7 +402,11 @@ def write_conformal(ckpt_dir: str | Path, entries: dict[str, dict], weights_sha2
     if selected:
         data["selected_measure"] = selected
         data["selection"] = selection or {}
-    fd, tmp = tempfile.mkstemp(dir=d, prefix=".calibration.", suffix=".json")
+    return _write_atomic(p, data)
+
+
+def _write_atomic(p: Path, data: dict) -> Path:
+    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=".calibration.", suffix=".json")
     with os.fdopen(fd, "w") as f:
         json.dump(data, f, indent=1)
     os.replace(tmp, p)

@@ -9,11 +9,17 @@ import typer
 
 
 def _conformal(policy: Path, alpha: float, rollouts: list[Path], task: str, episodes: int, seed: int,
-               measures: str, window: float, floor_quantile: float, sets: list[str]) -> None:
+               measures: str, window: float, floor_quantile: float, sets: list[str], band_bin: float = 1.0,
+               thresholds_only: bool = False) -> None:
     from teleskill.config import apply_overrides
     from teleskill.evaluation.harness import EvalConfig, resolve_policy, run_trials
     from teleskill.evaluation.results import EvalResult, read_json
-    from teleskill.inference.calibrate import conformal_entry, write_conformal
+    from teleskill.inference.calibrate import (
+        conformal_entry,
+        conformal_thresholds,
+        update_thresholds,
+        write_conformal,
+    )
     from teleskill.inference.measures import MEASURES
     from teleskill.skills.checkpoint import read_meta
 
@@ -26,14 +32,28 @@ def _conformal(policy: Path, alpha: float, rollouts: list[Path], task: str, epis
         trials = run_trials(cfg)
         source = f"{episodes} {task} rollouts, seeds {seed}..{seed + episodes - 1}"
     names = [m.strip() for m in measures.split(",") if m.strip()] or list(MEASURES)
+    if thresholds_only:
+        from teleskill.inference.policy import read_calibration
+
+        known = set((read_calibration(policy) or {}).get("conformal", {}))
+        names = [m for m in names if m in known] if not measures else names
     entries, skipped = {}, {}
     for name in names:
         try:
-            entries[name] = conformal_entry(trials, name, alpha, window, floor_quantile)
+            entries[name] = (conformal_thresholds(trials, name, alpha, window, band_bin) if thresholds_only
+                             else conformal_entry(trials, name, alpha, window, floor_quantile, band_bin))
         except ValueError as e:
             skipped[name] = str(e)
     if not entries:
         raise ValueError(f"no measure could be calibrated: {skipped}")
+    if thresholds_only:
+        path = update_thresholds(policy, entries, source)
+        for name, e in entries.items():
+            band = f", band of {len(e['band']['threshold'])} x {band_bin:g} s bins" if e["band"] else ""
+            typer.echo(f"{name:>12}: threshold {e['threshold']:.4g}{band} ({e['n_calibration_episodes']} episodes; "
+                       "xi_hat map kept)")
+        typer.echo(f"wrote {path}")
+        return
     from teleskill.evaluation.uncertainty_quality import measure_auroc
 
     aurocs = {m: measure_auroc(trials, m, "failure", 1.0, n_boot=0)["auroc"] for m in entries}
@@ -79,6 +99,11 @@ def register(app: typer.Typer) -> None:
         window: float = typer.Option(1.0, help="--alpha: running-score window [s] (InferenceConfig.score_window_s)."),
         floor_quantile: float = typer.Option(0.5, help="--alpha: held-out quantile below which xi_hat = 0."),
         set_: list[str] = typer.Option([], "--set", help="--alpha rollouts: EvalConfig overrides."),
+        band_bin: float = typer.Option(1.0, help="--alpha: time bin [s] of the conformal band that help requests "
+                                       "follow (0: the single threshold only)."),
+        thresholds_only: bool = typer.Option(False, "--thresholds-only", help="--alpha: replace only the help "
+                                             "thresholds and bands, keep the xi_hat maps. Run it on rollouts under "
+                                             "the CSI the first --alpha calibration set up: slowing changes the scores."),
     ) -> None:
         """Store CKPT/calibration.json (the weights and config.json are not modified).
 
@@ -86,7 +111,9 @@ def register(app: typer.Typer) -> None:
         that the median xi_hat <= --median-max.
 
         Conformal mode (--alpha): per measure, the split-conformal threshold on the running score from the
-        successful held-out rollouts, and the quantile map that sets xi_hat from the same rollouts.
+        successful held-out rollouts, a time-varying band (help requests follow it), and the quantile map that
+        sets xi_hat from the same rollouts. The thresholds hold for rollouts under the CSI the calibration
+        rollouts ran with; once the new map drives CSI, run --alpha --thresholds-only on fresh rollouts.
         """
         from teleskill.errors import TeleskillError
         from teleskill.inference.calibrate import calibrate_checkpoint
@@ -96,7 +123,8 @@ def register(app: typer.Typer) -> None:
             if task == "" and not rollouts:
                 raise typer.BadParameter("--alpha needs --task (pouring, pick_place or multi_skill) or --rollouts")
             try:
-                _conformal(policy, alpha, rollouts, task, episodes, seed, measures, window, floor_quantile, set_)
+                _conformal(policy, alpha, rollouts, task, episodes, seed, measures, window, floor_quantile, set_,
+                           band_bin, thresholds_only)
             except (TeleskillError, ValueError) as e:
                 typer.echo(f"calibrate: {e}", err=True)
                 raise typer.Exit(1) from e
