@@ -3,8 +3,11 @@ and the CSI ablation redone with the winner (issue 16).
 
 Seeds: three disjoint ranges. **Calibration** (``calibration.seed``..): CSI-on rollouts with the paper's
 measure, static and dynamic; their successes calibrate every measure (split-conformal threshold on the
-running score + the quantile map of ``xi_hat``, ``calibration.json``) and their AUROC for "failure within
-``select_horizon_s``" picks the winning measure. **Report** (``report.seed``..): never used for tuning;
+running score, a time-varying band, and the quantile map of ``xi_hat``, ``calibration.json``) and their AUROC
+for "failure within ``select_horizon_s``" picks the winning measure. The winner's map then drives CSI, which
+slows the robot and changes every score's time course, so the same calibration seeds run again under it
+(arms ``cal_<winner>_static`` / ``_dynamic``) and re-calibrate the help thresholds and bands only (the maps
+stay); help requests are scored on the report arms that run that CSI. **Report** (``report.seed``..): never used for tuning;
 per condition (static, dynamic) CSI on with the winner, CSI on with the paper's measure (``det_std``)
 through the same calibrated quantile map, the paper's CSI unchanged (``det_std``, ``eps = 2e-3``) and CSI
 off, on the same seeds. The CSI-on report arms (>= 200 rollouts) are the pool of the measure table;
