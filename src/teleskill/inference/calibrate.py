@@ -25,6 +25,7 @@ import numpy as np
 import numpy.typing as npt
 
 from teleskill.cameras.views import view_frames, view_names
+from teleskill.inference.conformal_band import conformal_threshold, fit_band
 from teleskill.inference.uncertainty import normalise_uncertainty
 from teleskill.spaces import start_action
 
@@ -277,25 +278,6 @@ def calibrate_checkpoint(
 # -- conformal help requests from held-out successful rollouts (issue 16) -------------------------------
 
 
-def conformal_threshold(episode_scores: npt.ArrayLike, alpha: float) -> float:
-    """Split-conformal threshold: the ``ceil((n + 1)(1 - alpha))``-th smallest of n calibration episodes'
-    maximal running scores, so that a fresh successful episode exceeds it with probability <= alpha.
-
-    Raises:
-        ValueError: alpha outside (0, 1), non-finite scores, or fewer than ``ceil(1 / alpha) - 1`` episodes.
-    """
-    s = np.sort(np.asarray(episode_scores, dtype=np.float64).ravel())
-    if not 0.0 < alpha < 1.0:
-        raise ValueError(f"alpha must be in (0, 1), got {alpha}")
-    if s.size == 0 or not np.isfinite(s).all():
-        raise ValueError("need finite running scores of at least one successful calibration episode")
-    k = math.ceil((s.size + 1) * (1.0 - alpha))
-    if k > s.size:
-        raise ValueError(f"alpha = {alpha} needs at least {math.ceil(1.0 / alpha) - 1} successful calibration "
-                         f"episodes, got {s.size}; run more calibration rollouts or raise alpha")
-    return float(s[k - 1])
-
-
 def quantile_table(scores: npt.ArrayLike, knots: int = 101) -> tuple[list[float], list[float]]:
     """Strictly increasing score quantiles and their probabilities (the empirical CDF for ``xi_hat``).
 
@@ -330,7 +312,6 @@ def conformal_thresholds(trials: list, measure: str, alpha: float, window_s: flo
     Raises:
         ValueError: no successful trial logged ``measure``, or too few for ``alpha``.
     """
-    from teleskill.inference.conformal_band import fit_band
     from teleskill.inference.measures import decision_series
 
     maxima, runs, seeds = [], [], []

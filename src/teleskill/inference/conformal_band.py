@@ -19,7 +19,8 @@ episode start:
 
 A fresh successful episode whose bins are exchangeable with the calibration episodes' crosses the band
 with probability <= alpha, up to the slack of estimating ``m_b`` and ``s_b`` on the same episodes
-(report the false-alarm rate measured on fresh successes). Pure math, no I/O.
+(report the false-alarm rate measured on fresh successes). :func:`conformal_threshold`, the split-conformal
+quantile both the band and the single threshold use, lives here too. Pure math, no I/O.
 """
 
 from __future__ import annotations
@@ -28,6 +29,25 @@ import math
 
 import numpy as np
 import numpy.typing as npt
+
+
+def conformal_threshold(episode_scores: npt.ArrayLike, alpha: float) -> float:
+    """Split-conformal threshold: the ``ceil((n + 1)(1 - alpha))``-th smallest of n calibration episodes'
+    maximal running scores, so that a fresh successful episode exceeds it with probability <= alpha.
+
+    Raises:
+        ValueError: alpha outside (0, 1), non-finite scores, or fewer than ``ceil(1 / alpha) - 1`` episodes.
+    """
+    s = np.sort(np.asarray(episode_scores, dtype=np.float64).ravel())
+    if not 0.0 < alpha < 1.0:
+        raise ValueError(f"alpha must be in (0, 1), got {alpha}")
+    if s.size == 0 or not np.isfinite(s).all():
+        raise ValueError("need finite running scores of at least one successful calibration episode")
+    k = math.ceil((s.size + 1) * (1.0 - alpha))
+    if k > s.size:
+        raise ValueError(f"alpha = {alpha} needs at least {math.ceil(1.0 / alpha) - 1} successful calibration "
+                         f"episodes, got {s.size}; run more calibration rollouts or raise alpha")
+    return float(s[k - 1])
 
 
 def _bin_maxima(times: np.ndarray, scores: np.ndarray, bin_s: float, n_bins: int) -> np.ndarray:
@@ -59,8 +79,6 @@ def fit_band(episodes: list[tuple[npt.ArrayLike, npt.ArrayLike]], alpha: float, 
     Raises:
         ValueError: bad arguments, no finite score, or fewer episodes than alpha needs.
     """
-    from teleskill.inference.calibrate import conformal_threshold
-
     if not bin_s > 0.0 or min_episodes < 1 or not 0.0 <= scale_floor:
         raise ValueError(f"bin_s must be > 0, min_episodes >= 1, scale_floor >= 0 (got {bin_s}, {min_episodes}, "
                          f"{scale_floor})")
