@@ -58,10 +58,12 @@ class DemoConfig(Config):
         trial_max_s: simulated time cap of an autonomous trial or supervised rollout [s].
         train: HSN training settings (``task`` is set per task). One torch thread: on 2 cores shared with
             anything else, 1 thread trained at ~6 steps/s where 2 threads gave ~3.
-        train_steps: optimisation steps per task (a task missing here gets ``train.steps``). Pick-and-place's
-            success still rose with steps on the learning-curve seeds 60000.. (80 demonstrations: 5/20, 10/20,
-            15/20 at 1000, 2000, 3000 steps), but 3600 steps took the fresh-clone demo past its 20 minutes.
-            Pouring's 6000 steps run on cached features of its frozen encoder (``task_model``), about a minute.
+        train_steps: optimisation steps per task (a task missing here gets ``train.steps``). Pick-and-place
+            trains 4500: the demo's 3000-step run resumed to 4500 gave 39/40 against 35/40 on the tuning seeds
+            50000.. and 57/60 against 48/60 on seeds 460000.. (10 won, 1 lost); 6000 gave 40/40 and 55/60 but
+            would take the demo past its 20 minutes (docs/results.md, tenth session). Pouring's 6000 steps run
+            on cached features of its frozen encoder (``task_model``), about a minute; 12000 and 20000 steps
+            made it stall (31/40 -> 15/40 and 19/40, tuning seeds).
         task_model: per-task changes to ``train.model`` (HSNConfig field -> value). Pouring's prior sees the
             previous action (``prior_history``: without it the prior could not tell a tilting bottle from one
             being set upright, docs/results.md) and uses a frozen, randomly initialised conv encoder whose
@@ -117,7 +119,7 @@ class DemoConfig(Config):
     max_episode_s: float = num(20.0, gt=0.0, le=86400.0)
     trial_max_s: float = num(30.0, gt=0.0, le=86400.0)
     train: TrainConfig = field(default_factory=lambda: dataclasses.replace(demo_config(), threads=1))
-    train_steps: dict[str, int] = num({"pick_place": 3000, "pouring": 6000}, ge=1)
+    train_steps: dict[str, int] = num({"pick_place": 4500, "pouring": 6000}, ge=1)
     task_model: dict[str, dict[str, Any]] = field(
         default_factory=lambda: {"pouring": {"prior_history": "prev_action", "encoder_frozen": True}})
     encoder_pretrain_steps: dict[str, int] = num({"pouring": 3000}, ge=0, le=10_000_000)
