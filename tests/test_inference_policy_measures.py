@@ -172,7 +172,7 @@ def test_calibrate_alpha_from_rollouts_selects_and_auto_uses_it(tmp_path):
     after = json.loads((ckpt / CALIBRATION_FILE).read_text())["conformal"]
     assert after["tcp_spread"]["threshold"] == pytest.approx(2 * e["threshold"])
     assert after["tcp_spread"]["values"] == e["values"] and after["mixture_mi"] == data["conformal"]["mixture_mi"]
-    assert "doubled.json" in after["tcp_spread"]["threshold_source"]
+    assert "doubled.json" in after["tcp_spread"]["threshold_source"] and after["tcp_spread"]["map_seeds"] == e["seeds"]
     out = CliRunner().invoke(app, ["calibrate", "--policy", str(ckpt), "--alpha", "0.05", "--rollouts",
                                    str(rollouts), "--thresholds-only", "--measures", "logdet_std"])
     assert out.exit_code == 1 and "without --thresholds-only first" in out.output

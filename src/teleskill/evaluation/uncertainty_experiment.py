@@ -7,8 +7,8 @@ running score, a time-varying band, and the quantile map of ``xi_hat``, ``calibr
 for "failure within ``select_horizon_s``" picks the winning measure. The winner's map then drives CSI, which
 slows the robot and changes every score's time course, so the same calibration seeds run again under it
 (arms ``cal_<winner>_static`` / ``_dynamic``) and re-calibrate the help thresholds and bands only (the maps
-stay); help requests are scored on the report arms that run that CSI. **Report** (``report.seed``..): never used for tuning;
-per condition (static, dynamic) CSI on with the winner, CSI on with the paper's measure (``det_std``)
+stay); help requests are scored on the report arms that run that CSI. **Report** (``report.seed``..): never
+used for tuning; per condition (static, dynamic) CSI on with the winner, CSI on with the paper's measure (``det_std``)
 through the same calibrated quantile map, the paper's CSI unchanged (``det_std``, ``eps = 2e-3``) and CSI
 off, on the same seeds. The CSI-on report arms (>= 200 rollouts) are the pool of the measure table;
 their successes are the fresh successes of the false-alarm rate. **Delay** (``delay.seed``..): the

@@ -363,7 +363,9 @@ def update_thresholds(ckpt_dir: str | Path, thresholds: dict[str, dict], source:
     if missing:
         raise ValueError(f"{p} has no conformal entry for {missing}: calibrate without --thresholds-only first")
     for m, fields in thresholds.items():
-        data["conformal"][m].update(fields, threshold_source=source)
+        entry = data["conformal"][m]
+        entry.setdefault("map_seeds", entry.get("seeds", []))  # the map's episodes; "seeds" become the thresholds'
+        entry.update(fields, threshold_source=source)
     return _write_atomic(p, data)
 
 
