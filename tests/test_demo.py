@@ -22,10 +22,12 @@ def test_demo_pipeline_tiny(tmp_path):
     assert len(saved["sap"]) == 1 and saved["sap"][0]["rollouts"] == 1
     assert (out / "report.html").stat().st_size > 1000
     assert (out / "checkpoints" / "pick_place" / "final" / "model.safetensors").exists()
-    # the round's policy (fine-tuned, or kept when no rollout needed a correction) is evaluated on its own
-    # calibrated eps, like the first one
+    # the round's policy is evaluated on its own calibrated eps, like the first one: a fine-tuned policy on a new
+    # calibration, a kept one (no rollout needed a correction) on the calibration its CSI-on arm ran on
     cal = json.loads((Path(saved["sap"][-1]["checkpoint"]) / "calibration.json").read_text())
     assert cal["eps"] == saved["tasks"]["pick_place"]["after_sap_calibration"]["eps"] > 0
+    if Path(saved["sap"][-1]["checkpoint"]).resolve() == Path(saved["tasks"]["pick_place"]["train"]["checkpoint"]).resolve():
+        assert saved["tasks"]["pick_place"]["after_sap_calibration"] == saved["tasks"]["pick_place"]["calibration"]
     assert results["wall_s"] > 0
 
 

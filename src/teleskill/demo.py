@@ -353,12 +353,20 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
         rounds = run_sap(sap_cfg, ckpts[task], repo, out / "sap", progress=True)
     results["sap"] = [dataclasses.asdict(r) for r in rounds]
     tuned = Path(rounds[-1].checkpoint)
-    # the fine-tuned policy gets its own eps, chosen like the first one's (otherwise it would run on the
-    # default eps while the CSI-on arm runs on a calibrated one)
-    cal, _ = calibrate_checkpoint(tuned, repo_dir, quantile=cfg.calibrate_quantile, level=cfg.level_for(task),
-                                  task=task, seed=cfg.seed, camera=cfg.camera_for(task))
-    results["tasks"][task]["after_sap_calibration"] = cal.to_dict() if hasattr(cal, "to_dict") else dataclasses.asdict(cal)
-    console.print(f"{task} after SAP: eps = {cal.eps:.4g}")
+    if tuned.resolve() == Path(ckpts[task]).resolve():
+        # no rollout needed a correction, so nothing was fine-tuned: the policy keeps its calibration. (Calibrating
+        # it again would overwrite the eps its CSI-on arm ran on with one drawn from a repository that now also
+        # holds the round's episodes: eps 474 -> 2419 in one demo, 18/20 -> 16/20 for the very same weights.)
+        results["tasks"][task]["after_sap_calibration"] = results["tasks"][task]["calibration"]
+        console.print(f"{task} after SAP: no correction, no fine-tuning; the policy and its eps are unchanged")
+    else:
+        # the fine-tuned policy gets its own eps, chosen like the first one's (otherwise it would run on the
+        # default eps while the CSI-on arm runs on a calibrated one)
+        cal, _ = calibrate_checkpoint(tuned, repo_dir, quantile=cfg.calibrate_quantile, level=cfg.level_for(task),
+                                      task=task, seed=cfg.seed, camera=cfg.camera_for(task))
+        results["tasks"][task]["after_sap_calibration"] = (cal.to_dict() if hasattr(cal, "to_dict")
+                                                           else dataclasses.asdict(cal))
+        console.print(f"{task} after SAP: eps = {cal.eps:.4g}")
     ecfg = EvalConfig(policy=str(tuned), task=task, trials=cfg.eval_trials, seed=eval_seed, csi=True, camera=cfg.camera_for(task),
                       sim=cfg.sim, inference=cfg.inference_for(task),
                       supervisor=False, help_requests=False, workers=cfg.collect_workers,

@@ -64,8 +64,10 @@ def _conformal(policy: Path, alpha: float, rollouts: list[Path], task: str, epis
     n_ok = sum(bool(t.success) for t in trials)
     typer.echo(f"{n_ok}/{len(trials)} calibration rollouts succeeded ({source})")
     for name, e in entries.items():
+        band = (f"; band {min(e['band']['threshold']):.4g}..{max(e['band']['threshold']):.4g} over "
+                f"{len(e['band']['threshold'])} x {band_bin:g} s bins") if e.get("band") else ""
         typer.echo(f"{name:>12}: threshold {e['threshold']:.4g} on the {window:g} s running score "
-                   f"(alpha {alpha:g}, {e['n_calibration_episodes']} episodes)")
+                   f"(alpha {alpha:g}, {e['n_calibration_episodes']} episodes){band}")
     for name, why in skipped.items():
         typer.echo(f"{name:>12}: not calibrated ({why})")
     typer.echo(f"selected (AUROC, failure within 1 s, on these rollouts): {selected or 'none: no failure onsets'}")
