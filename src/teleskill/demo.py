@@ -60,8 +60,8 @@ class DemoConfig(Config):
             anything else, 1 thread trained at ~6 steps/s where 2 threads gave ~3.
         train_steps: optimisation steps per task (a task missing here gets ``train.steps``). Pick-and-place
             trains 4500: the demo's 3000-step run resumed to 4500 gave 39/40 against 35/40 on the tuning seeds
-            50000.. and 57/60 against 48/60 on seeds 460000.. (10 won, 1 lost); 6000 gave 40/40 and 55/60 but
-            would take the demo past its 20 minutes (docs/results.md, tenth session). Pouring's 6000 steps run
+            50000.. and 57/60 against 48/60 on seeds 460000.. (10 won, 1 lost); 6000 gave 40/40 and 55/60 and
+            costs about 4 minutes more (docs/results.md, tenth session). Pouring's 6000 steps run
             on cached features of its frozen encoder (``task_model``), about a minute; 12000 and 20000 steps
             made it stall (31/40 -> 15/40 and 19/40, tuning seeds).
         task_model: per-task changes to ``train.model`` (HSNConfig field -> value). Pouring's prior sees the
