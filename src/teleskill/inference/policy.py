@@ -147,6 +147,9 @@ class ConservativeSkillPolicy:
 
     def set_conformal(self, entry: dict | None) -> None:
         """Use a conformal calibration entry of ``cfg.measure`` (see :mod:`teleskill.inference.calibrate`)."""
+        if entry is not None and entry.get("band"):  # the band is read every tick: convert its thresholds once
+            band = entry["band"]
+            entry = {**entry, "band": {**band, "threshold": np.asarray(band["threshold"], dtype=np.float64)}}
         self.conformal = entry
         if entry is None:
             self.help = HelpMonitor(self.cfg.help_threshold, self.cfg.help_dwell_s, self.control_hz)
