@@ -306,7 +306,7 @@ def conformal_thresholds(trials: list, measure: str, alpha: float, window_s: flo
         band_bin_s: time bin [s] of the band (:mod:`teleskill.inference.conformal_band`); 0 = no band.
 
     Returns:
-        ``{"threshold", "band" (None when it cannot be fitted or ``band_bin_s`` = 0), "alpha",
+        ``{"threshold", "band" (None when ``band_bin_s`` = 0), "alpha",
         "score_window_s", "n_calibration_episodes", "seeds"}``.
 
     Raises:
