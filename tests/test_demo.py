@@ -29,6 +29,23 @@ def test_demo_pipeline_tiny(tmp_path):
     if Path(saved["sap"][-1]["checkpoint"]).resolve() == Path(saved["tasks"]["pick_place"]["train"]["checkpoint"]).resolve():
         assert saved["tasks"]["pick_place"]["after_sap_calibration"] == saved["tasks"]["pick_place"]["calibration"]
     assert results["wall_s"] > 0
+    # demonstrations record the policy camera only (record_cameras adds others)
+    from teleskill.data.repository import Repository
+
+    with Repository(out / "repository") as repo:
+        recorded = [set(e.cameras) for e in repo.episodes(task="pick_place", source="scripted")]
+    assert recorded and all(c == {"wrist"} for c in recorded), recorded
+
+
+def test_demo_refuses_unknown_record_camera():
+    import pytest
+
+    from teleskill.errors import ConfigError
+
+    assert DemoConfig(record_cameras=["front"]).cameras_recorded("pick_place") == ("wrist", "front")
+    assert DemoConfig(record_cameras=["front"]).cameras_recorded("pouring") == ("front",)
+    with pytest.raises(ConfigError, match="record_cameras"):
+        DemoConfig(record_cameras=["ceiling"]).check()
 
 
 def test_tasks_train_side_by_side_exactly_as_one_after_the_other(tmp_path):

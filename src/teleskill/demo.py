@@ -53,7 +53,11 @@ class DemoConfig(Config):
             reproduces its choice.
         task_cameras: per-task policy camera. Pick-and-place watches the ``wrist`` (eye-in-hand) camera: from
             ``front`` the 64 px policy missed the apple by 1-2 cm along x, the image's depth axis, while the
-            2F-85's pads forgive only ~1 cm there (their half-width). Demonstrations record it beside rear and front.
+            2F-85's pads forgive only ~1 cm there (their half-width).
+        record_cameras: cameras the demonstrations record beside each task's policy camera (``rear``, ``front``,
+            ``wrist``). None by default: every stage after collection reads only the policy camera, and each camera
+            rendered costs collection time (20 pick-and-place demonstrations on this machine: 14.2 s with the wrist
+            camera alone, 24.2 s with front and wrist, 31.6 s with rear, front and wrist).
         max_episode_s: simulated time cap of a demonstration [s].
         trial_max_s: simulated time cap of an autonomous trial or supervised rollout [s].
         train: HSN training settings (``task`` is set per task). One torch thread: on 2 cores shared with
@@ -116,6 +120,7 @@ class DemoConfig(Config):
     image_size: int = num(64, ge=8, le=4096)
     camera: str = "front"
     task_cameras: dict[str, str] = field(default_factory=lambda: {"pick_place": "wrist"})
+    record_cameras: list[str] = field(default_factory=list)
     max_episode_s: float = num(20.0, gt=0.0, le=86400.0)
     trial_max_s: float = num(30.0, gt=0.0, le=86400.0)
     train: TrainConfig = field(default_factory=lambda: dataclasses.replace(demo_config(), threads=1))
@@ -149,6 +154,11 @@ class DemoConfig(Config):
                 raise ConfigError(f"{name}: unknown task(s) {unknown}; use {', '.join(SCENE_TASKS)}")
         for task in self.execute_steps:
             task_inference_config(InferenceConfig(), task, self.execute_steps, self.model_for(task).horizon)
+        from teleskill.sim.scene import CAMERA_NAMES
+
+        unknown = sorted(set(self.record_cameras) - set(CAMERA_NAMES))
+        if unknown:
+            raise ConfigError(f"record_cameras: unknown camera(s) {unknown}; use {', '.join(CAMERA_NAMES)}")
 
     def model_for(self, task: str) -> HSNConfig:
         """``train.model`` with ``task_model[task]`` applied (ConfigError naming a bad field or value)."""
@@ -165,6 +175,10 @@ class DemoConfig(Config):
     def camera_for(self, task: str) -> str:
         """The policy camera of ``task``: ``task_cameras[task]``, else ``camera``."""
         return self.task_cameras.get(task, self.camera)
+
+    def cameras_recorded(self, task: str) -> tuple[str, ...]:
+        """The cameras ``task``'s demonstrations record: its policy camera's views, then ``record_cameras``."""
+        return tuple(dict.fromkeys((*view_names(self.camera_for(task)), *self.record_cameras)))
 
 
 def narrow_pick_place() -> SimConfig:
@@ -286,7 +300,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
             rep = collect(repo_dir, CollectConfig(task=task, episodes=wanted - have if reports else wanted,
                                                   workers=cfg.collect_workers, backend=cfg.backend,
                                                   ray_address=cfg.ray_address, seed=seed, image_size=cfg.image_size,
-                                                  cameras=tuple(dict.fromkeys(("rear", "front", *view_names(cfg.camera_for(task))))),
+                                                  cameras=cfg.cameras_recorded(task),
                                                   keep_failed=False, max_episode_s=cfg.max_episode_s,
                                                   sim=cfg.sim))
             reports.append(rep.as_dict())

@@ -37,6 +37,8 @@ class HSNConfig(Config):
         encoder_pretrain_steps: with ``encoder_frozen``, first train the (fresh) image encoder this many steps to
             regress the TCP position at the demonstration's next keyframe (grasp, release, configuration change;
             :mod:`teleskill.skills.encoder_pretrain`), then freeze it. 0: the frozen encoder stays random.
+        encoder_pretrain_target: what the keyframe pretraining regresses: ``position`` (the keyframe's TCP position
+            [m, base frame]) or ``offset`` (that position minus the frame's own TCP position: what a wrist camera sees).
         pretrained_weights: optional local torchvision-format ResNet18 state dict file (safetensors);
             never downloaded.
         feature_dim: conv encoder output size (resnet18 always gives 512).
@@ -86,6 +88,7 @@ class HSNConfig(Config):
     observation: Literal["image", "privileged"] = "image"
     encoder_frozen: bool = False
     encoder_pretrain_steps: int = num(0, ge=0, le=10_000_000)
+    encoder_pretrain_target: Literal["position", "offset"] = "position"
     pretrained_weights: str = ""
     feature_dim: int = num(128, ge=1, le=65536)
     conv_pool: Literal["spatial_softmax", "avg"] = "spatial_softmax"

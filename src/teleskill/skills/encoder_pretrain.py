@@ -42,14 +42,17 @@ def keyframe_steps(action: np.ndarray) -> np.ndarray:
     return np.flatnonzero(change)
 
 
-def keyframe_targets(state: np.ndarray, action: np.ndarray) -> np.ndarray:
-    """(T, 3) TCP position [m, base frame] at the next keyframe at or after each tick of one episode."""
+def keyframe_targets(state: np.ndarray, action: np.ndarray, offset: bool = False) -> np.ndarray:
+    """(T, 3) TCP position [m, base frame] at the next keyframe at or after each tick of one episode; with
+    ``offset`` that position minus the tick's own TCP position (the displacement still to go, base frame [m]):
+    what an eye-in-hand camera can see, where the absolute position also needs the arm's pose."""
     s = np.asarray(state, np.float64)
     if len(s) != len(action):
         raise ValueError(f"{len(s)} states but {len(action)} actions")
     keys = keyframe_steps(action)
     nxt = keys[np.searchsorted(keys, np.arange(len(s)), side="left")]
-    return s[nxt, TCP_XYZ].astype(np.float32)
+    target = s[nxt, TCP_XYZ] - (s[:, TCP_XYZ] if offset else 0.0)
+    return target.astype(np.float32)
 
 
 @dataclass

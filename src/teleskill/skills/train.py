@@ -242,7 +242,8 @@ def _pretrain_encoder(model: HSN, dataset: Dataset, cfg: TrainConfig, progress: 
     ids = np.array([e[0] for e in eps], np.int64)
     item_eps = np.repeat(ids, [len(e[2]) for e in eps])
     val_ids = set(item_eps[split_items(item_eps, cfg.val_fraction, cfg.seed)[1]].tolist())
-    rep = pretrain_encoder(model, [e[1] for e in eps], [keyframe_targets(e[2], e[3]) for e in eps],
+    offset = model.cfg.encoder_pretrain_target == "offset"
+    rep = pretrain_encoder(model, [e[1] for e in eps], [keyframe_targets(e[2], e[3], offset=offset) for e in eps],
                            [int(i) in val_ids for i in ids], steps=model.cfg.encoder_pretrain_steps,
                            batch_size=cfg.batch_size, lr=cfg.lr, seed=cfg.seed, progress=progress)
     if rep.val_error_m is not None:
