@@ -28,6 +28,9 @@ def test_keyframes_are_grasps_releases_configuration_changes_and_the_end():
     assert keyframe_steps(a).tolist() == [2, 5, 6, 7]
     x = keyframe_targets(s, a)[:, 0]
     np.testing.assert_allclose(x, [0.02, 0.02, 0.02, 0.05, 0.05, 0.05, 0.06, 0.07], atol=1e-6)
+    # the offset: what is still to go from each tick's own TCP position
+    off = keyframe_targets(s, a, offset=True)[:, 0]
+    np.testing.assert_allclose(off, [0.02, 0.01, 0.0, 0.02, 0.01, 0.0, 0.0, 0.0], atol=1e-6)
     assert keyframe_steps(_episode([1])[1]).tolist() == [0]  # one tick: the end is its own keyframe
     with pytest.raises(ValueError):
         keyframe_targets(np.zeros((3, 16)), a)

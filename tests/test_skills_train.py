@@ -210,3 +210,29 @@ def test_correction_share_repeats_the_correction_windows(tmp_path):
     with pytest.raises(ConfigError, match="correction_share"):
         train(_cfg(steps=1, correction_share=0.5), SyntheticSkillDataset(episodes=2, steps=10, horizon=5,
                                                                         image_size=(16, 16)), tmp_path / "x")
+
+
+def test_bf16_precision_trains_the_encoder_under_autocast_and_saves_float32(tmp_path, data, monkeypatch):
+    """``precision="bf16"``: the encoder's training passes run in bfloat16 (what it saw is recorded here), the
+    validation passes and the saved weights in float32, and the loss still falls."""
+    from teleskill.skills.conv_encoder import ConvEncoder
+
+    seen: list[torch.dtype] = []
+    forward = ConvEncoder.forward
+
+    def spy(self, x):
+        seen.append(self.net[0](x[:1]).dtype)  # the first convolution's output dtype in this pass
+        return forward(self, x)
+
+    monkeypatch.setattr(ConvEncoder, "forward", spy)
+    res = train(_cfg(precision="bf16", steps=40, val_every=20), data, tmp_path / "bf16", progress=False)
+    assert torch.bfloat16 in seen and torch.float32 in seen  # training passes bf16, validation fp32
+    model, _ = load_checkpoint(res.checkpoint)
+    assert model.encoder_autocast is None
+    assert all(p.dtype == torch.float32 for p in model.parameters())
+    rows = [r for r in _rows(tmp_path / "bf16" / "metrics.csv") if r["split"] == "train"]
+    assert float(rows[-1]["loss"]) < float(rows[0]["loss"])
+    fp32 = train(_cfg(steps=40, val_every=20), data, tmp_path / "fp32", progress=False)
+    m32, _ = load_checkpoint(fp32.checkpoint)
+    w16 = model.image_encoder.net[0].weight
+    assert not torch.equal(w16, m32.image_encoder.net[0].weight)  # the precision changed the run

@@ -143,7 +143,8 @@ def pretrain_encoder(model: nn.Module, images: Sequence[np.ndarray], targets: Se
         frames = x_t[idx]
         x = model.preprocess(frames.permute(0, 3, 1, 2).contiguous())
         x = _shift(x, shift_px, gen)
-        loss = nn.functional.mse_loss(head(enc((x - model.img_mean) / model.img_std)), y_t[idx.to(device)])
+        loss = nn.functional.mse_loss(head(model.run_image_encoder((x - model.img_mean) / model.img_std)),
+                                      y_t[idx.to(device)])
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()

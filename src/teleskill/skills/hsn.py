@@ -154,6 +154,18 @@ class HSN(nn.Module):
             x = F.interpolate(x, size=tuple(self.cfg.image_size), mode="bilinear", antialias=True, align_corners=False)
         return x
 
+    #: dtype the image encoder's convolutions run in under autocast (``TrainConfig.precision``), float32 when None.
+    #: Training sets it for its own run only; a loaded checkpoint, calibration and rollouts run in float32.
+    encoder_autocast: torch.dtype | None = None
+
+    def run_image_encoder(self, x: Tensor) -> Tensor:
+        """The image encoder on normalised images (B, 3, h, w) -> float32 features (B, F), under
+        ``encoder_autocast`` where set."""
+        if self.encoder_autocast is None:
+            return self.image_encoder(x)
+        with torch.autocast(x.device.type, dtype=self.encoder_autocast):
+            return self.image_encoder(x).float()
+
     def encode_image(self, image: Tensor) -> Tensor:
         """(B, 3, h, w) uint8 RGB or float in [0, 1] -> image feature (B, F) (ImageNet normalisation inside)."""
         if self.cfg.observation == "privileged":
@@ -161,8 +173,8 @@ class HSN(nn.Module):
         x = (self.preprocess(image) - self.img_mean) / self.img_std
         if self.cfg.encoder_frozen:
             with torch.no_grad():
-                return self.image_encoder(x)
-        return self.image_encoder(x)
+                return self.run_image_encoder(x)
+        return self.run_image_encoder(x)
 
     def encode_privileged(self, priv: Tensor, state: Tensor) -> Tensor:
         """(B, 6) ``[object xyz, target xyz]`` [m] and the raw state (B, 16) (:mod:`teleskill.skills.privileged`)

@@ -436,8 +436,14 @@ def _train(
     dataset = _open_dataset(data, cfg, model)
     cache = model.cfg.encoder_frozen and cfg.cache_features
     pretrain = None
+    # bf16 autocast for the encoder's training passes only: cached features, validation and the saved weights stay fp32
+    autocast = torch.bfloat16 if cfg.precision == "bf16" else None
     if not stats_set and model.cfg.encoder_frozen and model.cfg.encoder_pretrain_steps and model.cfg.observation == "image":
-        pretrain = _pretrain_encoder(model, dataset, cfg, progress and ctx.is_main)
+        model.encoder_autocast = autocast
+        try:
+            pretrain = _pretrain_encoder(model, dataset, cfg, progress and ctx.is_main)
+        finally:
+            model.encoder_autocast = None
     model.eval()
     arrays, episodes = _scan(dataset, model if cache else None, cfg, ctx.device)
     train_idx, val_idx = split_items(episodes, cfg.val_fraction, cfg.seed)
@@ -506,7 +512,9 @@ def _train(
         nonlocal best
         if val_loader is None:
             return
+        model.encoder_autocast = None
         v = _validate(ddp, model, val_loader, ctx)
+        model.encoder_autocast = autocast
         metrics.update({f"val/{k}": x for k, x in v.items()})
         log.row(step, "val", v)
         if v["prior_recon"] < best:
@@ -516,6 +524,7 @@ def _train(
 
     try:
         while step < total:
+            model.encoder_autocast = autocast  # off again in validate()
             sampler.set_epoch(epoch)
             sampler.skip = batch_i * loader.batch_size
             for batch in loader:
@@ -561,6 +570,7 @@ def _train(
         save(out / "final", with_state=True)
         D.barrier(ctx)
     finally:
+        model.encoder_autocast = None
         log.close()
     return TrainResult(checkpoint=out / "final", metrics=dict(metrics), steps=step)
 
