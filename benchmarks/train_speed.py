@@ -2,6 +2,7 @@
 each image encoder at the default resolution, and with a frozen encoder on cached features.
 
 Usage: ``.venv/bin/python benchmarks/train_speed.py [--threads N] [--batch 64] [--steps 10]``.
+``demo_conv_bf16_samples_per_s`` is the demo model with the encoder under bfloat16 autocast (``TrainConfig.precision``).
 The last line printed is one JSON object.
 """
 
@@ -29,8 +30,9 @@ def main() -> None:
     torch.manual_seed(0)
     b = args.batch
 
-    def rate(cfg: HSNConfig, cached: bool) -> float:
+    def rate(cfg: HSNConfig, cached: bool, autocast: torch.dtype | None = None) -> float:
         m = HSN(cfg).train()
+        m.encoder_autocast = autocast
         opt = torch.optim.RAdam([p for p in m.parameters() if p.requires_grad], lr=3e-4)
         img = torch.randint(0, 256, (b, 3, *cfg.image_size), dtype=torch.uint8)
         s, a = torch.randn(b, 16), torch.randn(b, cfg.horizon, 9)
@@ -72,6 +74,7 @@ def main() -> None:
         "load_avg_1min": os.getloadavg()[0],
         "conv_samples_per_s": rate(default, cached=False),
         "demo_conv_samples_per_s": rate(demo_config().model, cached=False),
+        "demo_conv_bf16_samples_per_s": rate(demo_config().model, cached=False, autocast=torch.bfloat16),
         "resnet18_samples_per_s": rate(res18, cached=False),
         "resnet18_frozen_samples_per_s": rate(res18_frozen, cached=False),
         "resnet18_frozen_cached_samples_per_s": rate(res18_frozen, cached=True),

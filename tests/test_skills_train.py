@@ -227,8 +227,8 @@ def test_bf16_precision_trains_the_encoder_under_autocast_and_saves_float32(tmp_
     monkeypatch.setattr(ConvEncoder, "forward", spy)
     res = train(_cfg(precision="bf16", steps=40, val_every=20), data, tmp_path / "bf16", progress=False)
     assert torch.bfloat16 in seen and torch.float32 in seen  # training passes bf16, validation fp32
-    model, _ = load_checkpoint(res.checkpoint)
-    assert model.encoder_autocast is None
+    model, meta = load_checkpoint(res.checkpoint)
+    assert model.encoder_autocast is None and meta["extra"]["precision"] == "bf16"
     assert all(p.dtype == torch.float32 for p in model.parameters())
     rows = [r for r in _rows(tmp_path / "bf16" / "metrics.csv") if r["split"] == "train"]
     assert float(rows[-1]["loss"]) < float(rows[0]["loss"])
@@ -236,3 +236,17 @@ def test_bf16_precision_trains_the_encoder_under_autocast_and_saves_float32(tmp_
     m32, _ = load_checkpoint(fp32.checkpoint)
     w16 = model.image_encoder.net[0].weight
     assert not torch.equal(w16, m32.image_encoder.net[0].weight)  # the precision changed the run
+
+
+def test_auto_precision_is_bf16_only_where_the_cpu_computes_it(monkeypatch):
+    from teleskill.skills.train import resolve_precision
+
+    cpu = torch.device("cpu")
+    assert resolve_precision("fp32", cpu) == "fp32" and resolve_precision("bf16", cpu) == "bf16"
+    monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: True)
+    assert resolve_precision("auto", cpu) == "bf16"
+    monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: False)
+    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: False)
+    assert resolve_precision("auto", cpu) == "fp32"
+    with pytest.raises(ConfigError):
+        TrainConfig(precision="fp16")

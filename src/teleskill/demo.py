@@ -61,7 +61,11 @@ class DemoConfig(Config):
         max_episode_s: simulated time cap of a demonstration [s].
         trial_max_s: simulated time cap of an autonomous trial or supervised rollout [s].
         train: HSN training settings (``task`` is set per task). One torch thread: on 2 cores shared with
-            anything else, 1 thread trained at ~6 steps/s where 2 threads gave ~3.
+            anything else, 1 thread trained at ~6 steps/s where 2 threads gave ~3. ``precision="auto"``: the image
+            encoder trains under bfloat16 autocast where the CPU computes it natively. Side by side on this
+            machine's 2 cores, pick-and-place's 4500 steps took 656 s against about 966 s in float32 and pouring's
+            training 444 s against 850 s, with the same success on the tuning seeds 50000-50039 (39/40 and 31/40,
+            as in float32; docs/results.md, eleventh session).
         train_steps: optimisation steps per task (a task missing here gets ``train.steps``). Pick-and-place
             trains 4500: the demo's 3000-step run resumed to 4500 gave 39/40 against 35/40 on the tuning seeds
             50000.. and 57/60 against 48/60 on seeds 460000.. (10 won, 1 lost); 6000 gave 40/40 and 55/60 and
@@ -123,7 +127,7 @@ class DemoConfig(Config):
     record_cameras: list[str] = field(default_factory=list)
     max_episode_s: float = num(20.0, gt=0.0, le=86400.0)
     trial_max_s: float = num(30.0, gt=0.0, le=86400.0)
-    train: TrainConfig = field(default_factory=lambda: dataclasses.replace(demo_config(), threads=1))
+    train: TrainConfig = field(default_factory=lambda: dataclasses.replace(demo_config(), threads=1, precision="auto"))
     train_steps: dict[str, int] = num({"pick_place": 4500, "pouring": 6000}, ge=1)
     task_model: dict[str, dict[str, Any]] = field(
         default_factory=lambda: {"pouring": {"prior_history": "prev_action", "encoder_frozen": True}})

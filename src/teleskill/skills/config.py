@@ -186,9 +186,11 @@ class TrainConfig(Config):
         cache_features: with a frozen image encoder, compute image features once and train on them.
         posterior_sample: reconstruct from a sample of q (SPiRL); False uses its mean (deterministic).
         threads: torch CPU threads (0 = leave torch's default).
-        precision: ``"fp32"``, or ``"bf16"``: the image encoder's convolutions train under bfloat16 autocast (weights,
-            optimiser and every other layer stay float32; cached features, calibration and rollouts run float32).
-            On this machine's CPU (AVX-512 BF16) one encoder training step at batch 64 ran 1.7x faster.
+        precision: ``"fp32"``; ``"bf16"``: the image encoder's convolutions train under bfloat16 autocast (weights,
+            optimiser and every other layer stay float32; cached features, validation, calibration and rollouts run
+            float32); ``"auto"``: bf16 where the device computes it natively (a CPU with AVX-512 BF16, a CUDA GPU
+            with bf16), else fp32. On this machine's CPU one encoder training step at batch 64 ran 1.7x faster in
+            bf16, and the demo's policies succeeded as often (docs/results.md, eleventh session).
         sim: the simulator settings the episodes were recorded with (``--set sim.pick_place.fruit_x=[0.3, 0.34]``);
             used only by ``model.observation = "privileged"`` to rebuild each episode's seeded start scene.
         max_episodes: use only the first N matching episodes, by catalog id (0 = all); for learning curves
@@ -230,7 +232,7 @@ class TrainConfig(Config):
     cache_features: bool = True
     posterior_sample: bool = True
     threads: int = num(0, ge=0, le=1024)
-    precision: Literal["fp32", "bf16"] = "fp32"
+    precision: Literal["fp32", "bf16", "auto"] = "fp32"
     sim: SimConfig = field(default_factory=SimConfig)
     max_episodes: int = num(0, ge=0)
     skip_failed: bool = True

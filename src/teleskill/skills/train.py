@@ -437,7 +437,7 @@ def _train(
     cache = model.cfg.encoder_frozen and cfg.cache_features
     pretrain = None
     # bf16 autocast for the encoder's training passes only: cached features, validation and the saved weights stay fp32
-    autocast = torch.bfloat16 if cfg.precision == "bf16" else None
+    autocast = torch.bfloat16 if resolve_precision(cfg.precision, ctx.device) == "bf16" else None
     if not stats_set and model.cfg.encoder_frozen and model.cfg.encoder_pretrain_steps and model.cfg.observation == "image":
         model.encoder_autocast = autocast
         try:
@@ -490,6 +490,7 @@ def _train(
     extra_base = {
         "train_config": to_dict(cfg),
         "normalizer_source": "init" if init is not None else ("resume" if resume else "data"),
+        "precision": "bf16" if autocast is not None else "fp32",
         "init": str(init) if init else "",
         "episodes": {"train": int(len(np.unique(episodes[train_idx]))), "val": int(len(np.unique(episodes[val_idx])))},
         # training windows per epoch (with ``correction_share``, the correction windows repeated) and validation ones
@@ -576,6 +577,20 @@ def _train(
 
 
 LR_SCHEDULES = ("constant", "cosine")
+
+
+def resolve_precision(precision: str, device: torch.device) -> str:
+    """``TrainConfig.precision`` on ``device``: ``"auto"`` becomes ``"bf16"`` where the device computes bfloat16
+    natively (CPU: AVX-512 BF16 or AMX; CUDA: ``torch.cuda.is_bf16_supported``), else ``"fp32"``."""
+    if precision != "auto":
+        return precision
+    if device.type == "cuda":
+        return "bf16" if torch.cuda.is_bf16_supported() else "fp32"
+    if device.type == "cpu":
+        native = getattr(torch.cpu, "_is_avx512_bf16_supported", lambda: False)() or \
+            getattr(torch.cpu, "_is_amx_tile_supported", lambda: False)()
+        return "bf16" if native else "fp32"
+    return "fp32"
 
 
 def learning_rate(cfg: TrainConfig, step: int, total: int) -> float:
