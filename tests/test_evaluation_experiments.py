@@ -67,7 +67,7 @@ def test_unknown_part_is_refused(tmp_path):
 def test_the_shipped_paper_config_trains_each_task_with_its_own_recipe():
     """The shipped file names per-task cameras, demonstration counts, steps and model changes (the demo's), and
     every one of them reaches the training, collection and evaluation of that task only."""
-    from teleskill.config import load_config
+    from teleskill.config import apply_overrides, load_config
     from teleskill.errors import ConfigError
     from teleskill.evaluation.experiments import PaperExperimentConfig
     from teleskill.skills.train import with_camera_views
@@ -88,7 +88,11 @@ def test_the_shipped_paper_config_trains_each_task_with_its_own_recipe():
     assert pour.steps == multi.steps == 6000 and pick.steps == cfg.train.steps
     assert not multi.task_balance  # measured worse on held-out seeds (docs/results.md)
     assert cfg.collect.episodes_for("pick_place") == 200 and cfg.collect.episodes_for("multi_skill") == 70
-    assert "wrist" in cfg.scene.recorded_cameras()
+    assert cfg.scene.recorded_cameras("pick_place") == ("wrist",)
+    assert cfg.scene.recorded_cameras("pouring") == ("front",)
+    assert cfg.scene.recorded_cameras("multi_skill") == ("wrist", "front")
+    with pytest.raises(ConfigError, match="record_cameras"):
+        apply_overrides(cfg, ['scene.record_cameras=["ceiling"]'])
     assert cfg.eval.seed >= 80000  # held out: no tuning range reaches it
     assert cfg.select.candidates == {"pouring": 2}
     assert cfg.inference_for("pouring").execute_steps == 5  # pouring re-plans halfway through each skill ...

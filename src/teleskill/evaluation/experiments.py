@@ -195,24 +195,33 @@ class SceneSection(Config):
     Attributes:
         camera: the policy camera of tasks not in ``task_cameras`` (``rear`` = the paper's observation camera;
             ``front`` = not occluded by the arm).
-        task_cameras: per-task policy camera (``{pick_place = "wrist"}``: the demo's choice). Demonstrations
-            record ``rear``, ``front`` and every camera named here.
+        task_cameras: per-task policy camera (``{pick_place = "wrist"}``: the demo's choice).
+        record_cameras: cameras each task's demonstrations record beside its policy camera's views (none by
+            default: nothing after collection reads another camera, and each rendered camera costs collection time;
+            what the operator does does not depend on it).
         sim: simulator settings for collection, training data, every arm and sap (``[scene.sim.pick_place]`` ...).
     """
 
     camera: str = "rear"
     task_cameras: dict[str, str] = field(default_factory=dict)
+    record_cameras: list[str] = field(default_factory=list)
     sim: SimConfig = field(default_factory=SimConfig)
 
     def camera_for(self, task: str) -> str:
         """The policy camera of ``task``: ``task_cameras[task]``, else ``camera``."""
         return self.task_cameras.get(task, self.camera)
 
-    def recorded_cameras(self) -> tuple[str, ...]:
-        """The cameras collection records: rear, front and every policy camera's views
-        (:func:`teleskill.cameras.views.view_names`)."""
-        policy = (self.camera, *self.task_cameras.values())
-        return tuple(dict.fromkeys(("rear", "front", *(v for c in policy for v in view_names(c)))))
+    def check(self) -> None:
+        from teleskill.sim.scene import CAMERA_NAMES
+
+        unknown = sorted(set(self.record_cameras) - set(CAMERA_NAMES))
+        if unknown:
+            raise ConfigError(f"scene.record_cameras: unknown camera(s) {unknown}; use {', '.join(CAMERA_NAMES)}")
+
+    def recorded_cameras(self, task: str) -> tuple[str, ...]:
+        """The cameras ``task``'s collection records: its policy camera's views
+        (:func:`teleskill.cameras.views.view_names`), then ``record_cameras``."""
+        return tuple(dict.fromkeys((*view_names(self.camera_for(task)), *self.record_cameras)))
 
 
 @dataclass
@@ -315,7 +324,7 @@ class PaperExperiment:
         cc = CollectConfig(task=task, episodes=c.episodes_for(task), workers=self.cfg.eval.workers,
                            backend=self.cfg.eval.backend, ray_address=self.cfg.eval.ray_address,
                            seed=c.seed + 10000 * TASK_NAMES.index(task), image_size=c.image_size,
-                           cameras=self.cfg.scene.recorded_cameras(), max_episode_s=c.max_episode_s,
+                           cameras=self.cfg.scene.recorded_cameras(task), max_episode_s=c.max_episode_s,
                            sim=self.cfg.scene.sim)
         t0 = time.perf_counter()
         rep = collect(self.repo_dir, cc, progress=self.progress)
