@@ -523,9 +523,9 @@ def _train(
             metrics["best_val_prior_recon"] = best
             save(out / "best", with_state=False)
 
+    model.encoder_autocast = autocast  # training passes only: validate() runs fp32, and the finally clears it
     try:
         while step < total:
-            model.encoder_autocast = autocast  # off again in validate()
             sampler.set_epoch(epoch)
             sampler.skip = batch_i * loader.batch_size
             for batch in loader:
