@@ -158,11 +158,9 @@ class DemoConfig(Config):
                 raise ConfigError(f"{name}: unknown task(s) {unknown}; use {', '.join(SCENE_TASKS)}")
         for task in self.execute_steps:
             task_inference_config(InferenceConfig(), task, self.execute_steps, self.model_for(task).horizon)
-        from teleskill.sim.scene import CAMERA_NAMES
+        from teleskill.sim.scene import check_camera_names
 
-        unknown = sorted(set(self.record_cameras) - set(CAMERA_NAMES))
-        if unknown:
-            raise ConfigError(f"record_cameras: unknown camera(s) {unknown}; use {', '.join(CAMERA_NAMES)}")
+        check_camera_names(self.record_cameras, "record_cameras")
 
     def model_for(self, task: str) -> HSNConfig:
         """``train.model`` with ``task_model[task]`` applied (ConfigError naming a bad field or value)."""

@@ -212,11 +212,9 @@ class SceneSection(Config):
         return self.task_cameras.get(task, self.camera)
 
     def check(self) -> None:
-        from teleskill.sim.scene import CAMERA_NAMES
+        from teleskill.sim.scene import check_camera_names
 
-        unknown = sorted(set(self.record_cameras) - set(CAMERA_NAMES))
-        if unknown:
-            raise ConfigError(f"scene.record_cameras: unknown camera(s) {unknown}; use {', '.join(CAMERA_NAMES)}")
+        check_camera_names(self.record_cameras, "scene.record_cameras")
 
     def recorded_cameras(self, task: str) -> tuple[str, ...]:
         """The cameras ``task``'s collection records: its policy camera's views

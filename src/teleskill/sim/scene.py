@@ -10,6 +10,7 @@ table, the containers and each other, not the robot (the fingers never need to t
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,6 +42,15 @@ WRIST_CAMERA: tuple[tuple[float, float, float], tuple[float, float, float], tupl
     (0.0, -0.07, 0.06), (0.0, 0.05, 0.22), (0.0, 0.0, -1.0), 75.0)
 #: every camera name, fixed ones first.
 CAMERA_NAMES: tuple[str, ...] = (*CAMERAS, "wrist")
+
+
+def check_camera_names(names: Iterable[str], where: str) -> None:
+    """ConfigError naming ``where`` when ``names`` holds a camera the workcell does not have."""
+    unknown = sorted(set(names) - set(CAMERA_NAMES))
+    if unknown:
+        from teleskill.errors import ConfigError
+
+        raise ConfigError(f"{where}: unknown camera(s) {unknown}; use {', '.join(CAMERA_NAMES)}")
 
 #: bottle geometry [m]: outer radius, wall height (to the shoulder), neck radius, neck height.
 BOTTLE_RADIUS, BOTTLE_HEIGHT, NECK_RADIUS, NECK_HEIGHT = 0.032, 0.12, 0.019, 0.02
