@@ -140,6 +140,29 @@ def test_curves_train_each_count_once_and_resume(repo, tmp_path):
     again = run_curves(cfg, tmp_path, progress=False)
     assert final.stat().st_mtime_ns == stamp and len(again["points"]) == 4
     assert (tmp_path / "curves.png").stat().st_size > 1000
+    # every point ran on its checkpoint's own eps, calibrated on the repository (as the demo does)
+    for p in data["points"]:
+        assert p["eps"] is not None and p["eps"] > 0
+    cal = json.loads((tmp_path / "demos_0001" / "checkpoints" / "step_0000004" / "calibration.json").read_text())
+    assert cal["eps"] == data["points"][0]["eps"]
+
+
+def test_curves_take_a_train_config_file_and_can_skip_calibration(repo, tmp_path):
+    toml = tmp_path / "recipe.toml"
+    toml.write_text("lr = 0.0042\nsteps = 999\ntask = \"pouring\"\n")  # steps and task stay the curve's
+    cfg = CurvesConfig(task="pick_place", repo=str(repo), demos=[1], steps=[4], trials=1, seed=950, camera="front",
+                       image_size=32, trial_max_s=0.5, workers=1, inference=InferenceConfig(k=8),
+                       train_preset="default", train_config=str(toml), train=TINY_TRAIN, calibrate_level=0.0)
+    data = run_curves(cfg, tmp_path / "c", progress=False)
+    (p,) = data["points"]
+    assert p["eps"] is None and p["steps"] == 4
+    assert not (tmp_path / "c" / "demos_0001" / "final" / "calibration.json").exists()
+    recipe = (tmp_path / "c" / "demos_0001" / "train_config.toml").read_text()
+    assert "lr = 0.0042" in recipe and "steps = 4" in recipe and 'task = "pick_place"' in recipe
+    from teleskill.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="train_config"):
+        CurvesConfig(repo=str(repo), train_config=str(tmp_path / "missing.toml"))
 
 
 def test_diagnose_cli_help_and_errors(tmp_path):

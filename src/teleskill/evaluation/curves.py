@@ -46,7 +46,15 @@ class CurvesConfig(Config):
         csi: evaluate with conservative skill inference on (else the CSI-off arm).
         inference: inference settings of the evaluation (``--set inference.k=16``).
         train_preset: base training preset (``default`` or ``demo``).
-        train: ``TrainConfig`` overrides on top of the preset (e.g. ``["lr=1e-3"]``).
+        train_config: a ``TrainConfig`` TOML file on top of the preset (e.g. a run's ``train_config.toml``, which
+            every training writes next to its checkpoints: the demo's recipe); empty = the preset alone.
+        train: ``TrainConfig`` overrides on top of both (e.g. ``["lr=1e-3"]``); ``task``, ``camera``, ``steps``,
+            ``ckpt_every`` and ``max_episodes`` are always the curve's own.
+        calibrate_level: > 0: before its trials every checkpoint gets its own eps (``teleskill calibrate`` on the
+            repository's frames: its ``calibrate_quantile`` quantile of xi maps to xi_hat = this level), as the
+            demo and ``experiment paper`` do; 0 = the eps the checkpoint carries (the default one unless
+            calibrated), which makes CSI-on points depend on a setting the policies were never fitted to.
+        calibrate_quantile: see ``calibrate_level``.
         workers: parallel evaluation worker processes.
         backend: where those workers run: ``local`` or ``ray`` (:mod:`teleskill.parallel`).
         ray_address: ``ray`` only: ``auto`` joins a running cluster; empty starts a local Ray runtime.
@@ -65,7 +73,10 @@ class CurvesConfig(Config):
     csi: bool = True
     inference: InferenceConfig = field(default_factory=InferenceConfig)
     train_preset: str = "demo"
+    train_config: str = ""
     train: list[str] = field(default_factory=list)
+    calibrate_level: float = num(0.5, ge=0.0, lt=1.0)
+    calibrate_quantile: float = num(0.95, gt=0.0, lt=1.0)
     workers: int = num(2, ge=1, le=1024)
     backend: str = "local"
     ray_address: str = ""
@@ -75,18 +86,23 @@ class CurvesConfig(Config):
 
         if not self.demos or not self.steps:
             raise ConfigError(f"curves: demos {self.demos} and steps {self.steps} must not be empty")
+        from teleskill.skills.config import PRESETS
+
+        if self.train_preset not in PRESETS:
+            raise ConfigError(f"curves: train_preset {self.train_preset!r}: choose one of {sorted(PRESETS)}")
+        if self.train_config and not Path(self.train_config).is_file():
+            raise ConfigError(f"curves: train_config {self.train_config!r} is not a file")
 
 
 def _train_config(cfg: CurvesConfig, n: int) -> Any:
-    from teleskill.config import apply_overrides
+    from teleskill.config import load_config
     from teleskill.skills.config import PRESETS
 
     steps = sorted(set(cfg.steps))
     every = math.gcd(*steps)
-    base = PRESETS[cfg.train_preset]()
     ov = [*cfg.train, f"task={cfg.task}", f"camera={cfg.camera}", f"steps={steps[-1]}", f"ckpt_every={every}",
           f"max_episodes={n}"]
-    return apply_overrides(base, ov)
+    return load_config(PRESETS[cfg.train_preset](), cfg.train_config or None, ov)
 
 
 def checkpoint_at(run: Path, step: int, total: int) -> Path:
@@ -135,7 +151,9 @@ def run_curves(cfg: CurvesConfig, out_dir: str | Path, progress: bool = True) ->
         for s in steps:
             if (n, s) in done:
                 continue
-            ec = EvalConfig(policy=str(checkpoint_at(run, s, steps[-1])), task=cfg.task, trials=cfg.trials,
+            ckpt = checkpoint_at(run, s, steps[-1])
+            eps = _calibrate(cfg, ckpt)
+            ec = EvalConfig(policy=str(ckpt), task=cfg.task, trials=cfg.trials,
                             seed=cfg.seed, csi=cfg.csi, supervisor=False, workers=cfg.workers,
                             inference=cfg.inference, max_duration_s=cfg.trial_max_s, camera=cfg.camera,
                             sim=cfg.sim, record_size=(cfg.image_size, cfg.image_size), progress=progress,
@@ -148,12 +166,24 @@ def run_curves(cfg: CurvesConfig, out_dir: str | Path, progress: bool = True) ->
                 "demos": n, "steps": s, "samples_seen": s * info["batch_size"], "train_wall_s": wall,
                 "train_episodes": info["episodes"], "successes": ok, "trials": len(trials), "rate": ok / len(trials),
                 "wilson95": [lo, hi], "failures": sorted({t.failure or "" for t in trials if not t.success}),
+                "eps": eps,
                 "seeds": [cfg.seed, cfg.seed + cfg.trials - 1],
             })
             _write(out, data)
         data.setdefault("stage_wall_s", {})[str(n)] = time.perf_counter() - t0
     _write(out, data)
     return data
+
+
+def _calibrate(cfg: CurvesConfig, ckpt: Path) -> float | None:
+    """``ckpt``'s own eps from the repository's frames (``cfg.calibrate_level`` > 0), else None (as it is)."""
+    if cfg.calibrate_level <= 0:
+        return None
+    from teleskill.inference.calibrate import calibrate_checkpoint
+
+    cal, _ = calibrate_checkpoint(ckpt, cfg.repo, quantile=cfg.calibrate_quantile, level=cfg.calibrate_level,
+                                  task=cfg.task, camera=cfg.camera, k=cfg.inference.k)
+    return float(cal.eps)
 
 
 def _write(out: Path, data: dict[str, Any]) -> None:
