@@ -68,8 +68,9 @@ def register(app: typer.Typer) -> None:
         workers: int = typer.Option(2, help="Parallel evaluation worker processes."),
         backend: str = typer.Option("local", help=BACKEND_HELP),
         ray_address: str = typer.Option("", "--ray-address", help=RAY_ADDRESS_HELP),
-        set_: list[str] = typer.Option([], "--set", help="Override a CurvesConfig field, e.g. 'train=[\"lr=1e-3\"]' "
-                                       "or sim.pick_place.fruit_x=[0.28,0.38]."),
+        set_: list[str] = typer.Option([], "--set", help="Override a CurvesConfig field, e.g. 'train=[\"lr=1e-3\"]', "
+                                       "train_config=RUN/train_config.toml (a run's recipe as the base), "
+                                       "calibrate_level=0 (no per-checkpoint eps) or sim.pick_place.fruit_x=[0.28,0.38]."),
     ) -> None:
         """Closed-loop success against training steps and against the number of demonstrations, on held-out
         seeds (resumable: finished trainings and points are reused). The last line is one JSON object."""
