@@ -64,12 +64,12 @@ def test_unknown_part_is_refused(tmp_path):
     assert res.exit_code == 1 and "unknown part" in res.output
 
 
-def test_the_shipped_paper_config_trains_each_task_with_its_own_recipe():
+def test_the_shipped_paper_config_trains_each_task_with_its_own_recipe(tmp_path, monkeypatch):
     """The shipped file names per-task cameras, demonstration counts, steps and model changes (the demo's), and
     every one of them reaches the training, collection and evaluation of that task only."""
     from teleskill.config import apply_overrides, load_config
     from teleskill.errors import ConfigError
-    from teleskill.evaluation.experiments import PaperExperimentConfig
+    from teleskill.evaluation.experiments import PaperExperiment, PaperExperimentConfig
     from teleskill.skills.train import with_camera_views
 
     cfg = load_config(PaperExperimentConfig, "configs/experiment_paper.toml", [])
@@ -91,6 +91,29 @@ def test_the_shipped_paper_config_trains_each_task_with_its_own_recipe():
     assert cfg.scene.recorded_cameras("pick_place") == ("wrist",)
     assert cfg.scene.recorded_cameras("pouring") == ("front",)
     assert cfg.scene.recorded_cameras("multi_skill") == ("wrist", "front")
+    # the multi-skill policy trains on every scene task's episodes: with it in the run, they record its views too
+    assert cfg.scene.recorded_cameras("pouring", ("pouring", "multi_skill")) == ("front", "wrist")
+    assert cfg.scene.recorded_cameras("pick_place", ("multi_skill",)) == ("wrist", "front")
+    assert cfg.scene.recorded_cameras("multi_skill", ("multi_skill",)) == ("wrist", "front")
+    exp = PaperExperiment(cfg, tmp_path / "x", only=["table2"])
+    assert set(exp.trained_tasks()) == {"pouring", "pick_place", "multi_skill"}
+    exp = PaperExperiment(apply_overrides(cfg, ['table2.tasks=["pouring"]', "policies.pick_place=P"]), tmp_path / "y")
+    assert exp.trained_tasks() == ("pouring",)  # the csi part's task; pick-and-place (delay, sap) is given
+    seen = {}
+
+    class _Report:
+        def as_dict(self):
+            return {}
+
+    def fake_collect(root, cc, progress=True):
+        seen[cc.task] = tuple(cc.cameras)
+        return _Report()
+
+    monkeypatch.setattr("teleskill.operator.collect.collect", fake_collect)
+    full = PaperExperiment(cfg, tmp_path / "z", progress=False)
+    for task in ("pouring", "pick_place", "multi_skill"):
+        full._collect(task)
+    assert seen == {"pouring": ("front", "wrist"), "pick_place": ("wrist", "front"), "multi_skill": ("wrist", "front")}
     with pytest.raises(ConfigError, match="record_cameras"):
         apply_overrides(cfg, ['scene.record_cameras=["ceiling"]'])
     assert cfg.eval.seed >= 80000  # held out: no tuning range reaches it

@@ -216,10 +216,16 @@ class SceneSection(Config):
 
         check_camera_names(self.record_cameras, "scene.record_cameras")
 
-    def recorded_cameras(self, task: str) -> tuple[str, ...]:
-        """The cameras ``task``'s collection records: its policy camera's views
-        (:func:`teleskill.cameras.views.view_names`), then ``record_cameras``."""
-        return tuple(dict.fromkeys((*view_names(self.camera_for(task)), *self.record_cameras)))
+    def recorded_cameras(self, task: str, trained: tuple[str, ...] | list[str] = ()) -> tuple[str, ...]:
+        """The cameras ``task``'s collection records: the policy camera views
+        (:func:`teleskill.cameras.views.view_names`) of every policy that trains on ``task``'s episodes, then
+        ``record_cameras``. ``trained``: the tasks whose policies the run trains; the multi-skill policy trains on
+        every scene task's episodes too, so with ``multi_skill`` among them a pick-and-place or pouring
+        collection also records multi-skill's views (else its training finds no wrist view in pouring's episodes).
+        """
+        users = [task, *(["multi_skill"] if "multi_skill" in trained and task in SCENE_TASKS else [])]
+        views = [v for t in users for v in view_names(self.camera_for(t))]
+        return tuple(dict.fromkeys((*views, *self.record_cameras)))
 
 
 @dataclass
@@ -322,11 +328,22 @@ class PaperExperiment:
         cc = CollectConfig(task=task, episodes=c.episodes_for(task), workers=self.cfg.eval.workers,
                            backend=self.cfg.eval.backend, ray_address=self.cfg.eval.ray_address,
                            seed=c.seed + 10000 * TASK_NAMES.index(task), image_size=c.image_size,
-                           cameras=self.cfg.scene.recorded_cameras(task), max_episode_s=c.max_episode_s,
+                           cameras=self.cfg.scene.recorded_cameras(task, self.trained_tasks()),
+                           max_episode_s=c.max_episode_s,
                            sim=self.cfg.scene.sim)
         t0 = time.perf_counter()
         rep = collect(self.repo_dir, cc, progress=self.progress)
         self.results["pipeline"][f"collect_{task}"] = {**rep.as_dict(), "wall_s": time.perf_counter() - t0}
+
+    def trained_tasks(self) -> tuple[str, ...]:
+        """The tasks whose policies the configured parts train: those every part uses (not only the parts of this
+        invocation, so that a later ``--only`` on the same output finds the views it needs), less those given in
+        ``policies`` (a collection must record the camera views of every policy that will train on it)."""
+        c = self.cfg
+        used = {"table2": list(c.table2.tasks), "csi": [c.csi.task], "delay": [c.delay.task],
+                "uncertainty": [], "sap": [c.sap.sap.run.task] if c.sap.enabled else [], "rotation": []}
+        tasks = [t for part in PART_NAMES for t in used.get(part, [])]
+        return tuple(t for t in dict.fromkeys(tasks) if not getattr(c.policies, t))
 
     def policy(self, task: str) -> str:
         """The checkpoint of ``task``: given, trained before, or collected + trained + calibrated now."""
