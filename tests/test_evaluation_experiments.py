@@ -223,3 +223,62 @@ def test_candidate_selection_keeps_the_policy_that_succeeds_most_on_the_selectio
     again = ex.PaperExperiment(cfg, tmp_path / "exp", progress=False)
     again.results["pipeline"]["select_pouring"] = rows[:2]
     assert again.policy("pouring") == ckpt and trained == [7]
+
+
+def test_sap_can_start_from_a_policy_of_the_first_demonstrations_only(tmp_path, monkeypatch):
+    """sap.start_demonstrations = N: the round repository keeps the task's first N demonstrations (other tasks'
+    episodes stay), the start policy trains on that copy once, and the rounds and both "before" arms run it."""
+    import math
+
+    import teleskill.autonomy.sap as sap
+    import teleskill.evaluation.experiments as ex
+    from teleskill.autonomy.sap import RoundMetrics
+    from teleskill.data.repository import Repository
+    from teleskill.data.synthetic import synthetic_steps
+
+    ckpt, start, tuned = (tiny_checkpoint(tmp_path / n) for n in ("ckpt", "start", "tuned"))
+    out = tmp_path / "exp"
+    with Repository(out / "data" / "repo") as repo:
+        for i, task in enumerate(["pick_place", "pouring", "pick_place", "pick_place"]):
+            w = repo.begin_episode(task, "scripted", seed=i)
+            for st in synthetic_steps(12, height=32, width=32, seed=i, t0=1000.0 + 100 * i):
+                w.append(st)
+            w.save(success=True)
+    seen, trained = [], []
+
+    def rounds(cfg, policy, repo, out, **kw):
+        seen.append(str(policy))
+        return [RoundMetrics(round=0, policy=str(policy), checkpoint=tuned, rollouts=1, successes=1, success_rate=1.0,
+                             interventions_per_episode=0.0, human_action_ratio=0.0, correction_s=0.0, help_requests=0,
+                             mean_response_delay_s=math.nan, safety_events=0, rohe=1.0, correction_episodes=0,
+                             train_items=0, rollout_wall_s=0.0, finetune_wall_s=0.0)]
+
+    def fake_train(self, task, tcfg, out_dir, key, repo_dir=None):
+        with Repository(repo_dir) as r:
+            trained.append((task, key, [(e.task, e.seed) for e in r.episodes()]))
+        return start
+
+    monkeypatch.setattr(sap, "run_sap", rounds)
+    monkeypatch.setattr(ex.PaperExperiment, "_train_one", fake_train)
+    args = ["experiment", "paper", "--config", "configs/experiment_tiny.toml", "--out", str(out),
+            "--set", f'policies.pick_place="{ckpt}"', "--set", "sap.enabled=true", "--set", "sap.autonomy_trials=1",
+            "--set", "sap.supervised_trials=1", "--set", "sap.sap.run.task=pick_place",
+            "--set", "sap.start_demonstrations=2", "--set", "calibrate.enabled=false", "--only", "sap"]
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 0, res.output
+    assert trained == [("pick_place", "train_sap_start_pick_place",
+                        [("pick_place", 0), ("pouring", 1), ("pick_place", 2)])]
+    assert seen == [start]
+    part = json.loads((out / "results.json").read_text())["parts"]["sap"]
+    assert part["start_policy"] == {"checkpoint": start, "demonstrations": 2}
+    for arm in ("sap_before", "sap_supervised_before"):
+        assert json.loads((out / "arms" / arm / "results.json").read_text())["config"]["policy"] == start
+    assert json.loads((out / "arms" / "sap_after" / "results.json").read_text())["config"]["policy"] == tuned
+    with Repository(out / "data" / "repo") as r:  # the experiment's own repository is untouched
+        assert len(r.episodes(task="pick_place")) == 3
+    # a forced re-run of the part does not train the start policy again; too few demonstrations is a clear error
+    res = CliRunner().invoke(app, [*args, "--force"])
+    assert res.exit_code == 0, res.output
+    assert len(trained) == 1 and seen == [start, start]
+    with pytest.raises(Exception, match="start_demonstrations = 5"):
+        ex._keep_first_demonstrations(out / "data" / "repo", "pick_place", 5)

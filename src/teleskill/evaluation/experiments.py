@@ -159,6 +159,28 @@ class DelaySection(Config):
     dynamic: bool = True
 
 
+def _keep_first_demonstrations(repo_dir: Path, task: str, n: int) -> None:
+    """Delete from the repository at ``repo_dir`` every episode of ``task`` but its first ``n`` demonstrations (by
+    catalog id; corrections and autonomous rollouts of ``task`` go too); other tasks' episodes stay."""
+    import shutil
+
+    from teleskill.data.repository import Repository
+    from teleskill.errors import ConfigError
+
+    with Repository(repo_dir) as repo:
+        rows = repo.episodes(task=task)
+        demos = [r for r in rows if r.source in ("scripted", "teleop")][:n]
+        if len(demos) < n:
+            raise ConfigError(f"sap.start_demonstrations = {n}, but the repository holds {len(demos)} {task} "
+                              "demonstrations")
+        keep = {r.id for r in demos}
+        for r in rows:
+            if r.id not in keep:
+                repo.delete(r.id)
+    shutil.rmtree(Path(repo_dir) / "trash", ignore_errors=True)
+    shutil.rmtree(Path(repo_dir) / "cache", ignore_errors=True)  # feature caches of the full set
+
+
 @dataclass
 class UncertaintySection(Config):
     """AUROC labels: trouble within the next ``horizon_s`` seconds."""
@@ -180,12 +202,18 @@ class SapSection(Config):
             of both on the same scenes. Each round draws new scenes, so the rounds' own ratios mix what the policy
             learnt with how hard its scenes were (the initial pick-and-place policy alone gave 20.8 %, 7.6 % and
             3.6 % on the three rounds' seeds, docs/results.md); this pair holds the scenes fixed. 0 skips.
+        start_demonstrations: > 0: the rounds start from a policy trained (the task's recipe) on the task's first
+            N demonstrations only, and the round repository keeps only those N of the task's demonstrations, so
+            the rounds' corrections are the only data the start policy never saw (the paper: the first half of the
+            data teleoperated, the second half corrections). "Before" in ``autonomy`` and ``supervised`` is that
+            policy. 0 = the task's own policy (every demonstration; the Table II policy).
     """
 
     enabled: bool = True
     sap: SapConfig = field(default_factory=SapConfig)
     autonomy_trials: int = num(50, ge=0, le=1_000_000)
     supervised_trials: int = num(50, ge=0, le=1_000_000)
+    start_demonstrations: int = num(0, ge=0, le=1_000_000)
 
 
 @dataclass
@@ -372,16 +400,18 @@ class PaperExperiment:
         self._policies[task] = ckpt
         return ckpt
 
-    def _train_one(self, task: str, tcfg: Any, out_dir: Path, key: str) -> str:
-        """Train (and calibrate) one policy of ``task`` into ``out_dir``; its figures go to ``pipeline[key]``."""
+    def _train_one(self, task: str, tcfg: Any, out_dir: Path, key: str, repo_dir: Path | None = None) -> str:
+        """Train (and calibrate) one policy of ``task`` into ``out_dir`` on ``repo_dir`` (default: the experiment's
+        repository); its figures go to ``pipeline[key]``."""
         from teleskill.skills.train import train
 
+        repo_dir = repo_dir or self.repo_dir
         t0 = time.perf_counter()
-        res = train(tcfg, self.repo_dir, out_dir, progress=self.progress)
+        res = train(tcfg, repo_dir, out_dir, progress=self.progress)
         info: dict[str, Any] = {"checkpoint": str(res.checkpoint), "steps": res.steps, "metrics": res.metrics,
                                 "wall_s": time.perf_counter() - t0, "seed": tcfg.seed}
         if self.cfg.calibrate.enabled:
-            info["eps"] = self._calibrate(res.checkpoint, task, self.repo_dir)
+            info["eps"] = self._calibrate(res.checkpoint, task, repo_dir)
         self.results["pipeline"][key] = info
         self._save()
         return str(res.checkpoint)
@@ -421,13 +451,14 @@ class PaperExperiment:
         return float(cal.eps)
 
     # -- arms -----------------------------------------------------------------------------------------
-    def arm(self, name: str, task: str, **kw: Any) -> EvalResult:
-        """Run (or reuse) the evaluation arm ``name`` of ``task``'s policy; ``kw`` sets :class:`EvalConfig` fields."""
+    def arm(self, name: str, task: str, policy: str | None = None, **kw: Any) -> EvalResult:
+        """Run (or reuse) the evaluation arm ``name`` of ``task``'s policy (or of checkpoint ``policy``); ``kw`` sets
+        :class:`EvalConfig` fields."""
         path = self.out / "arms" / name / "results.json"
         if path.exists():
             return EvalResult.from_dict(read_json(path))
         kw.setdefault("inference", self.cfg.inference_for(task))
-        cfg = replace(self.cfg.eval, policy=self.policy(task), task=task, progress=self.progress,
+        cfg = replace(self.cfg.eval, policy=policy or self.policy(task), task=task, progress=self.progress,
                       camera=self.cfg.scene.camera_for(task), sim=self.cfg.scene.sim, **kw)
         return evaluate(cfg, path.parent)
 
@@ -520,14 +551,21 @@ class PaperExperiment:
         from teleskill.data.repository import Repository
 
         task = s.sap.run.task
-        ckpt = self.policy(task)
         sap_repo = self.out / "sap" / "repo"
+        ckpt = self.policy(task)  # also collects the task's demonstrations
         if not sap_repo.exists():  # a copy: the rounds' rollouts must not leak into the other policies' data
             import shutil
 
             if not self.repo_dir.exists():
                 self._collect("pouring" if task == "multi_skill" else task)
-            shutil.copytree(self.repo_dir, sap_repo)
+            tmp = sap_repo.with_name("repo.partial")
+            shutil.rmtree(tmp, ignore_errors=True)
+            shutil.copytree(self.repo_dir, tmp)
+            if s.start_demonstrations:
+                _keep_first_demonstrations(tmp, task, s.start_demonstrations)
+            tmp.rename(sap_repo)
+        start = self._sap_start_policy(task, sap_repo) if s.start_demonstrations else None
+        ckpt = start or ckpt
         sap_cfg = replace(s.sap, run=replace(s.sap.run, sim=self.cfg.scene.sim, inference=self.cfg.inference_for(task),
                                              rollout=replace(s.sap.run.rollout, camera=self.cfg.scene.camera_for(task))))
         with Repository(sap_repo) as repo:
@@ -535,20 +573,35 @@ class PaperExperiment:
         from dataclasses import asdict
 
         out: dict[str, Any] = {"rounds": [asdict(m) for m in metrics]}
+        if start:
+            out["start_policy"] = {"checkpoint": start, "demonstrations": s.start_demonstrations}
         if s.autonomy_trials and metrics:
-            out["autonomy"] = self._sap_autonomy(task, Path(metrics[-1].checkpoint), s.autonomy_trials, sap_repo)
+            out["autonomy"] = self._sap_autonomy(task, Path(metrics[-1].checkpoint), s.autonomy_trials, sap_repo,
+                                                 start)
         if s.supervised_trials and metrics:
-            out["supervised"] = self._sap_supervised(task, Path(metrics[-1].checkpoint), s.supervised_trials, sap_repo)
+            out["supervised"] = self._sap_supervised(task, Path(metrics[-1].checkpoint), s.supervised_trials, sap_repo,
+                                                     start)
         return out
 
-    def _sap_supervised(self, task: str, tuned: Path, trials: int, repo_dir: Path) -> dict:
+    def _sap_start_policy(self, task: str, repo_dir: Path) -> str:
+        """The rounds' start policy with ``sap.start_demonstrations``: ``task``'s recipe trained on ``repo_dir``
+        (which holds only the first N of the task's demonstrations), calibrated there; trained once (resumable)."""
+        done = self.out / "sap" / "start_policy" / "checkpoint.txt"
+        if done.exists():
+            return done.read_text().strip()
+        ckpt = self._train_one(task, self.cfg.train_for(task), done.parent, f"train_sap_start_{task}", repo_dir)
+        done.parent.mkdir(parents=True, exist_ok=True)
+        done.write_text(ckpt)
+        return ckpt
+
+    def _sap_supervised(self, task: str, tuned: Path, trials: int, repo_dir: Path, start: str | None = None) -> dict:
         """The human-action ratio of ``task``'s policy before the first round and of ``tuned`` after the last, each
         supervised on the same evaluation seeds (the rounds' help requests and reaction delay; the evaluation
         harness's supervisor, i.e. the default ``SupervisorConfig``)."""
         run = self.cfg.sap.sap.run
         kw = {"trials": trials, "csi": True, "dynamic": False, "supervisor": True,
               "help_requests": run.inference.help_enabled, "reaction_delay_s": run.factors.reaction_delay_s}
-        before = self.arm("sap_supervised_before", task, **kw)
+        before = self.arm("sap_supervised_before", task, policy=start, **kw)
         after = self._tuned_arm("sap_supervised_after", task, tuned, repo_dir, **kw)
 
         def row(arm: str, r: EvalResult) -> dict:
@@ -581,15 +634,15 @@ class PaperExperiment:
                       inference=self.cfg.inference_for(task), **kw)
         return evaluate(cfg, path.parent)
 
-    def _sap_autonomy(self, task: str, tuned: Path, trials: int, repo_dir: Path) -> dict:
+    def _sap_autonomy(self, task: str, tuned: Path, trials: int, repo_dir: Path, start: str | None = None) -> dict:
         """Autonomous success (static, CSI on, no supervisor, seeds ``eval.seed``..) of ``task``'s policy before the
         first round and of ``tuned`` after the last; ``tuned`` gets its own eps, calibrated like the first policy's
         (on the round repository, which holds the corrections it was fine-tuned on). The Table II static arm is
         reused as "before" when it ran the same trials without a supervisor."""
         t2 = self.cfg.table2
-        name = (f"table2_{task}_static" if trials == t2.trials and not t2.supervisor
+        name = (f"table2_{task}_static" if trials == t2.trials and not t2.supervisor and start is None
                 and (self.out / "arms" / f"table2_{task}_static" / "results.json").exists() else "sap_before")
-        before = self.arm(name, task, trials=trials, csi=True, dynamic=False, supervisor=False)
+        before = self.arm(name, task, policy=start, trials=trials, csi=True, dynamic=False, supervisor=False)
         after = self._tuned_arm("sap_after", task, tuned, repo_dir, trials=trials, csi=True, dynamic=False,
                                 supervisor=False)
 
