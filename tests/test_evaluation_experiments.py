@@ -280,5 +280,7 @@ def test_sap_can_start_from_a_policy_of_the_first_demonstrations_only(tmp_path, 
     res = CliRunner().invoke(app, [*args, "--force"])
     assert res.exit_code == 0, res.output
     assert len(trained) == 1 and seen == [start, start]
+    res = CliRunner().invoke(app, [*args[:-2], "--set", "sap.start_demonstrations=3", "--only", "sap", "--force"])
+    assert res.exit_code != 0 and "start_demonstrations = 2" in res.output and "Traceback" not in res.output
     with pytest.raises(Exception, match="start_demonstrations = 5"):
         ex._keep_first_demonstrations(out / "data" / "repo", "pick_place", 5)

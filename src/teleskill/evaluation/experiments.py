@@ -19,6 +19,7 @@ are rewritten at the end from whatever parts exist.
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import time
@@ -553,6 +554,15 @@ class PaperExperiment:
         task = s.sap.run.task
         sap_repo = self.out / "sap" / "repo"
         ckpt = self.policy(task)  # also collects the task's demonstrations
+        made = sap_repo.parent / "repo_made_with.json"  # which demonstrations the round repository started from
+        if sap_repo.exists() and made.exists():
+            was = json.loads(made.read_text()).get("start_demonstrations", 0)
+            if was != s.start_demonstrations:
+                from teleskill.errors import ConfigError
+
+                raise ConfigError(f"{sap_repo} was made with sap.start_demonstrations = {was}, not "
+                                  f"{s.start_demonstrations}: move {sap_repo.parent} and {self.out / 'arms'}/sap_* "
+                                  "aside to run the part with the new setting")
         if not sap_repo.exists():  # a copy: the rounds' rollouts must not leak into the other policies' data
             import shutil
 
@@ -564,6 +574,7 @@ class PaperExperiment:
             if s.start_demonstrations:
                 _keep_first_demonstrations(tmp, task, s.start_demonstrations)
             tmp.rename(sap_repo)
+            made.write_text(json.dumps({"start_demonstrations": s.start_demonstrations}))
         start = self._sap_start_policy(task, sap_repo) if s.start_demonstrations else None
         ckpt = start or ckpt
         sap_cfg = replace(s.sap, run=replace(s.sap.run, sim=self.cfg.scene.sim, inference=self.cfg.inference_for(task),
