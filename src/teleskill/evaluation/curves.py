@@ -221,6 +221,10 @@ def plot_curves(data: dict[str, Any], path: Path) -> None:
                yerr=[[100 * max(p["rate"] - p["wilson95"][0], 0) for p in row],
                      [100 * max(p["wilson95"][1] - p["rate"], 0) for p in row]])
     b.set_xscale("log")
+    from matplotlib.ticker import NullFormatter
+
+    b.set_xticks([p["demos"] for p in row], [str(p["demos"]) for p in row])  # the counts, not powers of ten
+    b.xaxis.set_minor_formatter(NullFormatter())
     b.set_xlabel(f"demonstrations (at {top} steps)")
     b.set_ylim(-2, 102)
     fig.suptitle(f"learning curves: {data['config'].get('task')}, held-out seeds from {data['config'].get('seed')}")
