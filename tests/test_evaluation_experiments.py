@@ -118,6 +118,7 @@ def test_the_shipped_paper_config_trains_each_task_with_its_own_recipe(tmp_path,
         apply_overrides(cfg, ['scene.record_cameras=["ceiling"]'])
     assert cfg.eval.seed >= 80000  # held out: no tuning range reaches it
     assert cfg.select.candidates == {"pouring": 2}
+    assert cfg.sap.start_demonstrations == 50 < cfg.collect.episodes_for(cfg.sap.sap.run.task)
     assert cfg.inference_for("pouring").execute_steps == 5  # pouring re-plans halfway through each skill ...
     assert cfg.inference_for("pick_place").execute_steps == cfg.inference_for("multi_skill").execute_steps == 0
     sel = range(cfg.select.seed, cfg.select.seed + cfg.select.trials)  # selection seeds: apart from every other range
