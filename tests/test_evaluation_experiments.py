@@ -25,6 +25,18 @@ def tiny_checkpoint(path):
     return str(save_checkpoint(path, model.eval()))
 
 
+def one_round(policy, tuned):
+    """A stand-in for one finished SAP round of ``policy`` that fine-tuned it into ``tuned``."""
+    import math
+
+    from teleskill.autonomy.sap import RoundMetrics
+
+    return RoundMetrics(round=0, policy=str(policy), checkpoint=tuned, rollouts=1, successes=1, success_rate=1.0,
+                        interventions_per_episode=0.0, human_action_ratio=0.0, correction_s=0.0, help_requests=0,
+                        mean_response_delay_s=math.nan, safety_events=0, rohe=1.0, correction_episodes=0,
+                        train_items=0, rollout_wall_s=0.0, finetune_wall_s=0.0)
+
+
 def test_tiny_experiment_end_to_end_and_resume(tmp_path):
     ckpt = tiny_checkpoint(tmp_path / "ckpt")
     out = tmp_path / "exp"
@@ -135,20 +147,15 @@ def test_the_shipped_paper_config_trains_each_task_with_its_own_recipe(tmp_path,
 def test_the_sap_part_measures_autonomous_success_before_the_first_round_and_after_the_last(tmp_path, monkeypatch):
     """The rounds themselves are replaced by a stand-in that 'fine-tunes' into another checkpoint; the part must
     evaluate the starting policy and that checkpoint on the same evaluation seeds and say whether success held."""
-    import math
 
     import teleskill.autonomy.sap as sap
-    from teleskill.autonomy.sap import RoundMetrics
 
     ckpt, tuned = tiny_checkpoint(tmp_path / "ckpt"), tiny_checkpoint(tmp_path / "tuned")
     seen = []
 
     def rounds(cfg, policy, repo, out, **kw):
         seen.append(str(policy))
-        return [RoundMetrics(round=0, policy=str(policy), checkpoint=tuned, rollouts=1, successes=1, success_rate=1.0,
-                             interventions_per_episode=0.0, human_action_ratio=0.0, correction_s=0.0, help_requests=0,
-                             mean_response_delay_s=math.nan, safety_events=0, rohe=1.0, correction_episodes=0,
-                             train_items=0, rollout_wall_s=0.0, finetune_wall_s=0.0)]
+        return [one_round(policy, tuned)]
 
     monkeypatch.setattr(sap, "run_sap", rounds)
     out = tmp_path / "exp"
@@ -229,11 +236,9 @@ def test_candidate_selection_keeps_the_policy_that_succeeds_most_on_the_selectio
 def test_sap_can_start_from_a_policy_of_the_first_demonstrations_only(tmp_path, monkeypatch):
     """sap.start_demonstrations = N: the round repository keeps the task's first N demonstrations (other tasks'
     episodes stay), the start policy trains on that copy once, and the rounds and both "before" arms run it."""
-    import math
 
     import teleskill.autonomy.sap as sap
     import teleskill.evaluation.experiments as ex
-    from teleskill.autonomy.sap import RoundMetrics
     from teleskill.data.repository import Repository
     from teleskill.data.synthetic import synthetic_steps
 
@@ -249,10 +254,7 @@ def test_sap_can_start_from_a_policy_of_the_first_demonstrations_only(tmp_path, 
 
     def rounds(cfg, policy, repo, out, **kw):
         seen.append(str(policy))
-        return [RoundMetrics(round=0, policy=str(policy), checkpoint=tuned, rollouts=1, successes=1, success_rate=1.0,
-                             interventions_per_episode=0.0, human_action_ratio=0.0, correction_s=0.0, help_requests=0,
-                             mean_response_delay_s=math.nan, safety_events=0, rohe=1.0, correction_episodes=0,
-                             train_items=0, rollout_wall_s=0.0, finetune_wall_s=0.0)]
+        return [one_round(policy, tuned)]
 
     def fake_train(self, task, tcfg, out_dir, key, repo_dir=None):
         with Repository(repo_dir) as r:
