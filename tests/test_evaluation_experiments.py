@@ -274,6 +274,7 @@ def test_sap_can_start_from_a_policy_of_the_first_demonstrations_only(tmp_path, 
     assert seen == [start]
     part = json.loads((out / "results.json").read_text())["parts"]["sap"]
     assert part["start_policy"] == {"checkpoint": start, "demonstrations": 2}
+    assert "first 2 demonstrations" in (out / "report.md").read_text()
     for arm in ("sap_before", "sap_supervised_before"):
         assert json.loads((out / "arms" / arm / "results.json").read_text())["config"]["policy"] == start
     assert json.loads((out / "arms" / "sap_after" / "results.json").read_text())["config"]["policy"] == tuned

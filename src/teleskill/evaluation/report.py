@@ -219,6 +219,10 @@ def _part_sap(doc: _Doc, part: dict, base: Path, fig_dir: Path) -> None:
     if part.get("unavailable"):
         doc.p(f"not run: {part['unavailable']}")
         return
+    start = part.get("start_policy")
+    if start:
+        doc.p(f"The rounds start from a policy trained on the task's first {start['demonstrations']} demonstrations "
+              f"only (`sap.start_demonstrations`; {start['checkpoint']}); \"before\" below is that policy.")
     rounds = part.get("rounds", [])
     keys = sorted({k for r in rounds for k in r if not isinstance(r[k], dict | list)})
     doc.table(keys, [[_fmt(r.get(k)) for k in keys] for r in rounds])
