@@ -61,6 +61,42 @@ def test_receding_horizon_replans_after_execute_steps():
     assert [s.new_skill for s in full] == [True, False, False, False, True]
 
 
+def test_temporal_ensemble_mixes_the_previous_chunks_plan_for_the_same_ticks():
+    from teleskill.inference.ensemble import ensemble_chunks
+
+    def policy(w):
+        return ConservativeSkillPolicy(make_model(), InferenceConfig(k=16, csi=False, execute_steps=2,
+                                                                     ensemble_weight=w))
+
+    plain, mixed = run(policy(0.0), 2), run(policy(0.5), 2)
+    for a, b in zip(plain, mixed, strict=True):  # nothing was planned before the first chunk: executed as decoded
+        np.testing.assert_array_equal(a.action, b.action)
+    # the second decision: its first H - 2 steps mix what the first chunk planned for those ticks (its steps 2..)
+    policy_b = policy(0.5)
+    a0 = [policy_b.act(*obs()) for _ in range(2)]
+    chunk0 = policy_b._chunk.copy()
+    s2 = policy_b.act(*obs())
+    assert s2.new_skill and a0[0].new_skill
+    new_chunk = policy_b._chunk
+    expect = ensemble_chunks(new_chunk, chunk0[2:], 0.5)
+    np.testing.assert_allclose(s2.raw_action, expect[0], atol=1e-12)
+    assert not np.allclose(expect[0, :3], new_chunk[0, :3])  # the mix changed the executed velocity
+    np.testing.assert_allclose(expect[0, :3], 0.5 * (new_chunk[0, :3] + chunk0[2, :3]))
+    assert np.linalg.norm(expect[0, 3:7]) == pytest.approx(1.0)
+    # after a hand-back nothing old is mixed in
+    policy_b.resume()
+    s3 = policy_b.act(*obs())
+    np.testing.assert_array_equal(s3.raw_action, policy_b._chunk[0])
+
+
+def test_temporal_ensemble_needs_overlapping_chunks():
+    from teleskill.errors import ConfigError
+
+    for steps in (0, H):
+        with pytest.raises(ConfigError, match="overlapping"):
+            ConservativeSkillPolicy(make_model(), InferenceConfig(k=16, execute_steps=steps, ensemble_weight=0.5))
+
+
 def test_csi_off_executes_decoder_actions():
     model = make_model()
     policy = ConservativeSkillPolicy(model, InferenceConfig(k=16, csi=False, eps=1e6))

@@ -55,6 +55,10 @@ class InferenceConfig(Config):
         torch_threads: upper bound on torch intra-op threads while the policy runs.
         execute_steps: actions of each decoded skill executed before the next skill is planned (receding
             horizon); 0 = all H (the paper). Fewer means more frequent re-planning from fresh images.
+        ensemble_weight: temporal ensembling of overlapping chunks (:mod:`teleskill.inference.ensemble`): with a
+            receding horizon (``execute_steps`` < H) each of a new chunk's first actions is mixed with what the
+            previous chunk planned for the same tick, this being the older prediction's weight; 0 (the default)
+            executes the new chunk as decoded. Needs ``execute_steps`` > 0.
         score_window_s: the running score a conformal help request thresholds is the mean of the decision
             scores of the last ``score_window_s`` seconds [s] (``teleskill calibrate --alpha``).
         help_band: with a conformal calibration that holds a time-varying band (``teleskill calibrate --alpha``
@@ -80,6 +84,7 @@ class InferenceConfig(Config):
     mode_deadband: float = num(0.5, ge=0.0, le=1.0)
     torch_threads: int = num(2, ge=1, le=1024)
     execute_steps: int = num(0, ge=0, le=1000)
+    ensemble_weight: float = num(0.0, ge=0.0, le=0.95)
     score_window_s: float = num(1.0, ge=0.0, le=3600.0)
     help_band: bool = True
 

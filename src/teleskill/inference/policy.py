@@ -40,6 +40,7 @@ from teleskill.inference.calibrate import CALIBRATION_FILE
 from teleskill.inference.config import DEFAULT_EPS, InferenceConfig
 from teleskill.inference.conformal_band import band_threshold
 from teleskill.inference.conservative import blend_skill, scale_action, speed_factor
+from teleskill.inference.ensemble import ensemble_chunks
 from teleskill.inference.help_request import HelpMonitor
 from teleskill.inference.measures import (
     MEASURES,
@@ -134,6 +135,9 @@ class ConservativeSkillPolicy:
         self.horizon = int(model.cfg.horizon)
         if not 0 <= self.cfg.execute_steps <= self.horizon:
             raise ConfigError(f"execute_steps = {self.cfg.execute_steps}: must be 0 (all) .. H = {self.horizon}")
+        if self.cfg.ensemble_weight > 0.0 and not 0 < self.cfg.execute_steps < self.horizon:
+            raise ConfigError(f"ensemble_weight = {self.cfg.ensemble_weight} needs overlapping chunks: set "
+                              f"execute_steps to 1 .. H - 1 = {self.horizon - 1} (now {self.cfg.execute_steps})")
         self.nz = int(model.cfg.nz)
         self.control_hz = float(control_hz)
         self._generator = torch.Generator().manual_seed(self.cfg.seed)
@@ -230,6 +234,8 @@ class ConservativeSkillPolicy:
         if seed is not None:
             self._generator.manual_seed(seed)
         self._queue: deque[np.ndarray] = deque()
+        self._chunk: np.ndarray | None = None  # the current chunk as decoded, before temporal ensembling
+        self._tail: np.ndarray | None = None  # what the previous chunk planned for the ticks after it was cut
         self._z_prev: np.ndarray | None = None
         self._z = np.zeros(self.nz)
         self._xi = 0.0
@@ -263,6 +269,7 @@ class ConservativeSkillPolicy:
             if a.shape == (ACTION_DIM,) and np.isfinite(a).all():
                 self._last_action = a.copy()
         self._queue.clear()
+        self._tail = None
         self._step_in_skill = 0
         self._prev_dpos = None  # the human moved the arm: the old chunk no longer predicts this one
         self.help.acknowledge()
@@ -307,6 +314,8 @@ class ConservativeSkillPolicy:
         self._step_in_skill = (self._step_in_skill + 1) % self.horizon
         if 0 < self.cfg.execute_steps <= step_in_skill + 1:
             self._queue.clear()  # receding horizon: plan the next skill from a fresh image
+            if self.cfg.ensemble_weight > 0.0 and self._chunk is not None:
+                self._tail = self._chunk[step_in_skill + 1:]  # the old plan for the ticks to come
         if self.cfg.csi and self.cfg.slow_down:
             sf = speed_factor(self._xi_hat)
             action = scale_action(raw, sf, self.cfg.mode_deadband)
@@ -403,6 +412,10 @@ class ConservativeSkillPolicy:
             a[:, ACTION_SLICES["mode_change"]] = 0.0
             if wanted != int(np.argmax(state[STATE_SLICES["mode"]])):
                 a[0, ACTION_SLICES["mode_change"]] = 1.0 if MODES[wanted] == "downward" else -1.0
+        self._chunk = a.copy()
+        if self.cfg.ensemble_weight > 0.0:
+            a = ensemble_chunks(a, self._tail, self.cfg.ensemble_weight)
+        self._tail = None
         self._queue.extend(a)
         self._z_prev = z_np if cfg.blend_with == "predicted" else z_exec
         self._z = z_exec
@@ -444,6 +457,7 @@ class ConservativeSkillPolicy:
 
     def _hold(self, fault: str, t0: float, timing: dict[str, float] | None = None) -> PolicyStep:
         self._queue.clear()
+        self._tail = None  # the robot held still: the old plan no longer fits the ticks to come
         hold = null_action()
         hold[ACTION_SLICES["grip"]] = self._last_grip
         self._last_action = hold.copy()  # what the robot did on this tick: held still
