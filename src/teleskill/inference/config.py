@@ -58,7 +58,9 @@ class InferenceConfig(Config):
         ensemble_weight: temporal ensembling of overlapping chunks (:mod:`teleskill.inference.ensemble`): with a
             receding horizon (``execute_steps`` < H) each of a new chunk's first actions is mixed with what the
             previous chunk planned for the same tick, this being the older prediction's weight; 0 (the default)
-            executes the new chunk as decoded. Needs ``execute_steps`` > 0.
+            executes the new chunk as decoded. Needs ``execute_steps`` > 0. An ablation switch, off by default: on
+            the demo's pouring policy (tuning seeds, 60 trials) re-planning after 5 gave 45/60 as decoded, 36/60 and
+            39/60 at weights 0.5 and 0.3; after 3, 34/60 as decoded (12 stalls) and 46/60 at 0.5 (docs/results.md).
         score_window_s: the running score a conformal help request thresholds is the mean of the decision
             scores of the last ``score_window_s`` seconds [s] (``teleskill calibrate --alpha``).
         help_band: with a conformal calibration that holds a time-varying band (``teleskill calibrate --alpha``
