@@ -76,3 +76,15 @@ def test_tasks_train_side_by_side_exactly_as_one_after_the_other(tmp_path):
         ms, _ = load_checkpoint(seq[task].checkpoint)
         for k, v in mp.state_dict().items():
             assert torch.equal(v, ms.state_dict()[k]), (task, k)
+
+
+def test_precision_note_says_what_auto_resolves_to(monkeypatch):
+    import torch
+
+    from teleskill.demo import precision_note
+
+    monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: False, raising=False)
+    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: False, raising=False)
+    assert "fp32" in precision_note("cpu") and "twice" in precision_note("cpu")
+    monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: True, raising=False)
+    assert "bfloat16 autocast" in precision_note("cpu")

@@ -231,6 +231,23 @@ class _Stages:
         return time.perf_counter() - self._t0
 
 
+def precision_note(device: str = "cpu") -> str:
+    """What ``train.precision = "auto"`` resolves to on ``device``, said before the longest stage starts: on a CPU
+    without native bfloat16 the image encoder trains in fp32, about twice as long (docs/results.md: 1066 s against
+    560 s for the demo's train stage, 26.8 against 15-16 min for the whole demo)."""
+    import torch
+
+    from teleskill.skills.train import resolve_precision
+
+    if device in ("", "auto"):
+        device = "cuda" if torch.cuda.is_available() else "cpu"
+    dev = torch.device(device)
+    if resolve_precision("auto", dev) == "bf16":
+        return "image encoder trains under bfloat16 autocast (this device computes bf16 natively)"
+    return ("image encoder trains in fp32: this device computes no bfloat16 natively (no AVX-512 BF16 / AMX), so "
+            "training takes about twice as long as on one that does (docs/results.md)")
+
+
 def _train_all(jobs: dict[str, TrainConfig], repo_dir: Path, out: Path, cfg: DemoConfig, console: Any) -> dict:
     """Train every task's HSN: one process per task side by side when there are several tasks and
     ``collect_workers`` cores to spare on the local backend (each training uses ``train.threads`` torch threads),
@@ -326,6 +343,8 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
             continue
         jobs[task] = dataclasses.replace(cfg.train, task=task, seed=cfg.seed, camera=cfg.camera_for(task),
                                          steps=steps[task], model=cfg.model_for(task))
+    if jobs and cfg.train.precision == "auto":
+        console.print(precision_note(cfg.train.device))
     for task, res in _train_all(jobs, repo_dir, out / "checkpoints", cfg, console).items():
         ckpts[task] = Path(res.checkpoint)
         results["tasks"][task]["train"] = {"checkpoint": str(res.checkpoint), "steps": res.steps,
