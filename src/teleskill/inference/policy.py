@@ -71,7 +71,8 @@ class PolicyStep:
 
     Attributes:
         action: the action to execute (9,) (see :mod:`teleskill.spaces`; ``dpos`` [m/s] base frame).
-        raw_action: the decoder's denormalised action for this tick (9,) (the hold action on a fault).
+        raw_action: the decoder's denormalised action for this tick (9,) (with ``ensemble_weight``, mixed with what
+            the previous chunk planned for it; the hold action on a fault).
         xi: skill uncertainty of the current skill (``measure`` of the config).
         xi_hat: normalised uncertainty in [0, 1).
         speed_factor: ``1 / (1 + xi_hat)`` applied to this action (1.0 with CSI off).
