@@ -413,8 +413,8 @@ class ConservativeSkillPolicy:
             a[:, ACTION_SLICES["mode_change"]] = 0.0
             if wanted != int(np.argmax(state[STATE_SLICES["mode"]])):
                 a[0, ACTION_SLICES["mode_change"]] = 1.0 if MODES[wanted] == "downward" else -1.0
-        self._chunk = a.copy()
-        if self.cfg.ensemble_weight > 0.0:
+        if self.cfg.ensemble_weight > 0.0:  # keep the chunk as decoded: the next decision mixes its tail
+            self._chunk = a.copy()
             a = ensemble_chunks(a, self._tail, self.cfg.ensemble_weight)
         self._tail = None
         self._queue.extend(a)
