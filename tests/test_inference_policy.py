@@ -121,6 +121,38 @@ def test_high_uncertainty_moves_slower_than_csi_off():
         assert np.sign(a.action[7]) == np.sign(b.action[7])
 
 
+def test_stretched_slow_down_keeps_the_skills_path_and_takes_longer():
+    # eps 1e6: xi_hat ~ 1, s ~ 0.5. blend off: the CSI-off skill, so every mode plays back the same first chunk
+    cfg = InferenceConfig(k=16, eps=1e6, blend=False)
+    off = run(ConservativeSkillPolicy(make_model(), replace(cfg, csi=False)), H)
+    scaled = run(ConservativeSkillPolicy(make_model(), cfg), H)
+    stretched = run(ConservativeSkillPolicy(make_model(), replace(cfg, slow_down_mode="stretch")), 3 * H)
+    n = next(i for i, s in enumerate(stretched[1:], 1) if s.new_skill)  # ticks the first skill lasted
+    sf = stretched[0].speed_factor
+    assert sf < 0.53 and n == pytest.approx(H / sf, abs=1.0) and n > H
+    path_off = sum(s.action[:3] for s in off)
+    np.testing.assert_allclose(sum(s.action[:3] for s in stretched[:n]), path_off, rtol=0.05, atol=1e-9)
+    np.testing.assert_allclose(sum(s.action[:3] for s in scaled), sf * path_off, rtol=1e-6)  # the paper: shorter
+    # each decoded action is held for 1 or 2 ticks, in order; the grip sign follows it
+    assert [s.step_in_skill for s in stretched[:n]] == sorted(s.step_in_skill for s in stretched[:n])
+    for s in stretched[:n]:
+        ref = off[s.step_in_skill]
+        assert np.sign(s.action[7]) == np.sign(ref.action[7])
+        np.testing.assert_allclose(s.action[:3], sf * ref.action[:3], rtol=1e-6)
+    assert not [s for s in stretched if s.fault]
+
+
+def test_stretch_requests_a_mode_change_once():
+    policy = ConservativeSkillPolicy(make_model(), InferenceConfig(k=16, eps=1e6, slow_down_mode="stretch"))
+    image, state = obs()
+    first = policy.act(image, state)  # s ~ 0.5: the first action lasts this tick and the next
+    policy._queue[1][8] = 1.0  # the second action asks for a configuration switch
+    steps = [policy.act(image, state) for _ in range(3)]
+    assert first.speed_factor < 0.53
+    assert [s.step_in_skill for s in steps] == [0, 1, 1]
+    assert [s.action[8] for s in steps] == [0.0, 1.0, 0.0]
+
+
 def test_blend_and_slow_down_switch_off_separately():
     off = run(ConservativeSkillPolicy(make_model(), InferenceConfig(k=16, eps=0.5, csi=False)), 2 * H + 1)
     slow_only = run(ConservativeSkillPolicy(make_model(), InferenceConfig(k=16, eps=0.5, blend=False)), 2 * H + 1)

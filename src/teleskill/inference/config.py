@@ -29,7 +29,11 @@ class InferenceConfig(Config):
             executed actions equal the decoder's; ``xi`` is still computed and reported.
         blend: with ``csi`` on, blend the planned skill toward the previous one (the paper's conservative skill).
             Off: CSI slows down only. An ablation switch: it separates what the blend and the slow-down cost.
-        slow_down: with ``csi`` on, scale the executed actions by ``1 / (1 + xi_hat)``. Off: CSI blends only.
+        slow_down: with ``csi`` on, slow the robot by the factor ``s = 1 / (1 + xi_hat)``. Off: CSI blends only.
+        slow_down_mode: how: ``"scale"`` (the paper) executes each decoded action, scaled by ``s``, on one tick, so
+            a slowed skill also travels only ``s`` of its path; ``"stretch"`` plays the skill back at ``s`` of its
+            speed (each action scaled by ``s`` for ``1 / s`` ticks on average), so the path, and where the gripper
+            closes along it, stay those of the decoded skill and only the time grows.
         history: the previous action a prior with ``prior_history="prev_action"`` sees: ``"planned"`` (default: the
             decoded action before the slow-down, so CSI's slow-down never looks to the prior like the deceleration
             before a grasp) or ``"executed"`` (what the rollout records: slowed by CSI). Pouring, tuning seeds, 60
@@ -76,6 +80,7 @@ class InferenceConfig(Config):
     csi: bool = True
     blend: bool = True
     slow_down: bool = True
+    slow_down_mode: Literal["scale", "stretch"] = "scale"
     history: Literal["planned", "executed"] = "planned"
     z_source: Literal["sample_mean", "mu_mean", "deterministic"] = "mu_mean"
     blend_with: Literal["predicted", "executed"] = "predicted"

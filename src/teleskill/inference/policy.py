@@ -247,6 +247,8 @@ class ConservativeSkillPolicy:
         self._decisions: deque[tuple[float, float]] = deque()  # (time [s], score) inside the score window
         self._score = float("nan")
         self._step_in_skill = 0
+        self._phase = 0.0  # progress [actions] through the queue's first action (``slow_down_mode="stretch"``)
+        self._action_ticks = 0  # ticks spent on the queue's first action
         self._ticks = 0
         self._last_grip = -1.0  # open until a decoded action says otherwise
         self._last_action = start_action()  # the prior's history input (``prior_history="prev_action"``)
@@ -272,6 +274,7 @@ class ConservativeSkillPolicy:
         self._queue.clear()
         self._tail = None
         self._step_in_skill = 0
+        self._phase, self._action_ticks = 0.0, 0
         self._prev_dpos = None  # the human moved the arm: the old chunk no longer predicts this one
         self.help.acknowledge()
 
@@ -309,20 +312,29 @@ class ConservativeSkillPolicy:
                 fault = f"the skill network failed ({e}): holding still; check the checkpoint and inputs"
             if fault:
                 return self._hold(fault, t0, timing)
-        raw = self._queue.popleft()
-        self._executed += 1
+        sf = speed_factor(self._xi_hat) if self.cfg.csi and self.cfg.slow_down else 1.0
+        # "scale" (the paper): every tick executes the next action, scaled by sf, so a slowed skill also covers
+        # sf of its path. "stretch": the skill is played back sf times as fast, so it keeps its path and the
+        # grasp closes where the skill put it; an action then lasts 1 or 2 ticks (the phase carries over).
+        raw = self._queue[0].copy()
+        first_tick = self._action_ticks == 0
+        self._action_ticks += 1
+        self._phase += sf if self.cfg.slow_down_mode == "stretch" else 1.0
         step_in_skill = self._step_in_skill
-        self._step_in_skill = (self._step_in_skill + 1) % self.horizon
-        if 0 < self.cfg.execute_steps <= step_in_skill + 1:
-            self._queue.clear()  # receding horizon: plan the next skill from a fresh image
-            if self.cfg.ensemble_weight > 0.0 and self._chunk is not None:
-                self._tail = self._chunk[step_in_skill + 1:]  # the old plan for the ticks to come
-        if self.cfg.csi and self.cfg.slow_down:
-            sf = speed_factor(self._xi_hat)
-            action = scale_action(raw, sf, self.cfg.mode_deadband)
-        else:
-            sf = 1.0
-            action = raw.copy()
+        if self._phase >= 1.0 - 1e-9:  # this action is done
+            self._phase = max(self._phase - 1.0, 0.0)
+            self._action_ticks = 0
+            self._queue.popleft()
+            self._executed += 1
+            self._step_in_skill = (self._step_in_skill + 1) % self.horizon
+            if 0 < self.cfg.execute_steps <= step_in_skill + 1:
+                self._queue.clear()  # receding horizon: plan the next skill from a fresh image
+                if self.cfg.ensemble_weight > 0.0 and self._chunk is not None:
+                    self._tail = self._chunk[step_in_skill + 1:]  # the old plan for the ticks to come
+        if not first_tick:
+            raw[ACTION_SLICES["mode_change"]] = 0.0  # a configuration switch is requested once, not per tick
+        slowed = self.cfg.csi and self.cfg.slow_down
+        action = scale_action(raw, sf, self.cfg.mode_deadband) if slowed else raw.copy()
         self._last_grip = float(action[ACTION_SLICES["grip"]][0])
         # the prior's history (``inference.history``): by default the planned action before CSI's slow-down. On the
         # pouring tuning seeds (60 trials) planned against executed: 30 vs 16 and 34 vs 30 (one checkpoint, two eps),
@@ -425,6 +437,7 @@ class ConservativeSkillPolicy:
         self._prev_dpos = dpos
         self._executed = 0
         self._step_in_skill = 0
+        self._phase, self._action_ticks = 0.0, 0
         now = self._ticks / self.control_hz
         self._decisions.append((now, xi))
         while self._decisions and self._decisions[0][0] <= now - cfg.score_window_s:
@@ -458,6 +471,7 @@ class ConservativeSkillPolicy:
 
     def _hold(self, fault: str, t0: float, timing: dict[str, float] | None = None) -> PolicyStep:
         self._queue.clear()
+        self._phase, self._action_ticks = 0.0, 0
         self._tail = None  # the robot held still: the old plan no longer fits the ticks to come
         hold = null_action()
         hold[ACTION_SLICES["grip"]] = self._last_grip
