@@ -158,6 +158,8 @@ def test_demo_applies_its_per_task_model_changes_and_refuses_unknown_fields():
     assert pour.prior_history == "prev_action" and pour.encoder_frozen and pour.encoder_pretrain_steps > 0
     assert pick.prior_history == "none" and not pick.encoder_frozen and not pick.encoder_pretrain_steps
     assert pour.prior_heads == 4 and pick.prior_heads == 1
+    assert pour.conv_channels == (16, 32, 32, 32) and pick.conv_channels == cfg.train.model.conv_channels
+    assert pick.conv_strides == (2, 2, 2, 1) and pour.conv_strides == cfg.train.model.conv_strides
     assert pour.horizon == pick.horizon == cfg.train.model.horizon  # everything else follows train.model
     assert paper_config().model_for("pouring").prior_history == "prev_action"
     assert not paper_config().model_for("pouring").encoder_frozen
