@@ -85,6 +85,6 @@ def test_precision_note_says_what_auto_resolves_to(monkeypatch):
 
     monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: False, raising=False)
     monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: False, raising=False)
-    assert "fp32" in precision_note("cpu") and "twice" in precision_note("cpu")
+    assert "fp32" in precision_note("cpu") and "no bfloat16" in precision_note("cpu")
     monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: True, raising=False)
     assert "bfloat16 autocast" in precision_note("cpu")

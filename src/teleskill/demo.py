@@ -244,15 +244,15 @@ class _Stages:
 
 def precision_note(device: str = "cpu") -> str:
     """What ``train.precision = "auto"`` resolves to on ``device``, said before the longest stage starts: on a CPU
-    without native bfloat16 the image encoder trains in fp32, about twice as long (docs/results.md: 1066 s against
-    560 s for the demo's train stage, 26.8 against 15-16 min for the whole demo)."""
+    without native bfloat16 the image encoder trains in fp32 (docs/results.md: the demo's train stage took 692 s and
+    the whole demo 19.1 min that way on a 2-core AVX2 CPU, fourteenth session)."""
     from teleskill.skills.distributed import resolve_device
     from teleskill.skills.train import resolve_precision
 
     if resolve_precision("auto", resolve_device(device or "auto")) == "bf16":
         return "image encoder trains under bfloat16 autocast (this device computes bf16 natively)"
-    return ("image encoder trains in fp32: this device computes no bfloat16 natively (no AVX-512 BF16 / AMX), so "
-            "training takes about twice as long as on one that does (docs/results.md)")
+    return ("image encoder trains in fp32: this device computes no bfloat16 natively (no AVX-512 BF16 / AMX); on a "
+            "2-core CPU like that the demo's train stage took about 12 minutes (docs/results.md)")
 
 
 def _train_all(jobs: dict[str, TrainConfig], repo_dir: Path, out: Path, cfg: DemoConfig, console: Any) -> dict:

@@ -33,7 +33,9 @@ class InferenceConfig(Config):
         slow_down_mode: how: ``"scale"`` (the paper) executes each decoded action, scaled by ``s``, on one tick, so
             a slowed skill also travels only ``s`` of its path; ``"stretch"`` plays the skill back at ``s`` of its
             speed (each action scaled by ``s`` for ``1 / s`` ticks on average), so the path, and where the gripper
-            closes along it, stay those of the decoded skill and only the time grows.
+            closes along it, stay those of the decoded skill and only the time grows. An ablation switch: on the
+            demo's pouring policies (tuning seeds, 60 trials, CSI on) stretch gave 44/60 against 45/60 and 46/60
+            against 51/60 (docs/results.md, fourteenth session).
         history: the previous action a prior with ``prior_history="prev_action"`` sees: ``"planned"`` (default: the
             decoded action before the slow-down, so CSI's slow-down never looks to the prior like the deceleration
             before a grasp) or ``"executed"`` (what the rollout records: slowed by CSI). Pouring, tuning seeds, 60
