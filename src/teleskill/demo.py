@@ -80,7 +80,7 @@ class DemoConfig(Config):
             preset's, channels (16, 32, 32, 32) against (32, 64, 64, 64): its keyframe pretraining runs ~2.8x as
             many samples/s, and on this session's CPU (fp32) the policy succeeded 51/60 against 45/60 on the tuning
             seeds 50000-50059 and 38/50 against 32/50 on fresh seeds 680000-680049 (42/50 on 690000-690049; CSI
-            on). Pick-and-place's wrist-camera policy keeps the preset's widths ((16, 32, 32, 32) gave 37/60 and
+            on; a second training seed: 33/50 against 27/50 on 680000..). Pick-and-place's wrist-camera policy keeps the preset's widths ((16, 32, 32, 32) gave 37/60 and
             (32, 32, 32, 32) 30/60 on the tuning seeds) but strides (2, 2, 2, 1) in place of (2, 2, 1, 1): its last
             two layers run on 8x8 maps, a training step runs 1.6x as many samples/s, and it succeeded 58/60 on the
             tuning seeds and 45/50 on fresh seeds 700000-700049 (the preset's: 39/40 and 47/50 on 630000..;
