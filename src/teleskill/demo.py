@@ -138,10 +138,10 @@ class DemoConfig(Config):
     trial_max_s: float = num(30.0, gt=0.0, le=86400.0)
     train: TrainConfig = field(default_factory=lambda: dataclasses.replace(demo_config(), threads=1, precision="auto"))
     train_steps: dict[str, int] = num({"pick_place": 4500, "pouring": 6000}, ge=1)
-    task_model: dict[str, dict[str, Any]] = field(
-        default_factory=lambda: {"pouring": {"prior_history": "prev_action", "encoder_frozen": True,
-                                             "conv_channels": (16, 32, 32, 32)},
-                                 "pick_place": {"conv_strides": (2, 2, 2, 1)}})
+    # numbers in task_model (layer widths, strides, ...) are never negative; HSNConfig checks each field's own range
+    task_model: dict[str, dict[str, Any]] = num(
+        {"pouring": {"prior_history": "prev_action", "encoder_frozen": True, "conv_channels": (16, 32, 32, 32)},
+         "pick_place": {"conv_strides": (2, 2, 2, 1)}}, ge=0)
     encoder_pretrain_steps: dict[str, int] = num({"pouring": 3000}, ge=0, le=10_000_000)
     prior_heads: dict[str, int] = num({"pouring": 4}, ge=1, le=64)
     execute_steps: dict[str, int] = num({"pouring": 5}, ge=0, le=1000)
