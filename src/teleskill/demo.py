@@ -74,25 +74,24 @@ class DemoConfig(Config):
             made it stall (31/40 -> 15/40 and 19/40, tuning seeds).
         task_model: per-task changes to ``train.model`` (HSNConfig field -> value). Pouring's prior sees the
             previous action (``prior_history``: without it the prior could not tell a tilting bottle from one
-            being set upright, docs/results.md) and uses a frozen, randomly initialised conv encoder whose
-            features are computed once (``encoder_frozen``: training runs at thousands of samples/s instead of
-            ~300, so the time goes into demonstrations and steps). Its conv encoder is narrower than the
-            preset's, channels (16, 32, 32, 32) against (32, 64, 64, 64): its keyframe pretraining runs ~2.8x as
-            many samples/s, and on this session's CPU (fp32) the policy succeeded 51/60 against 45/60 on the tuning
-            seeds 50000-50059 and 38/50 against 32/50 on fresh seeds 680000-680049 (42/50 on 690000-690049; CSI
-            on; a second training seed: 33/50 against 27/50 on 680000..). Pick-and-place's wrist-camera policy keeps the preset's widths ((16, 32, 32, 32) gave 37/60 and
+            being set upright, docs/results.md) and uses a frozen conv encoder whose features are computed once
+            (``encoder_frozen``: training runs at thousands of samples/s instead of ~300, so the time goes into
+            demonstrations and steps). That encoder is narrower than the preset's, channels (16, 32, 32, 32) against
+            (32, 64, 64, 64): its keyframe pretraining runs ~2.8x as many samples/s, and in fp32 the policy succeeded
+            51/60 against 45/60 on the tuning seeds 50000-50059 and 38/50 against 32/50 on fresh seeds 680000-680049
+            (42/50 on 690000-690049; a second training seed: 33/50 against 27/50 on 680000..; CSI on).
+            Pick-and-place's wrist-camera policy keeps the preset's widths ((16, 32, 32, 32) gave 37/60 and
             (32, 32, 32, 32) 30/60 on the tuning seeds) but strides (2, 2, 2, 1) in place of (2, 2, 1, 1): its last
             two layers run on 8x8 maps, a training step runs 1.6x as many samples/s, and it succeeded 58/60 on the
             tuning seeds and 45/50 on fresh seeds 700000-700049 (the preset's: 39/40 and 47/50 on 630000..;
-            docs/results.md, fourteenth session). Both changes are what keeps the demo near 20 minutes on a CPU
-            without bf16.
+            docs/results.md, fourteenth session). The two keep the demo under 20 minutes on a CPU without bf16.
         encoder_pretrain_steps: per task, steps of keyframe pretraining of a frozen encoder before it is frozen
             (``HSNConfig.encoder_pretrain_steps``; a task missing here gets ``train.model``'s). Pouring's is trained
             to locate the next keyframe (the grasp: the random one let the policy
             close 2-4 cm off the bottle; :mod:`teleskill.skills.encoder_pretrain`). On the tuning seeds 50000-50059
             pouring went from 22/60 (random frozen encoder) to 34/60 (1000 pretraining steps) and 42/60 (3000).
-            Neither history nor freezing helped pick-and-place, which keeps the end-to-end trained encoder. The tasks train
-            side by side, one process each, when ``collect_workers`` >= 2.
+            Neither history nor freezing helped pick-and-place, which keeps the end-to-end trained encoder. The
+            tasks train side by side, one process each, when ``collect_workers`` >= 2.
         prior_heads: per task, ``HSNConfig.prior_heads`` (a prior ensemble; others get ``train.model``'s). Pouring
             trains 4: two training seeds of one prior gave 42/60 and 18/60 on the tuning seeds 50000-50059, of the
             4-head ensemble 37/60 and 30/60 (docs/results.md).

@@ -19,7 +19,8 @@ def register(app: typer.Typer) -> None:
         inference (CSI on vs off), do one shared-autonomy round with the simulated supervisor, and write a report.
 
         Writes OUT/results.json, OUT/report.html, OUT/report.md, OUT/eval/.../videos/*.mp4 and the repository and
-        checkpoints; prints a final table. The default preset fits a 2-core CPU in under 20 minutes (19 min on one without bf16, set-up included).
+        checkpoints; prints a final table. The default preset fits a 2-core CPU in under 20 minutes (19 min on one
+        without bf16, set-up included).
         """
         from teleskill.config import apply_overrides, load_config
         from teleskill.demo import PRESETS, DemoConfig, run_demo

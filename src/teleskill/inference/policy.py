@@ -312,7 +312,8 @@ class ConservativeSkillPolicy:
                 fault = f"the skill network failed ({e}): holding still; check the checkpoint and inputs"
             if fault:
                 return self._hold(fault, t0, timing)
-        sf = speed_factor(self._xi_hat) if self.cfg.csi and self.cfg.slow_down else 1.0
+        slowed = self.cfg.csi and self.cfg.slow_down
+        sf = speed_factor(self._xi_hat) if slowed else 1.0
         # "scale" (the paper): every tick executes the next action, scaled by sf, so a slowed skill also covers
         # sf of its path. "stretch": the skill is played back sf times as fast, so it keeps its path and the
         # grasp closes where the skill put it; an action then lasts 1 or 2 ticks (the phase carries over).
@@ -333,7 +334,6 @@ class ConservativeSkillPolicy:
                     self._tail = self._chunk[step_in_skill + 1:]  # the old plan for the ticks to come
         if not first_tick:
             raw[ACTION_SLICES["mode_change"]] = 0.0  # a configuration switch is requested once, not per tick
-        slowed = self.cfg.csi and self.cfg.slow_down
         action = scale_action(raw, sf, self.cfg.mode_deadband) if slowed else raw.copy()
         self._last_grip = float(action[ACTION_SLICES["grip"]][0])
         # the prior's history (``inference.history``): by default the planned action before CSI's slow-down. On the
