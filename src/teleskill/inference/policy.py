@@ -247,8 +247,7 @@ class ConservativeSkillPolicy:
         self._decisions: deque[tuple[float, float]] = deque()  # (time [s], score) inside the score window
         self._score = float("nan")
         self._step_in_skill = 0
-        self._phase = 0.0  # progress [actions] through the queue's first action (``slow_down_mode="stretch"``)
-        self._action_ticks = 0  # ticks spent on the queue's first action
+        self._restart_action()
         self._ticks = 0
         self._last_grip = -1.0  # open until a decoded action says otherwise
         self._last_action = start_action()  # the prior's history input (``prior_history="prev_action"``)
@@ -274,7 +273,7 @@ class ConservativeSkillPolicy:
         self._queue.clear()
         self._tail = None
         self._step_in_skill = 0
-        self._phase, self._action_ticks = 0.0, 0
+        self._restart_action()
         self._prev_dpos = None  # the human moved the arm: the old chunk no longer predicts this one
         self.help.acknowledge()
 
@@ -437,7 +436,7 @@ class ConservativeSkillPolicy:
         self._prev_dpos = dpos
         self._executed = 0
         self._step_in_skill = 0
-        self._phase, self._action_ticks = 0.0, 0
+        self._restart_action()
         now = self._ticks / self.control_hz
         self._decisions.append((now, xi))
         while self._decisions and self._decisions[0][0] <= now - cfg.score_window_s:
@@ -469,9 +468,15 @@ class ConservativeSkillPolicy:
         band = self.conformal.get("band") if self.cfg.help_band else None
         return self.help.update(self._score, t, band_threshold(band, t) if band else None)
 
+    def _restart_action(self) -> None:
+        """The queue's first action starts afresh: no progress through it (``slow_down_mode="stretch"``), no tick
+        spent on it."""
+        self._phase = 0.0  # progress [actions] through the queue's first action
+        self._action_ticks = 0  # ticks spent on the queue's first action
+
     def _hold(self, fault: str, t0: float, timing: dict[str, float] | None = None) -> PolicyStep:
         self._queue.clear()
-        self._phase, self._action_ticks = 0.0, 0
+        self._restart_action()
         self._tail = None  # the robot held still: the old plan no longer fits the ticks to come
         hold = null_action()
         hold[ACTION_SLICES["grip"]] = self._last_grip
