@@ -29,6 +29,8 @@ def test_demo_pipeline_tiny(tmp_path):
     if Path(saved["sap"][-1]["checkpoint"]).resolve() == Path(saved["tasks"]["pick_place"]["train"]["checkpoint"]).resolve():
         assert saved["tasks"]["pick_place"]["after_sap_calibration"] == saved["tasks"]["pick_place"]["calibration"]
     assert results["wall_s"] > 0
+    rows = {r["arm"]: r for r in json.loads((out / "summary.json").read_text())}
+    assert rows["csi_off"]["slowdown_net_of_off"] is None and "slowdown_net_of_off" in rows["csi_on"]
     # demonstrations record the policy camera only (record_cameras adds others)
     from teleskill.data.repository import Repository
 

@@ -1,6 +1,7 @@
 """The experiment runner on the tiny config, end to end through the CLI, and its resumability."""
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -62,6 +63,13 @@ def test_tiny_experiment_end_to_end_and_resume(tmp_path):
     for fig in ("table2_success.png", "csi_speed_factor.png", "delay_sweep.png", "rotation_constraints.png"):
         assert (out / "figures" / fig).exists() and fig in md
     assert "paper (n=10)" in md and "9/30" in md
+    # CSI's slow-down net of CSI off, from the two arms' own speed ratios (en dash where either is undefined)
+    from teleskill.evaluation.report import _fmt
+    from teleskill.evaluation.summary import net_slowdown
+
+    r_on, r_off = (math.nan if a["summary"]["speed_ratio_high_low"] is None else a["summary"]["speed_ratio_high_low"]
+                   for a in (on, off))
+    assert "net of CSI off" in md and f"| {_fmt(net_slowdown(r_on, r_off), True)} |" in md
     # resumable: a second run skips every finished part and arm (nothing is re-run, results unchanged)
     stamp = (out / "arms" / "csi_on" / "results.json").stat().st_mtime_ns
     res2 = CliRunner().invoke(app, args)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from teleskill.evaluation.results import TrialResult
-from teleskill.evaluation.summary import summarise
+from teleskill.evaluation.summary import net_slowdown, summarise
 from teleskill.evaluation.uncertainty_quality import predictive_auroc, shift_auroc, tick_labels
 
 
@@ -47,6 +47,19 @@ def test_slowdown_at_high_uncertainty_quantile_and_fixed_threshold():
     assert fixed.high_uncertainty["high_ticks"] == 1 and fixed.slowdown == pytest.approx(0.5)
     flat = summarise([trial(0, True, [0.0] * 11, [0.2] * 10)])
     assert math.isnan(flat.slowdown)  # no tick above the quantile: undefined, not zero
+
+
+def test_net_slowdown_takes_the_task_phase_out():
+    # the uncertain ticks are a fast phase (transport at 0.4 m/s against 0.2 m/s elsewhere): without CSI they are
+    # twice as fast; CSI slows them to 0.3 m/s, so the raw figure is negative although CSI slowed them by 25 %
+    xi = [0.0, 0.1, 0.2, 0.1, 0.0, 0.9, 0.8, 0.1, 0.0, 0.1, 0.0]
+    off = summarise([trial(0, True, xi, [0.2] * 5 + [0.4, 0.4] + [0.2] * 3)])
+    on = summarise([trial(0, True, xi, [0.2] * 5 + [0.3, 0.3] + [0.2] * 3)])
+    assert off.slowdown == pytest.approx(-1.0) and on.slowdown == pytest.approx(-0.5)
+    assert net_slowdown(on.speed_ratio_high_low, off.speed_ratio_high_low) == pytest.approx(0.25)
+    assert net_slowdown(0.6, 1.0) == pytest.approx(0.4) and net_slowdown(1.2, 1.0) == pytest.approx(-0.2)
+    for bad in ((math.nan, 1.0), (0.5, math.nan), (0.5, 0.0)):
+        assert math.isnan(net_slowdown(*bad))
 
 
 def test_failure_labels_within_one_second():

@@ -41,6 +41,13 @@ def test_tiny_uncertainty_experiment_and_resume(tmp_path):
     trial = EvalResult.from_dict(read_json(out / "arms" / "rep_det_std_static" / "results.json")).trials[0]
     assert trial.decisions and set(MEASURES) <= set(trial.decisions[0]) and "time" in trial.decisions[0]
     assert (out / "report.md").read_text().startswith("# Uncertainty measures")
+    # the winner's CSI-on arms and the delay's CSI-on arms carry CSI's slow-down net of their CSI-off arm; the
+    # paper-eps arm has no like-for-like reference (CSI off logs the winner's xi_hat)
+    rows = {r["arm"]: r for r in json.loads((out / "results.json").read_text())["csi"]}
+    assert {"slowdown_net_of_off"} <= set(rows["csi_on_det_std_static"])
+    assert rows["csi_on_det_std_eps_static"]["slowdown_net_of_off"] is None
+    assert rows["csi_off_static"]["slowdown_net_of_off"] is None
+    assert "net of CSI off" in (out / "report.md").read_text()
     assert (out / "policy" / "model.safetensors").exists() and not (tmp_path / "ckpt" / "calibration.json").exists()
     stamp = (out / "arms" / "cal_static" / "results.json").stat().st_mtime
     assert CliRunner().invoke(app, args).exit_code == 0

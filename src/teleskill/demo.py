@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -433,15 +434,22 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
 
 
 def _summary_rows(results: dict) -> list[dict]:
+    from teleskill.evaluation.summary import net_slowdown
+
+    def ratio(task: str, arm: str) -> float:
+        r = results["tasks"][task].get(arm, {}).get("summary", {}).get("speed_ratio_high_low")
+        return math.nan if r is None else float(r)
+
     rows = []
     for task, t in results["tasks"].items():
         for arm in ("csi_on", "csi_off", "after_sap"):
             if arm not in t:
                 continue
             s = t[arm]["summary"]
+            net = net_slowdown(ratio(task, arm), ratio(task, "csi_off")) if arm == "csi_on" else math.nan
             rows.append({"task": task, "arm": arm, "successes": s.get("successes"), "trials": s.get("trials"),
                          "ci95": s.get("success_ci95"), "divergences": s.get("divergences"),
-                         "slowdown": s.get("slowdown")})
+                         "slowdown": s.get("slowdown"), "slowdown_net_of_off": None if math.isnan(net) else net})
     return rows
 
 
@@ -449,17 +457,22 @@ def _print_table(console: Any, results: dict, html: Path) -> None:
     from rich.table import Table
 
     table = Table(title="teleskill demo: autonomous success (static trials, same seeds)")
-    for col in ("task", "arm", "success", "95 % interval", "trials with a safety event", "median slow-down"):
+    for col in ("task", "arm", "success", "95 % interval", "trials with a safety event", "median slow-down",
+                "net of CSI off"):
         table.add_column(col)
+
+    def pct(x: float | None) -> str:
+        return "-" if x is None or x != x else f"{x:.0%}"
+
     for row in _summary_rows(results):
         ci = row["ci95"] or [float("nan"), float("nan")]
-        slow = row["slowdown"]
         table.add_row(row["task"], row["arm"], f"{row['successes']}/{row['trials']}",
-                      f"{ci[0]:.0%}-{ci[1]:.0%}", str(row["divergences"]),
-                      "-" if slow is None or slow != slow else f"{slow:.0%}")
+                      f"{ci[0]:.0%}-{ci[1]:.0%}", str(row["divergences"]), pct(row["slowdown"]),
+                      pct(row["slowdown_net_of_off"]))
     console.print(table)
     console.print("median slow-down: 1 - median TCP speed at the arm's top-20 % xi_hat ticks / at the others "
-                  "(negative: faster at those ticks)")
+                  "(negative: faster at those ticks); net of CSI off: 1 - that ratio / the CSI-off arm's, "
+                  "CSI's own slow-down with the task's fast and slow phases taken out")
     for r in results.get("sap") or []:
         console.print(f"shared-autonomy round {r['round']}: {r['successes']}/{r['rollouts']} supervised successes, "
                       f"{r['interventions_per_episode']:.2f} interventions/episode, {r['help_requests']} help "

@@ -5,6 +5,10 @@
 robot-tick ``xi_hat`` values of the arm, pooled over its trials. The slow-down is
 ``1 - median(TCP speed | high) / median(TCP speed | not high)`` over robot ticks, where the TCP speed of a
 tick is the speed its command produced (``tcp_speed[i]``, from tick i to i + 1).
+
+That figure mixes CSI's caution with the task: where the uncertainty is high in phases the operator moves
+fast through anyway (pouring's transport), it is negative even though CSI slowed every one of those ticks.
+:func:`net_slowdown` takes the CSI-off arm's ratio, on the same seeds and weights, as the reference.
 """
 
 from __future__ import annotations
@@ -41,6 +45,23 @@ def high_uncertainty_threshold(xi_hat: np.ndarray, threshold: float, quantile: f
     if xi_hat.size == 0:
         return math.nan, f"xi_hat > {quantile:.0%} quantile of the arm's robot ticks (no robot ticks)"
     return float(np.quantile(xi_hat, quantile)), f"xi_hat > {quantile:.0%} quantile of the arm's robot ticks"
+
+
+def net_slowdown(ratio_on: float, ratio_off: float) -> float:
+    """CSI's own slow-down at high xi_hat, net of the task's phases: ``1 - ratio_on / ratio_off``.
+
+    Args:
+        ratio_on: ``speed_ratio_high_low`` of the CSI-on arm (median TCP speed at its high-xi_hat robot ticks
+            over that at its other robot ticks).
+        ratio_off: the same ratio of the CSI-off arm on the same seeds and weights, with "high" read on the
+            same uncertainty measure (CSI off still computes it; it only does not act on it).
+    Returns:
+        The fraction by which CSI on is slower at high uncertainty than the same policy is there without CSI
+        (0.4 = 40 % slower; negative = faster), or NaN if either ratio is missing or ``ratio_off`` is not > 0.
+    """
+    if not (math.isfinite(ratio_on) and math.isfinite(ratio_off)) or ratio_off <= 0.0:
+        return math.nan
+    return 1.0 - ratio_on / ratio_off
 
 
 def summarise(trials: list[TrialResult], threshold: float = 0.0, quantile: float = 0.8) -> ArmSummary:

@@ -236,17 +236,23 @@ class UncertaintyExperiment:
                 row["operating_band"] = operating_point(op_pool or pool, m, bands[m], c.window_s)
         return rows
 
-    def csi_table(self, arms: dict[str, list[TrialResult]]) -> list[dict]:
+    def csi_table(self, arms: dict[str, list[TrialResult]], references: dict[str, str] | None = None) -> list[dict]:
+        """One row per arm. ``references`` maps a CSI-on arm to the CSI-off arm on the same seeds whose xi_hat
+        is the same measure: that row gets ``slowdown_net_of_off`` (:func:`teleskill.evaluation.summary.net_slowdown`)."""
         from dataclasses import asdict
 
-        from teleskill.evaluation.summary import summarise
+        from teleskill.evaluation.summary import net_slowdown, summarise
 
         out = []
+        summaries = {name: summarise(trials, 0.0, 0.8) for name, trials in arms.items()}
         for name, trials in arms.items():
-            s = summarise(trials, 0.0, 0.8)
+            s = summaries[name]
+            ref = summaries.get((references or {}).get(name, ""))
             fixed = summarise(trials, 0.5)  # the 80 % quantile is 1.0 where most ticks sit at xi_hat ~ 1
             xh = np.array([d["xi_hat"] for t in trials for d in t.decisions if math.isfinite(d.get("xi_hat", math.nan))])
             out.append({"arm": name, "slowdown_xi_hat_above_0.5": fixed.slowdown,
+                        "slowdown_net_of_off": net_slowdown(s.speed_ratio_high_low, ref.speed_ratio_high_low)
+                        if ref is not None else None,
                         "high_ticks_above_0.5": fixed.high_uncertainty["high_ticks"],
                         **{k: v for k, v in asdict(s).items() if k in (
                 "trials", "successes", "success_rate", "success_ci95", "safety_events_per_trial", "divergences",
@@ -324,8 +330,10 @@ class UncertaintyExperiment:
         res["operating_pool"] = {"rollouts": len(op_pool), "successes": sum(bool(t.success) for t in op_pool),
                                  "csi_measure": deployed["csi_measure"] if deployed else "the calibration arms' "
                                  "(thresholds not re-calibrated under the winner's CSI)"}
-        res["csi"] = self.csi_table(arms)
-        res["delay"] = {"seeds": [d.seed, d.seed + d.trials - 1], "rows": self.csi_table(delay_arms)}
+        # CSI off logs the winner's xi_hat, so only the winner's CSI-on arms have a like-for-like reference
+        res["csi"] = self.csi_table(arms, {f"csi_on_{winner}_{cond}": f"csi_off_{cond}" for cond in ("static", "dynamic")})
+        res["delay"] = {"seeds": [d.seed, d.seed + d.trials - 1], "rows": self.csi_table(
+            delay_arms, {n: n.removesuffix("_on") + "_off" for n in delay_arms if n.endswith("_csi_on")})}
         res["onsets"] = {name: onset_table(trials) for name, trials in {**arms, **delay_arms}.items()}
         res["wall_s"] = time.perf_counter() - t0
         write_json(self.out / "results.json", res)
