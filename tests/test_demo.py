@@ -39,6 +39,29 @@ def test_demo_pipeline_tiny(tmp_path):
     assert recorded and all(c == {"wrist"} for c in recorded), recorded
 
 
+def test_a_task_done_training_first_is_evaluated_while_the_other_trains(tmp_path):
+    """Two tasks side by side: pick-and-place (2 steps) ends long before pouring (300 steps), so it is calibrated
+    and evaluated on the core its training freed; pouring after its training, as before."""
+    cfg = apply_overrides(DemoConfig(), [
+        'tasks=["pick_place", "pouring"]', "demos_per_task={pick_place=1, pouring=1}", "collect_workers=2",
+        "image_size=32", "max_episode_s=20.0", "trial_max_s=1.0", "train_steps={pick_place=2, pouring=300}",
+        "encoder_pretrain_steps={pouring=2}", "prior_heads={}", "train.val_every=100", "train.log_every=100",
+        "train.batch_size=8", "train.threads=1", "train.model.image_size=[32, 32]", "eval_trials=1", "sap_rollouts=1",
+        "sap_finetune_steps=2",
+    ])
+    saved = run_demo(cfg, tmp_path / "run")
+    tasks = saved["tasks"]
+    assert tasks["pick_place"]["train"]["evaluated_during_train"] is True
+    assert tasks["pouring"]["train"]["evaluated_during_train"] is False
+    for task in ("pick_place", "pouring"):
+        assert tasks[task]["calibration"]["eps"] > 0
+        for arm in ("csi_on", "csi_off"):
+            assert tasks[task][arm]["summary"]["trials"] == 1
+            assert (tmp_path / "run" / tasks[task][arm]["result_file"]).exists()
+    cal = json.loads((Path(tasks["pick_place"]["train"]["checkpoint"]) / "calibration.json").read_text())
+    assert cal["eps"] == tasks["pick_place"]["calibration"]["eps"]
+
+
 def test_demo_refuses_unknown_record_camera():
     import pytest
 
@@ -69,8 +92,8 @@ def test_tasks_train_side_by_side_exactly_as_one_after_the_other(tmp_path):
     base = TrainConfig(model=tiny, lr=2e-3, batch_size=16, steps=6, val_every=3, log_every=3, device="cpu", threads=1)
     jobs = {"a": base, "b": dataclasses.replace(base, seed=1, model=dataclasses.replace(tiny, encoder_frozen=True))}
     quiet = Console(quiet=True)
-    par = _train_all(jobs, data, tmp_path / "par", DemoConfig(collect_workers=2), quiet)
-    seq = _train_all(jobs, data, tmp_path / "seq", DemoConfig(collect_workers=1), quiet)
+    par, _ = _train_all(jobs, data, tmp_path / "par", DemoConfig(collect_workers=2), quiet, evaluate_early=False)
+    seq, _ = _train_all(jobs, data, tmp_path / "seq", DemoConfig(collect_workers=1), quiet)
     assert set(par) == set(seq) == {"a", "b"}
     for task in jobs:
         assert par[task].steps == seq[task].steps == 6

@@ -255,30 +255,100 @@ def precision_note(device: str = "cpu") -> str:
             "2-core CPU like that the demo's train stage took about 12 minutes (docs/results.md)")
 
 
-def _train_all(jobs: dict[str, TrainConfig], repo_dir: Path, out: Path, cfg: DemoConfig, console: Any) -> dict:
+def _calibrate_task(cfg: DemoConfig, task: str, ckpt: Path, repo_dir: Path) -> dict:
+    """eps of ``task``'s checkpoint from its demonstration frames (written to its calibration.json), as a dict."""
+    from teleskill.inference.calibrate import calibrate_checkpoint
+
+    cal, _ = calibrate_checkpoint(ckpt, repo_dir, quantile=cfg.calibrate_quantile, level=cfg.level_for(task),
+                                  task=task, seed=cfg.seed, camera=cfg.camera_for(task))
+    return cal.to_dict() if hasattr(cal, "to_dict") else dataclasses.asdict(cal)
+
+
+def _evaluate_task(cfg: DemoConfig, task: str, ckpt: Path, out: Path, workers: int, progress: bool = True) -> dict:
+    """The CSI-on and CSI-off arms of ``task`` on the same seeds (``out/eval/<task>/<arm>``). Trial i's outcome
+    depends on its seed only, not on ``workers`` (every trial runs on one torch thread)."""
+    from teleskill.evaluation.harness import EvalConfig, evaluate
+
+    arms = {}
+    for arm, csi in (("csi_on", True), ("csi_off", False)):
+        ecfg = EvalConfig(policy=str(ckpt), task=task, trials=cfg.eval_trials, seed=cfg.eval_seed, csi=csi,
+                          camera=cfg.camera_for(task), sim=cfg.sim, inference=cfg.inference_for(task),
+                          supervisor=False, help_requests=False, workers=workers,
+                          backend=cfg.backend, ray_address=cfg.ray_address,
+                          max_duration_s=cfg.trial_max_s, record_size=(cfg.image_size, cfg.image_size),
+                          videos=["first_success"] if (cfg.video and csi) else [], progress=progress)
+        res = evaluate(ecfg, out / "eval" / task / arm)
+        arms[arm] = {"summary": _arm(res), "result_file": f"eval/{task}/{arm}/results.json"}
+    return arms
+
+
+def _calibrate_and_evaluate(cfg: DemoConfig, task: str, ckpt: Path, repo_dir: Path, out: Path,
+                            threads: int) -> tuple[dict, dict]:
+    """Calibration and both arms of one task in a worker process, on one evaluation worker, while another task
+    still trains (:func:`_train_all`). ``threads``: the torch threads the calibration would get in the demo's own
+    process, so that its eps is the same number either way."""
+    import torch
+
+    torch.set_num_threads(threads)
+    cal = _calibrate_task(cfg, task, ckpt, repo_dir)
+    return cal, _evaluate_task(cfg, task, ckpt, out, workers=1, progress=False)
+
+
+def _train_all(jobs: dict[str, TrainConfig], repo_dir: Path, out: Path, cfg: DemoConfig, console: Any,
+               evaluate_early: bool = True) -> tuple[dict, dict]:
     """Train every task's HSN: one process per task side by side when there are several tasks and
     ``collect_workers`` cores to spare on the local backend (each training uses ``train.threads`` torch threads),
-    else one after the other in this process. The progress bar is the first task's; the others report when done."""
+    else one after the other in this process. The progress bar is the first task's; the others report when done.
+
+    A task whose training ends while another still trains is calibrated and evaluated right away on the core it
+    freed (one evaluation worker), so that core does not idle until the last training ends (``evaluate_early``).
+
+    Returns:
+        ``(trained, early)``: the TrainResult of every task, and ``{task: (calibration, arms)}`` of the tasks
+        evaluated that way (the others are calibrated and evaluated by the caller).
+    """
+    from concurrent.futures import FIRST_COMPLETED, wait
+
     from teleskill.skills.train import train
 
     parallel = min(len(jobs), cfg.collect_workers) if cfg.backend == "local" else 1
     if parallel < 2:
-        return {task: train(tcfg, repo_dir, out / task, progress=True) for task, tcfg in jobs.items()}
+        return {task: train(tcfg, repo_dir, out / "checkpoints" / task, progress=True) for task, tcfg in jobs.items()}, {}
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
+    import torch
+
     console.print(f"training {', '.join(jobs)} side by side ({parallel} processes, {cfg.train.threads} torch "
                   f"thread(s) each); the bar is {next(iter(jobs))}'s")
-    results = {}
+    results, early, evals = {}, {}, {}
     # spawn, not fork: a forked child inherits this process's torch thread pool and can deadlock in it
     with ProcessPoolExecutor(max_workers=parallel, mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = {task: pool.submit(train, tcfg, repo_dir, out / task, progress=i == 0)
-                   for i, (task, tcfg) in enumerate(jobs.items())}
-        for task, fut in futures.items():
-            results[task] = fut.result()
-            m = results[task].metrics
-            console.print(f"{task}: trained {results[task].steps} steps in {m.get('wall_s', float('nan')):.0f} s")
-    return results
+        training = {pool.submit(train, tcfg, repo_dir, out / "checkpoints" / task, progress=i == 0): task
+                    for i, (task, tcfg) in enumerate(jobs.items())}
+        pending = set(training)
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                if fut in evals:
+                    task = evals[fut]
+                    early[task] = fut.result()
+                    arms = early[task][1]
+                    console.print(f"{task}: eps = {early[task][0]['eps']:.4g}; "
+                                  + ", ".join(f"{arm} {a['summary']['successes']}/{a['summary']['trials']}"
+                                              for arm, a in arms.items()) + " (evaluated while the others trained)")
+                    continue
+                task = training[fut]
+                results[task] = fut.result()
+                m = results[task].metrics
+                console.print(f"{task}: trained {results[task].steps} steps in {m.get('wall_s', float('nan')):.0f} s")
+                if evaluate_early and any(f in training for f in pending):  # use the core this training freed
+                    console.print(f"{task}: calibrating and evaluating on the freed core")
+                    ev = pool.submit(_calibrate_and_evaluate, cfg, task, Path(results[task].checkpoint), repo_dir,
+                                     out, torch.get_num_threads())
+                    evals[ev] = task
+                    pending.add(ev)
+    return results, early
 
 
 def _arm(result: Any) -> dict:
@@ -352,34 +422,31 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
                                          steps=steps[task], model=cfg.model_for(task))
     if jobs and cfg.train.precision == "auto":
         console.print(precision_note(cfg.train.device))
-    for task, res in _train_all(jobs, repo_dir, out / "checkpoints", cfg, console).items():
+    trained, early = _train_all(jobs, repo_dir, out, cfg, console)
+    for task, res in trained.items():
         ckpts[task] = Path(res.checkpoint)
         results["tasks"][task]["train"] = {"checkpoint": str(res.checkpoint), "steps": res.steps,
-                                           "metrics": res.metrics}
+                                           "metrics": res.metrics, "evaluated_during_train": task in early}
 
     # 3. eps from held-out demonstration frames
     stages.start("calibrate", "eps of xi_hat = 1 - exp(-eps xi) from demonstration frames")
     for task in cfg.tasks:
-        cal, _ = calibrate_checkpoint(ckpts[task], repo_dir, quantile=cfg.calibrate_quantile,
-                                      level=cfg.level_for(task), task=task, seed=cfg.seed, camera=cfg.camera_for(task))
-        results["tasks"][task]["calibration"] = cal.to_dict() if hasattr(cal, "to_dict") else dataclasses.asdict(cal)
-        console.print(f"{task}: eps = {cal.eps:.4g}")
+        if task in early:
+            results["tasks"][task]["calibration"] = early[task][0]
+            console.print(f"{task}: eps = {early[task][0]['eps']:.4g} (calibrated during the train stage)")
+            continue
+        results["tasks"][task]["calibration"] = _calibrate_task(cfg, task, ckpts[task], repo_dir)
+        console.print(f"{task}: eps = {results['tasks'][task]['calibration']['eps']:.4g}")
 
     # 4. CSI on vs off, static, same seeds
     stages.start("evaluate", f"{cfg.eval_trials} static autonomous trials per task, CSI on and off (same seeds)")
     eval_seed = cfg.eval_seed
     for task in cfg.tasks:
-        for arm, csi in (("csi_on", True), ("csi_off", False)):
-            ecfg = EvalConfig(policy=str(ckpts[task]), task=task, trials=cfg.eval_trials, seed=eval_seed, csi=csi,
-                              camera=cfg.camera_for(task), sim=cfg.sim, inference=cfg.inference_for(task),
-                              supervisor=False, help_requests=False, workers=cfg.collect_workers,
-                              backend=cfg.backend, ray_address=cfg.ray_address,
-                              max_duration_s=cfg.trial_max_s, record_size=(cfg.image_size, cfg.image_size),
-                              videos=["first_success"] if (cfg.video and csi) else [])
-            res = evaluate(ecfg, out / "eval" / task / arm)
-            results["tasks"][task][arm] = {"summary": _arm(res), "result_file": f"eval/{task}/{arm}/results.json"}
-            s = results["tasks"][task][arm]["summary"]
-            console.print(f"{task} {arm}: success {s.get('successes')}/{s.get('trials')}")
+        arms = early[task][1] if task in early else _evaluate_task(cfg, task, ckpts[task], out, cfg.collect_workers)
+        for arm, a in arms.items():
+            results["tasks"][task][arm] = a
+            console.print(f"{task} {arm}: success {a['summary'].get('successes')}/{a['summary'].get('trials')}"
+                          + (" (evaluated during the train stage)" if task in early else ""))
 
     # 5. one shared-autonomy round on the first task
     task = cfg.tasks[0]
