@@ -92,7 +92,8 @@ class DemoConfig(Config):
             close 2-4 cm off the bottle; :mod:`teleskill.skills.encoder_pretrain`). On the tuning seeds 50000-50059
             pouring went from 22/60 (random frozen encoder) to 34/60 (1000 pretraining steps) and 42/60 (3000).
             Neither history nor freezing helped pick-and-place, which keeps the end-to-end trained encoder. The
-            tasks train side by side, one process each, when ``collect_workers`` >= 2.
+            tasks train side by side, one process each, when ``collect_workers`` >= 2; the one that finishes first
+            is calibrated and evaluated (on one worker) while the other still trains.
         prior_heads: per task, ``HSNConfig.prior_heads`` (a prior ensemble; others get ``train.model``'s). Pouring
             trains 4: two training seeds of one prior gave 42/60 and 18/60 on the tuning seeds 50000-50059, of the
             4-head ensemble 37/60 and 30/60 (docs/results.md).
