@@ -9,6 +9,7 @@ import torch
 from typer.testing import CliRunner
 
 from teleskill.cli import app
+from teleskill.demo import DemoConfig
 from teleskill.skills.checkpoint import save_checkpoint
 from teleskill.skills.config import HSNConfig
 from teleskill.skills.hsn import HSN
@@ -104,6 +105,9 @@ def test_the_shipped_paper_config_trains_each_task_with_its_own_recipe(tmp_path,
     assert multi.model.encoder_pretrain_steps == pour.model.encoder_pretrain_steps
     assert multi.model.mode_head and not pour.model.mode_head and not pick.model.mode_head
     assert pour.model.prior_heads == multi.model.prior_heads == 4 and pick.model.prior_heads == 1
+    # pouring's frozen encoder is the demo's narrower one, multi-skill takes it with pouring's recipe
+    assert pour.model.conv_channels == multi.model.conv_channels == DemoConfig().model_for("pouring").conv_channels
+    assert pick.model.conv_channels == cfg.train.model.conv_channels
     assert cfg.calibrate.task_level["pouring"] < cfg.calibrate.level and "pick_place" not in cfg.calibrate.task_level
     assert pour.steps == multi.steps == 6000 and pick.steps == cfg.train.steps
     assert not multi.task_balance  # measured worse on held-out seeds (docs/results.md)
@@ -134,6 +138,13 @@ def test_the_shipped_paper_config_trains_each_task_with_its_own_recipe(tmp_path,
     for task in ("pouring", "pick_place", "multi_skill"):
         full._collect(task)
     assert seen == {"pouring": ("front", "wrist"), "pick_place": ("wrist", "front"), "multi_skill": ("wrist", "front")}
+    # a second call that finds every episode recorded keeps the record of the collection that made them
+    made = {"episodes": 40, "skipped_seeds": 0, "wall_s": 120.0}
+    for rep in (made, {"episodes": 0, "skipped_seeds": 40, "wall_s": 0.1}):
+        monkeypatch.setattr(_Report, "as_dict", lambda self, rep=rep: dict(rep))
+        full._collect("pouring")
+    assert full.results["pipeline"]["collect_pouring"]["episodes"] == 40
+    assert full.results["pipeline"]["collect_pouring"]["rechecked"] == 1
     with pytest.raises(ConfigError, match="record_cameras"):
         apply_overrides(cfg, ['scene.record_cameras=["ceiling"]'])
     assert cfg.eval.seed >= 80000  # held out: no tuning range reaches it

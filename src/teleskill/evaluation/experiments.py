@@ -362,7 +362,13 @@ class PaperExperiment:
                            sim=self.cfg.scene.sim)
         t0 = time.perf_counter()
         rep = collect(self.repo_dir, cc, progress=self.progress)
-        self.results["pipeline"][f"collect_{task}"] = {**rep.as_dict(), "wall_s": time.perf_counter() - t0}
+        key, record = f"collect_{task}", {**rep.as_dict(), "wall_s": time.perf_counter() - t0}
+        # a later call for a policy that also trains on this task's episodes finds them all recorded: keep the
+        # record of the collection that made them
+        if record.get("episodes") == 0 and key in self.results["pipeline"]:
+            self.results["pipeline"][key]["rechecked"] = self.results["pipeline"][key].get("rechecked", 0) + 1
+        else:
+            self.results["pipeline"][key] = record
 
     def trained_tasks(self) -> tuple[str, ...]:
         """The tasks whose policies the configured parts train: those every part uses (not only the parts of this
