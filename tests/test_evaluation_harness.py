@@ -80,8 +80,25 @@ def test_csi_arms_share_seeds_and_csi_off_has_no_caution(ckpt):
     off = run_trials(config(ckpt, workers=1, trials=2, supervisor=False, max_duration_s=0.4, csi=False))
     assert [t.seed for t in on] == [t.seed for t in off] == [0, 1]
     sf_on = np.array(on[0].speed_factor)
-    assert np.all(np.array(off[0].speed_factor) == 1.0) and np.all(np.array(off[0].xi) == 0.0)
+    # CSI off acts without caution, but still measures the MC-dropout uncertainty (logged, not acted on)
+    assert np.all(np.array(off[0].speed_factor) == 1.0) and np.all(np.array(off[0].xi) > 0.0)
+    assert off[0].decisions and all(d["det_std"] > 0.0 for d in off[0].decisions)
     assert np.all(sf_on <= 1.0) and np.any(sf_on < 1.0) and np.all(np.array(on[0].xi) > 0.0)
+
+
+def test_csi_off_executes_the_dropout_free_prior(ckpt):
+    """The CSI-off arm's skill is the prior's without dropout, whatever the MC-dropout passes beside it draw."""
+    from teleskill.evaluation.policies import build_policy
+
+    image, state = np.zeros((32, 32, 3), np.uint8), np.zeros(16)
+    steps = [build_policy(ckpt, csi=False, help_requests=True, inference=InferenceConfig(k=8, seed=s)).act(image, state)
+             for s in (0, 1)]
+    on = build_policy(ckpt, csi=True, help_requests=False, inference=InferenceConfig(k=8, seed=0)).act(image, state)
+    np.testing.assert_array_equal(steps[0].z, steps[1].z)  # the dropout draws do not reach the executed skill
+    assert steps[0].xi != steps[1].xi and min(s.xi for s in steps) > 0.0  # ... only the logged uncertainty
+    assert all(s.speed_factor == 1.0 for s in steps) and not np.allclose(on.z, steps[0].z, atol=1e-6)
+    policy = build_policy(ckpt, csi=False, help_requests=True)
+    assert policy.cfg.z_source == "deterministic" and not policy.cfg.help_enabled
 
 
 def test_eval_cli_writes_results_and_report(ckpt, tmp_path):

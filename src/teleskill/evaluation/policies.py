@@ -1,10 +1,14 @@
 """The two inference arms of an evaluation: CSI on (ours) and CSI off (the paper's ablation).
 
 CSI on is :class:`teleskill.inference.policy.ConservativeSkillPolicy` as configured. CSI off follows the
-paper's stability study: dropout disabled at inference (every MC pass uses the full network, so the K
-passes are identical: one deterministic pass), no skill blending, no speed scaling and no help
-requests. The deterministic prior is a thin wrapper around the trained HSN, so both arms run the same
-weights.
+paper's stability study: the skill it executes comes from the prior without dropout
+(``InferenceConfig.z_source = "deterministic"``: K all-ones-mask passes, their mean), with no skill blending, no
+speed scaling and no help requests. The K MC-dropout passes still run beside it, only to be measured: a CSI-off
+arm logs the same uncertainty (xi, xi_hat at the same eps, every measure) as the CSI-on arm on the same weights,
+without acting on it, so the two arms' slow-down at high xi_hat and failure prediction compare like for like
+(:func:`teleskill.evaluation.summary.net_slowdown`). Until 2026-12-24 the CSI-off arm ran every pass without
+dropout, so it logged zero spread (single prior) or the ensemble members' disagreement only; the skills it
+executed were the same ones.
 """
 
 from __future__ import annotations
@@ -12,33 +16,7 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import Any
 
-import torch
-
 from teleskill.inference.config import InferenceConfig
-
-
-class DeterministicPrior:
-    """An HSN whose :meth:`prior_mc` runs without dropout (all-ones masks); everything else delegates.
-
-    Args:
-        model: a :class:`teleskill.skills.hsn.HSN`.
-    """
-
-    def __init__(self, model: Any) -> None:
-        self._model = model
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._model, name)
-
-    def eval(self) -> DeterministicPrior:
-        self._model.eval()
-        return self
-
-    def prior_mc(self, feat: torch.Tensor, state: torch.Tensor, k: int, masks: Any = None,
-                 generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        """K identical dropout-free passes: mu, log_std each (K, B, nz)."""
-        ones = [torch.ones_like(m) for m in self._model.sample_dropout_masks(k, feat.shape[0])]
-        return self._model.prior_mc(feat, state, k, masks=ones)
 
 
 class PrivilegedObservationPolicy:
@@ -78,7 +56,8 @@ def build_policy(checkpoint: str, csi: bool, help_requests: bool, inference: Inf
 
     Args:
         checkpoint: checkpoint directory (``calibration.json`` beside it sets ``eps``).
-        csi: True = CSI on (MC dropout, blending, slow-down); False = the CSI-off ablation.
+        csi: True = CSI on (MC dropout, blending, slow-down); False = the CSI-off ablation (the dropout-free
+            prior's skill, no blending or slow-down; the MC-dropout uncertainty is still computed and logged).
         help_requests: raise help requests (always off with CSI off: it has no uncertainty).
         inference: the inference settings (``k``, ``eps``, ...; defaults when None); ``csi`` and
             ``help_enabled`` are set from the two flags above.
@@ -89,9 +68,9 @@ def build_policy(checkpoint: str, csi: bool, help_requests: bool, inference: Inf
     from teleskill.inference.policy import ConservativeSkillPolicy
 
     cfg = replace(inference or InferenceConfig(), csi=csi, help_enabled=help_requests and csi)
-    policy = ConservativeSkillPolicy.from_checkpoint(checkpoint, cfg=cfg, control_hz=control_hz)
     if not csi:
-        policy.model = DeterministicPrior(policy.model)
+        cfg = replace(cfg, z_source="deterministic")
+    policy = ConservativeSkillPolicy.from_checkpoint(checkpoint, cfg=cfg, control_hz=control_hz)
     if getattr(policy.model.cfg, "observation", "image") == "privileged":
         if workcell is None:
             raise ConfigError(f"{checkpoint} sees the privileged observation: it runs only in the simulator")

@@ -52,7 +52,7 @@ class InferenceConfig(Config):
             the pick-and-place ladder (docs/results.md) ``mu_mean`` gave 21/30 against 18/30 (image policy)
             and 16/30 against 13/30 (privileged prior), with MC dropout, blending and slow-down unchanged.
             ``"deterministic"`` = the prior's mean without dropout (with an ensemble: the members' mean), as the
-            CSI-off policy plans; the K MC-dropout passes then serve the uncertainty measures only.
+            CSI-off policy plans (it sets this); the K MC-dropout passes then serve the uncertainty measures only.
         seed: seed of the generator that draws dropout masks and sample noise.
         help_threshold: ``xi_hat`` above which the help monitor starts counting.
         help_dwell_s: how long ``xi_hat`` must stay above the threshold before help is requested [s].

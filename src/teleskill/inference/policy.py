@@ -386,10 +386,10 @@ class ConservativeSkillPolicy:
             else:
                 z_k = mu
             z_t = z_k.mean(0)
-            if cfg.z_source == "deterministic":  # one dropout-free pass per ensemble member, their mean
-                heads = int(getattr(model.skill_prior, "heads", 1))
-                ones = [torch.ones_like(m) for m in model.sample_dropout_masks(heads, 1)]
-                z_t = model.prior_mc(feat, st, heads, masks=ones)[0][:, 0].mean(0)
+            if cfg.z_source == "deterministic":  # the K passes again without dropout (with an ensemble: the
+                # members' dropout-free mean), the CSI-off ablation's plan; the dropout passes above feed the measures
+                ones = [torch.ones_like(m) for m in model.sample_dropout_masks(cfg.k, feat.shape[0])]
+                z_t = model.prior_mc(feat, st, cfg.k, masks=ones)[0][:, 0].mean(0)
             timing["prior"] = (time.perf_counter() - t) * 1e3
             t = time.perf_counter()
             measures, dpos = self._measure(model, feat, st, mu, log_std, z_k)
