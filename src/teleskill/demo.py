@@ -245,15 +245,15 @@ class _Stages:
 
 def precision_note(device: str = "cpu") -> str:
     """What ``train.precision = "auto"`` resolves to on ``device``, said before the longest stage starts: on a CPU
-    without native bfloat16 the image encoder trains in fp32 (docs/results.md: the demo's train stage took 692 s and
-    the whole demo 19.1 min that way on a 2-core AVX2 CPU, fourteenth session)."""
+    without native bfloat16 the image encoder trains in fp32 (docs/results.md: the demo's train stage took 610-692 s
+    and the whole demo 15.7-19.1 min that way on 2-core AVX2 CPUs, fourteenth and fifteenth sessions)."""
     from teleskill.skills.distributed import resolve_device
     from teleskill.skills.train import resolve_precision
 
     if resolve_precision("auto", resolve_device(device or "auto")) == "bf16":
         return "image encoder trains under bfloat16 autocast (this device computes bf16 natively)"
     return ("image encoder trains in fp32: this device computes no bfloat16 natively (no AVX-512 BF16 / AMX); on a "
-            "2-core CPU like that the demo's train stage took about 12 minutes (docs/results.md)")
+            "2-core CPU like that the demo's train stage took 10-12 minutes (docs/results.md)")
 
 
 def _calibrate_task(cfg: DemoConfig, task: str, ckpt: Path, repo_dir: Path) -> dict:
