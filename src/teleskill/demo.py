@@ -502,11 +502,10 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
 
 
 def _summary_rows(results: dict) -> list[dict]:
-    from teleskill.evaluation.summary import net_slowdown
+    from teleskill.evaluation.summary import net_slowdown, summary_ratio
 
     def ratio(task: str, arm: str) -> float:
-        r = results["tasks"][task].get(arm, {}).get("summary", {}).get("speed_ratio_high_low")
-        return math.nan if r is None else float(r)
+        return summary_ratio(results["tasks"][task].get(arm, {}).get("summary"))
 
     rows = []
     for task, t in results["tasks"].items():

@@ -58,7 +58,7 @@ def build_policy(checkpoint: str, csi: bool, help_requests: bool, inference: Inf
         checkpoint: checkpoint directory (``calibration.json`` beside it sets ``eps``).
         csi: True = CSI on (MC dropout, blending, slow-down); False = the CSI-off ablation (the dropout-free
             prior's skill, no blending or slow-down; the MC-dropout uncertainty is still computed and logged).
-        help_requests: raise help requests (always off with CSI off: it has no uncertainty).
+        help_requests: raise help requests (always off with CSI off: it measures its uncertainty but does not act on it).
         inference: the inference settings (``k``, ``eps``, ...; defaults when None); ``csi`` and
             ``help_enabled`` are set from the two flags above.
         control_hz: control rate [Hz].

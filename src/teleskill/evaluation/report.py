@@ -17,7 +17,7 @@ from typing import Any
 
 from teleskill.evaluation import figures
 from teleskill.evaluation.results import EvalResult, read_json
-from teleskill.evaluation.summary import net_slowdown
+from teleskill.evaluation.summary import net_slowdown, summary_ratio
 
 #: the paper's headline numbers (hardware, 10 trials per cell; see docs and anchors).
 PAPER_TABLE2 = {
@@ -177,11 +177,7 @@ def _part_csi(doc: _Doc, part: dict, base: Path, fig_dir: Path) -> None:
     doc.h("CSI stability study")
     on, off = part["arms"].get("csi_on"), part["arms"].get("csi_off")
     rows = []
-    def ratio(a: dict | None) -> float:
-        r = (a or {}).get("summary", {}).get("speed_ratio_high_low")
-        return math.nan if r is None else float(r)
-
-    net = net_slowdown(ratio(on), ratio(off))
+    net = net_slowdown(summary_ratio((on or {}).get("summary")), summary_ratio((off or {}).get("summary")))
     for name, a, paper_div in (("CSI off", off, PAPER_CSI["csi_off_divergences"]),
                                ("CSI on", on, PAPER_CSI["csi_on_divergences"])):
         if a is None:
@@ -192,8 +188,9 @@ def _part_csi(doc: _Doc, part: dict, base: Path, fig_dir: Path) -> None:
                      _fmt(PAPER_CSI["csi_on_slowdown"], True) if name == "CSI on" else "–"])
     doc.table(["arm", "divergences", "paper", "success", "slow-down at high xi_hat", "net of CSI off", "paper"], rows)
     doc.p("Divergence = a safety event (self/table collision, joint limit, over-speed) or a forced stop. "
-          "Both arms run the same weights on the same seeds; CSI off runs the prior without dropout, with no "
-          "blending, no slow-down and no help requests. Slow-down at high xi_hat = 1 - median TCP speed at the "
+          "Both arms run the same weights on the same seeds; CSI off executes the prior's skill without dropout, "
+          "with no blending, no slow-down and no help requests (its MC-dropout passes run only to be measured). "
+          "Slow-down at high xi_hat = 1 - median TCP speed at the "
           "arm's top-20 % xi_hat robot ticks / at its other robot ticks; the CSI-off arm's (if any) is the "
           "correlation of uncertainty with naturally slow phases, not caution. Net of CSI off = 1 - (CSI on's "
           "ratio) / (CSI off's ratio): CSI's own slow-down, with the task's phases taken out.")

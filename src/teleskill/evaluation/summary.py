@@ -64,6 +64,12 @@ def net_slowdown(ratio_on: float, ratio_off: float) -> float:
     return 1.0 - ratio_on / ratio_off
 
 
+def summary_ratio(summary: dict | None) -> float:
+    """``speed_ratio_high_low`` of an arm summary read back from JSON (NaN where it is missing or null)."""
+    r = (summary or {}).get("speed_ratio_high_low")
+    return math.nan if r is None else float(r)
+
+
 def summarise(trials: list[TrialResult], threshold: float = 0.0, quantile: float = 0.8) -> ArmSummary:
     """Statistics of one arm.
 
