@@ -387,7 +387,9 @@ class ConservativeSkillPolicy:
                 z_k = mu
             z_t = z_k.mean(0)
             if cfg.z_source == "deterministic":  # the K passes again without dropout (with an ensemble: the
-                # members' dropout-free mean), the CSI-off ablation's plan; the dropout passes above feed the measures
+                # members' dropout-free mean), the CSI-off ablation's plan; the dropout passes above feed the measures.
+                # K passes, not one per member: the arithmetic the CSI-off arm always ran, so its trials repeat bit
+                # for bit (one extra batched prior forward per decision, about 1 ms)
                 ones = [torch.ones_like(m) for m in model.sample_dropout_masks(cfg.k, feat.shape[0])]
                 z_t = model.prior_mc(feat, st, cfg.k, masks=ones)[0][:, 0].mean(0)
             timing["prior"] = (time.perf_counter() - t) * 1e3
