@@ -258,3 +258,27 @@ def test_eval_takes_a_config_file_and_its_options_win(tmp_path):
     res = runner.invoke(app, ["eval", "--config", str(f), "--policy", str(tmp_path), "--out", str(tmp_path / "o")])
     one_line_error(res, 1)
     assert "max_duration_s = -5.0: must be" in res.output
+
+
+def test_a_range_error_survives_the_trip_from_a_worker_process():
+    """A worker process hands its errors to the parent by pickle; a FieldError that could not be rebuilt there
+    broke the whole process pool ("worker process died") instead of naming the field."""
+    import pickle
+
+    from teleskill.config import FieldError
+    from teleskill.inference.config import InferenceConfig
+
+    with pytest.raises(FieldError) as info:
+        InferenceConfig(k=0)
+    back = pickle.loads(pickle.dumps(info.value))
+    assert isinstance(back, FieldError) and str(back) == str(info.value)
+    assert (back.path, back.value, back.rule) == (info.value.path, info.value.value, info.value.rule)
+
+
+def test_a_calibrated_eps_of_any_finite_size_is_accepted():
+    """det_std is a product of nz standard deviations: a prior that dropout barely moves calibrates to eps ~ 1e19."""
+    from teleskill.inference.config import InferenceConfig
+
+    assert InferenceConfig(eps=7.1e18).eps == 7.1e18
+    with pytest.raises(ConfigError):
+        InferenceConfig(eps=float("inf"))

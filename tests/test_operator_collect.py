@@ -78,3 +78,32 @@ def test_the_operators_plan_is_part_of_the_collect_config():
 
     cfg = apply_overrides(CollectConfig(), ["planner.grasp_dwell_s=0.3", "planner.pouring.approach_back_m=0.08"])
     assert cfg.planner.grasp_dwell_s == 0.3 and cfg.planner.pouring.approach_back_m == 0.08
+
+
+def test_a_multi_skill_episode_records_its_own_sub_task(tmp_path):
+    """The sub-task in an episode's metadata is the one its own reset drew (it once named the previous episode's)."""
+    from teleskill.data.dataset import episode_task
+    from teleskill.sim import make_workcell
+
+    cfg = CollectConfig(task="multi_skill", episodes=4, workers=1, seed=0, image_size=16, cameras=("front",))
+    collect(tmp_path / "repo", cfg, progress=False)
+    wc = make_workcell("multi_skill", seed=0)
+    try:
+        drawn = []
+        for seed in range(4):
+            wc.reset(seed)
+            drawn.append(wc.task_name)
+    finally:
+        wc.close()
+    assert len(set(drawn)) == 2, "seeds 0-3 should draw both sub-tasks, or the test shows nothing"
+    with Repository(tmp_path / "repo") as repo:
+        rows = sorted(repo.episodes(task="multi_skill"), key=lambda r: r.seed)
+        assert [r.seed for r in rows] == [0, 1, 2, 3]
+        assert [r.metadata["sub_task"] for r in rows] == drawn
+        assert [episode_task(r) for r in rows] == drawn
+        # what the operator did agrees: only pick-and-place releases its object (grip +1 -> -1) before the end
+        shows = []
+        for r in rows:
+            g = repo.load(r.id, cameras=[]).action[:, 7]
+            shows.append("pick_place" if np.any((g[:-1] > 0) & (g[1:] < 0)) else "pouring")
+        assert shows == drawn

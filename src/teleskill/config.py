@@ -47,6 +47,11 @@ class FieldError(ConfigError):
         self.path, self.value, self.rule = path, value, rule
         super().__init__(f"{path} = {value!r}: must be {rule}")
 
+    def __reduce__(self) -> tuple:
+        # pickled by its fields (a worker process hands its errors to the parent; the default would call
+        # __init__ with the message alone and fail there, which breaks the whole process pool)
+        return (FieldError, (self.path, self.value, self.rule))
+
     def under(self, where: str) -> FieldError:
         """The same error with ``where.`` in front of the field name."""
         return FieldError(f"{where}.{self.path}", self.value, self.rule)

@@ -19,7 +19,8 @@ class InferenceConfig(Config):
         k: number of MC-dropout passes of the skill prior per skill decision (paper 64).
         eps: normalisation scale of ``xi_hat = 1 - exp(-eps * xi)`` (paper 2e-3, authors' code 5e-3);
             None (the default) = the checkpoint's ``calibration.json`` when it has one, else :data:`DEFAULT_EPS`.
-            A number given here wins over the calibration.
+            A number given here wins over the calibration. det_std is a product of ``nz`` standard deviations, so
+            a prior that dropout barely moves calibrates to a huge eps (7e18 measured); any finite value is allowed.
         measure: the uncertainty that drives blending, slow-down and help requests: ``"auto"`` (the default) =
             the measure ``calibration.json`` selected on held-out rollouts (``teleskill calibrate --alpha``,
             ``teleskill experiment uncertainty``), else the paper's ``"det_std"`` (std of the K covariance
@@ -76,7 +77,7 @@ class InferenceConfig(Config):
     """
 
     k: int = num(64, ge=2, le=4096)
-    eps: float | None = num(None, ge=0.0, le=1e6)
+    eps: float | None = num(None, ge=0.0, le=1e300)
     measure: Literal["auto", "det_std", "logdet_std", "mean_spread", "mixture_mi", "tcp_spread", "chunk_shift",
                      "rnd"] = "auto"
     csi: bool = True

@@ -168,6 +168,7 @@ class EpisodeRunner:
         from teleskill.teleop.session import SessionConfig, SimImageSource, TeleopSession
 
         self.config = config
+        self._metadata: dict[str, Any] = {}  # the running episode's metadata (``run``), completed by ``_reset``
         self.workcell = make_workcell(config.task, config=config.sim, seed=config.seed,
                                       dynamic=config.dynamic)
         self.operator = ScriptedOperator(self.workcell, config.task, config.factors, seed=config.seed,
@@ -184,15 +185,18 @@ class EpisodeRunner:
     def _reset(self, seed: int | None) -> None:
         self.workcell.reset(seed)
         self.operator.reset(int(seed or 0))
+        # the sub-task is drawn by this reset, which the session runs before it opens the episode (and copies
+        # the metadata): read before, it named the previous episode's sub-task
+        self._metadata["sub_task"] = getattr(self.workcell, "task_name", None)
 
     def run(self, seed: int) -> EpisodeSummary:
         """Run and (when a repository is set) record the episode of ``seed`` (its metadata holds the sim config)."""
         from teleskill.config import to_dict
 
         t0 = time.perf_counter()
-        res = self.session.run_episode(seed=seed, metadata={"seed": seed, "dynamic": self.config.dynamic,
-                                                            "sub_task": getattr(self.workcell, "task_name", None),
-                                                            "sim": to_dict(self.config.sim)})
+        self._metadata = {"seed": seed, "dynamic": self.config.dynamic, "sub_task": None,
+                          "sim": to_dict(self.config.sim)}
+        res = self.session.run_episode(seed=seed, metadata=self._metadata)
         info = res.metadata.get("evaluation", {})
         mistake = self.operator.log.mistake
         return EpisodeSummary(
