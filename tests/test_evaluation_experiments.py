@@ -108,6 +108,8 @@ def test_the_shipped_paper_config_trains_each_task_with_its_own_recipe(tmp_path,
     # pouring's frozen encoder is the demo's narrower one, multi-skill takes it with pouring's recipe
     assert pour.model.conv_channels == multi.model.conv_channels == DemoConfig().model_for("pouring").conv_channels
     assert pick.model.conv_channels == cfg.train.model.conv_channels
+    # only multi-skill's decoder sees the image (it lifted the pick-and-place sub-task, docs/results.md)
+    assert multi.model.decoder_closed_loop and not pour.model.decoder_closed_loop and not pick.model.decoder_closed_loop
     assert cfg.calibrate.task_level["pouring"] < cfg.calibrate.level and "pick_place" not in cfg.calibrate.task_level
     assert pour.steps == multi.steps == 6000 and pick.steps == cfg.train.steps
     assert not multi.task_balance  # measured worse on held-out seeds (docs/results.md)
