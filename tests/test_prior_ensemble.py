@@ -86,3 +86,52 @@ def test_deterministic_z_is_the_members_dropout_free_mean():
     np.testing.assert_allclose(det.z, mus.mean(0)[0].numpy(), atol=1e-5)
     mc = ConservativeSkillPolicy(model, InferenceConfig(k=12, eps=0.0)).act(image, state)
     assert not np.allclose(mc.z, det.z, atol=1e-5)  # the MC-dropout mean is another skill
+
+
+def _mode_state(n_forward: int, n_downward: int) -> torch.Tensor:
+    state = torch.randn(n_forward + n_downward, 16)
+    state[:, 14:16] = torch.tensor([[1.0, 0.0]] * n_forward + [[0.0, 1.0]] * n_downward)
+    return state
+
+
+def test_a_prior_by_mode_runs_each_state_through_its_own_modes_members_only():
+    from teleskill.spaces import STATE_SLICES
+
+    assert STATE_SLICES["mode"] == slice(14, 16)
+    model = _model(replace(TINY, prior_heads=4, prior_by_mode=True))
+    model.normalizer.set_stats(np.full(16, 0.3), np.full(16, 2.0), np.zeros(9), np.ones(9))  # groups read raw modes
+    state, feat = _mode_state(3, 2), torch.randn(5, 8)
+    s = model.prior_state(state)
+    x = torch.cat([feat, s], dim=-1)
+    mu, _ = model.prior(feat, s)
+    assert mu.shape == (2, 5, 6)  # two members per mode
+    for j in range(2):
+        torch.testing.assert_close(mu[j, :3], model.skill_prior.members[j](x)[0][:3])  # forward: members 0, 1
+        torch.testing.assert_close(mu[j, 3:], model.skill_prior.members[2 + j](x)[0][3:])  # downward: 2, 3
+    masks = model.sample_dropout_masks(6, 5, generator=torch.Generator().manual_seed(1))
+    mu_k, _ = model.prior_mc(feat, s, 6, masks=masks)
+    xk = x.unsqueeze(0).expand(6, -1, -1)
+    for k in range(6):  # pass k: the mode's member k mod 2
+        fwd = model.skill_prior.members[k % 2](xk[k], [m[k] for m in masks])[0]
+        down = model.skill_prior.members[2 + k % 2](xk[k], [m[k] for m in masks])[0]
+        torch.testing.assert_close(mu_k[k], torch.cat([fwd[:3], down[3:]]))
+
+
+def test_a_prior_by_mode_trains_only_the_members_of_each_samples_mode():
+    model = _model(replace(TINY, prior_heads=4, prior_by_mode=True)).train()
+    state, actions = _mode_state(4, 0), torch.randn(4, 4, 9) * 0.1  # forward samples only
+    terms = model(state, actions, torch.ones(4, 4), torch.ones(4), feat=torch.randn(4, 8))
+    terms["loss"].backward()
+    grads = [m.out.weight.grad for m in model.skill_prior.members]
+    assert all(g is not None and g.abs().sum() > 0 for g in grads[:2])
+    assert all(g is None or g.abs().sum() == 0 for g in grads[2:])
+
+
+def test_a_prior_by_mode_needs_an_even_ensemble():
+    from teleskill.errors import ConfigError
+
+    for heads in (1, 3):
+        with pytest.raises(ConfigError, match="prior_by_mode"):
+            replace(TINY, prior_heads=heads, prior_by_mode=True).check()
+    with pytest.raises(ValueError, match="group"):
+        PriorEnsemble(4, 5, 4, groups=2)(torch.randn(3, 5))  # a grouped ensemble without groups

@@ -69,6 +69,10 @@ class HSNConfig(Config):
         prior_heads: M independently initialised skill priors trained side by side (a deep ensemble, 1 = the
             paper's single prior). The K MC-dropout passes are shared out among them, so z is their mean and every
             uncertainty measure sees their disagreement (:class:`teleskill.skills.prior.PriorEnsemble`).
+        prior_by_mode: split the prior ensemble into one half per configuration mode (forward: pouring's,
+            downward: pick-and-place's): each training sample fits, and each decision runs, only the half of the
+            mode its state is in, so one task's skills cannot pull the other's prior (multi-skill; needs an even
+            ``prior_heads`` >= 2).
         mode_head: add a classifier of the configuration mode the demonstration wants at this tick (forward /
             downward), on the prior's input; at run time it alone decides configuration changes (the decoded
             ``mode_change`` is replaced). A demonstration's mode change is a one-tick impulse in a chunk of H, which
@@ -109,12 +113,16 @@ class HSNConfig(Config):
     prior_history: Literal["none", "prev_action"] = "none"
     history_noise_std: float = num(0.1, ge=0.0, le=100.0)
     prior_heads: int = num(1, ge=1, le=64)
+    prior_by_mode: bool = False
     mode_head: bool = False
     mode_mismatch_weight: float = num(50.0, ge=0.0, le=1e6)
 
     def check(self) -> None:
         if not self.log_std_min < self.log_std_max:
             raise ConfigError(f"model.log_std_min ({self.log_std_min}) must be < log_std_max ({self.log_std_max})")
+        if self.prior_by_mode and (self.prior_heads < 2 or self.prior_heads % 2):
+            raise ConfigError(f"model.prior_by_mode splits the prior ensemble in two: set an even model.prior_heads "
+                              f">= 2 (got {self.prior_heads})")
         if self.pretrained_weights and self.encoder != "resnet18":
             raise ConfigError("model.pretrained_weights is a ResNet18 file: set model.encoder='resnet18' or clear it")
         if len(self.conv_channels) != len(self.conv_strides) or not self.conv_channels:

@@ -28,7 +28,7 @@ from teleskill.skills.prior import PriorEnsemble, SkillPrior
 from teleskill.skills.privileged import PrivilegedEncoder, privileged_features
 from teleskill.skills.resnet import IMAGENET_MEAN, IMAGENET_STD, ResNet18, load_pretrained
 from teleskill.skills.skill_encoder import SkillEncoder
-from teleskill.spaces import ACTION_SLICES, STATE_SLICES, start_action
+from teleskill.spaces import ACTION_SLICES, MODES, STATE_SLICES, start_action
 
 ENCODERS = ("conv", "resnet18")
 OBSERVATIONS = ("image", "privileged")
@@ -115,8 +115,9 @@ class HSN(nn.Module):
         self.history_dim = cfg.action_dim if cfg.prior_history == "prev_action" else 0
         prior_args = (self.feature_dim + cfg.state_dim + self.history_dim, cfg.nz, cfg.prior_hidden, cfg.prior_layers,
                       cfg.prior_dropout, cfg.log_std_min, cfg.log_std_max)
-        self.skill_prior: nn.Module = (PriorEnsemble(cfg.prior_heads, *prior_args) if cfg.prior_heads > 1
-                                       else SkillPrior(*prior_args))
+        self.skill_prior: nn.Module = (
+            PriorEnsemble(cfg.prior_heads, *prior_args, groups=len(MODES) if cfg.prior_by_mode else 1)
+            if cfg.prior_heads > 1 else SkillPrior(*prior_args))
         self.mode_head: nn.Module | None = None
         if cfg.mode_head:
             self.mode_head = nn.Sequential(
@@ -214,7 +215,16 @@ class HSN(nn.Module):
     def prior(self, feat: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
         """Skill prior on :meth:`prior_state` (B, 16 [+ 9]) -> mu, log_std (B, nz), or (M, B, nz) per member with
         ``cfg.prior_heads`` = M > 1; dropout follows ``self.training``."""
-        return self.skill_prior(torch.cat([feat, state], dim=-1))
+        return self.skill_prior(torch.cat([feat, state], dim=-1), group=self.prior_group(state))
+
+    def prior_group(self, state: Tensor) -> Tensor | None:
+        """With ``cfg.prior_by_mode``: the configuration mode (B,) long (0 = forward, 1 = downward) of each row of
+        the prior's state input (B, 16 [+ 9]) from :meth:`prior_state`; None otherwise."""
+        if not self.cfg.prior_by_mode:
+            return None
+        sl = STATE_SLICES["mode"]
+        mode = state[..., sl] * self.normalizer.state_std[sl] + self.normalizer.state_mean[sl]
+        return mode.argmax(dim=-1)
 
     def mode_logits(self, feat: Tensor, state: Tensor) -> Tensor:
         """Logits (B, 2) of the configuration mode wanted now, ``[forward, downward]`` (the order of
@@ -255,7 +265,8 @@ class HSN(nn.Module):
         for m in masks:
             if tuple(m.shape[:2]) != (k, x.shape[1]):
                 raise ValueError(f"dropout masks must be (k={k}, B={x.shape[1]}, width), got {tuple(m.shape)}")
-        return self.skill_prior(x, masks)
+        group = self.prior_group(state)
+        return self.skill_prior(x, masks, group=None if group is None else group.unsqueeze(0).expand(k, -1))
 
     def posterior(self, actions: Tensor, feat: Tensor | None = None) -> tuple[Tensor, Tensor]:
         """Skill posterior q(z | a) of normalised actions (B, H, 9) -> mu, log_std (B, nz).
