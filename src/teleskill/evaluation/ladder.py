@@ -129,6 +129,8 @@ def skill_space_actions(model: Any, actions: np.ndarray) -> np.ndarray:
 
     if model.cfg.decoder_closed_loop:
         raise ConfigError("skill-space replay needs an open-loop decoder (model.decoder_closed_loop = false)")
+    if getattr(model.cfg, "skills_by_mode", False):
+        raise ConfigError("skill-space replay needs one skill space (model.skills_by_mode = false)")
     h = int(model.cfg.horizon)
     t_len = len(actions)
     n = -(-t_len // h)

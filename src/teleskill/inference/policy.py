@@ -410,7 +410,9 @@ class ConservativeSkillPolicy:
             t = time.perf_counter()
             zt = torch.as_tensor(z_exec, dtype=mu.dtype)[None]
             closed = bool(getattr(model.cfg, "decoder_closed_loop", False))
-            actions = model.decode(zt, feat if closed else None)
+            group = model.skill_group(st) if getattr(model.cfg, "skills_by_mode", False) else None
+            actions = model.decode(zt, feat if closed else None, group) if group is not None else \
+                model.decode(zt, feat if closed else None)
             actions = model.normalizer.denormalize_actions(actions)[0]
             wanted = None  # with a mode head, the mode it wants (0 forward, 1 downward) decides mode changes
             if getattr(model, "mode_head", None) is not None:
@@ -452,7 +454,11 @@ class ConservativeSkillPolicy:
         mu_np, ls_np = mu.double().numpy(), log_std.double().numpy()
         out = prior_measures(mu_np, ls_np)
         closed = bool(getattr(model.cfg, "decoder_closed_loop", False))
-        chunks = model.decode(z_k, feat.expand(z_k.shape[0], -1) if closed else None)
+        f = feat.expand(z_k.shape[0], -1) if closed else None
+        if getattr(model.cfg, "skills_by_mode", False):
+            chunks = model.decode(z_k, f, model.skill_group(st).expand(z_k.shape[0]))
+        else:
+            chunks = model.decode(z_k, f)
         dpos = model.normalizer.denormalize_actions(chunks)[..., ACTION_SLICES["dpos"]].double().numpy()
         dt = 1.0 / self.control_hz
         out["tcp_spread"] = tcp_spread(dpos, dt)

@@ -73,6 +73,9 @@ class HSNConfig(Config):
             downward: pick-and-place's): each training sample fits, and each decision runs, only the half of the
             mode its state is in, so one task's skills cannot pull the other's prior (multi-skill; needs an even
             ``prior_heads`` >= 2).
+        skills_by_mode: one skill space per configuration mode: the skill encoder and the skill decoder each get a
+            copy per mode, and a chunk is encoded and decoded by the copy of the mode its state is in (multi-skill:
+            pick-and-place's skills no longer pull pouring's).
         mode_head: add a classifier of the configuration mode the demonstration wants at this tick (forward /
             downward), on the prior's input; at run time it alone decides configuration changes (the decoded
             ``mode_change`` is replaced). A demonstration's mode change is a one-tick impulse in a chunk of H, which
@@ -114,6 +117,7 @@ class HSNConfig(Config):
     history_noise_std: float = num(0.1, ge=0.0, le=100.0)
     prior_heads: int = num(1, ge=1, le=64)
     prior_by_mode: bool = False
+    skills_by_mode: bool = False
     mode_head: bool = False
     mode_mismatch_weight: float = num(50.0, ge=0.0, le=1e6)
 

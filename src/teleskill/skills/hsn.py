@@ -22,6 +22,7 @@ from teleskill.skills import losses
 from teleskill.skills.config import HSNConfig
 from teleskill.skills.conv_encoder import ConvEncoder
 from teleskill.skills.decoder import SkillDecoder
+from teleskill.skills.mode_routed import ModeRouted
 from teleskill.skills.multi_view import MultiViewEncoder
 from teleskill.skills.normalizer import Normalizer
 from teleskill.skills.prior import PriorEnsemble, SkillPrior
@@ -108,10 +109,15 @@ class HSN(nn.Module):
         self._set_encoder_grad()
         cond = self.feature_dim if cfg.decoder_closed_loop else 0
         self.normalizer = Normalizer(cfg.state_dim, cfg.action_dim)
-        self.skill_encoder = SkillEncoder(
-            cfg.action_dim, cfg.nz, cfg.encoder_rnn_hidden, cond, cfg.log_std_min, cfg.log_std_max
-        )
-        self.decoder = SkillDecoder(cfg.nz, cfg.horizon, cfg.action_dim, cfg.decoder_hidden, cfg.decoder_layers, cond)
+        def skill_encoder() -> nn.Module:
+            return SkillEncoder(cfg.action_dim, cfg.nz, cfg.encoder_rnn_hidden, cond, cfg.log_std_min, cfg.log_std_max)
+
+        def decoder() -> nn.Module:
+            return SkillDecoder(cfg.nz, cfg.horizon, cfg.action_dim, cfg.decoder_hidden, cfg.decoder_layers, cond)
+
+        by_mode = cfg.skills_by_mode
+        self.skill_encoder: nn.Module = ModeRouted(skill_encoder, len(MODES)) if by_mode else skill_encoder()
+        self.decoder: nn.Module = ModeRouted(decoder, len(MODES)) if by_mode else decoder()
         self.history_dim = cfg.action_dim if cfg.prior_history == "prev_action" else 0
         prior_args = (self.feature_dim + cfg.state_dim + self.history_dim, cfg.nz, cfg.prior_hidden, cfg.prior_layers,
                       cfg.prior_dropout, cfg.log_std_min, cfg.log_std_max)
@@ -215,13 +221,22 @@ class HSN(nn.Module):
     def prior(self, feat: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
         """Skill prior on :meth:`prior_state` (B, 16 [+ 9]) -> mu, log_std (B, nz), or (M, B, nz) per member with
         ``cfg.prior_heads`` = M > 1; dropout follows ``self.training``."""
-        return self.skill_prior(torch.cat([feat, state], dim=-1), group=self.prior_group(state))
+        x = torch.cat([feat, state], dim=-1)
+        group = self.prior_group(state)
+        return self.skill_prior(x) if group is None else self.skill_prior(x, group=group)
 
     def prior_group(self, state: Tensor) -> Tensor | None:
-        """With ``cfg.prior_by_mode``: the configuration mode (B,) long (0 = forward, 1 = downward) of each row of
-        the prior's state input (B, 16 [+ 9]) from :meth:`prior_state`; None otherwise."""
-        if not self.cfg.prior_by_mode:
-            return None
+        """With ``cfg.prior_by_mode``: :meth:`state_mode` of the prior's state input; None otherwise."""
+        return self.state_mode(state) if self.cfg.prior_by_mode else None
+
+    def skill_group(self, state: Tensor) -> Tensor | None:
+        """With ``cfg.skills_by_mode``: :meth:`state_mode` of the prior's state input, the ``group`` that
+        :meth:`posterior` and :meth:`decode` need; None otherwise."""
+        return self.state_mode(state) if self.cfg.skills_by_mode else None
+
+    def state_mode(self, state: Tensor) -> Tensor:
+        """The configuration mode (B,) long (0 = forward, 1 = downward) of each row of the prior's state input
+        (B, 16 [+ 9]) from :meth:`prior_state` (normalised: the raw mode one-hot is recovered first)."""
         sl = STATE_SLICES["mode"]
         mode = state[..., sl] * self.normalizer.state_std[sl] + self.normalizer.state_mean[sl]
         return mode.argmax(dim=-1)
@@ -266,17 +281,28 @@ class HSN(nn.Module):
             if tuple(m.shape[:2]) != (k, x.shape[1]):
                 raise ValueError(f"dropout masks must be (k={k}, B={x.shape[1]}, width), got {tuple(m.shape)}")
         group = self.prior_group(state)
-        return self.skill_prior(x, masks, group=None if group is None else group.unsqueeze(0).expand(k, -1))
+        if group is None:
+            return self.skill_prior(x, masks)
+        return self.skill_prior(x, masks, group=group.unsqueeze(0).expand(k, -1))
 
-    def posterior(self, actions: Tensor, feat: Tensor | None = None) -> tuple[Tensor, Tensor]:
+    def posterior(self, actions: Tensor, feat: Tensor | None = None,
+                  group: Tensor | None = None) -> tuple[Tensor, Tensor]:
         """Skill posterior q(z | a) of normalised actions (B, H, 9) -> mu, log_std (B, nz).
-        ``feat`` (B, F) is required with ``decoder_closed_loop``."""
-        return self.skill_encoder(actions, feat if self.cfg.decoder_closed_loop else None)
+        ``feat`` (B, F) is required with ``decoder_closed_loop``, ``group`` (B,) (:meth:`skill_group`, each row's
+        mode) with ``skills_by_mode``."""
+        f = feat if self.cfg.decoder_closed_loop else None
+        if self.cfg.skills_by_mode:
+            return self.skill_encoder(actions, f, group=group)
+        return self.skill_encoder(actions, f)
 
-    def decode(self, z: Tensor, feat: Tensor | None = None) -> Tensor:
+    def decode(self, z: Tensor, feat: Tensor | None = None, group: Tensor | None = None) -> Tensor:
         """Skill z (B, nz) -> normalised actions (B, H, 9); grip & mode dims tanh-bounded to [-1, 1].
-        ``feat`` (B, F) is required with ``decoder_closed_loop``."""
-        return self.decoder(z, feat if self.cfg.decoder_closed_loop else None)
+        ``feat`` (B, F) is required with ``decoder_closed_loop``, ``group`` (B,) (:meth:`skill_group`, each row's
+        mode) with ``skills_by_mode``."""
+        f = feat if self.cfg.decoder_closed_loop else None
+        if self.cfg.skills_by_mode:
+            return self.decoder(z, f, group=group)
+        return self.decoder(z, f)
 
     # ---- training objective -------------------------------------------------------------------
     def forward(
@@ -310,9 +336,10 @@ class HSN(nn.Module):
             feat = self.encode_observation(image, priv, state)
         s = self.prior_state(state, prev_action, self.cfg.history_noise_std if self.training else 0.0)
         a = self.normalizer.normalize_actions(actions)
-        mu_q, ls_q = self.posterior(a, feat)
+        group = self.skill_group(s)
+        mu_q, ls_q = self.posterior(a, feat, group)
         z = mu_q + torch.randn_like(mu_q) * torch.exp(ls_q) if sample else mu_q
-        pred = self.decode(z, feat)
+        pred = self.decode(z, feat, group)
         mu_p, ls_p = self.prior(feat, s)
         mu_sg, ls_sg = mu_q.detach(), ls_q.detach()
         if self.cfg.prior_loss == "kl":
@@ -335,7 +362,7 @@ class HSN(nn.Module):
             terms["loss"] = terms["loss"] + terms["mode"]
         w_act = self.cfg.prior_action_weight
         if w_act > 0.0 or not self.training:
-            pred_p = self.decode(mu_p, feat)
+            pred_p = self.decode(mu_p, feat, group)
             terms["prior_recon"] = losses.weighted_mean(losses.masked_recon(pred_p, a, mask), weight)
             if w_act > 0.0 and self.training:
                 terms["loss"] = terms["loss"] + w_act * terms["prior_recon"]
