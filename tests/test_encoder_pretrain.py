@@ -84,3 +84,34 @@ def test_without_held_out_episodes_the_report_has_no_error_and_no_nan(tmp_path):
     assert rep["val_frames"] == 0 and rep["val_error_m"] is None and rep["baseline_error_m"] is None
     assert "NaN" not in (res.checkpoint / "config.json").read_text()
     json.loads((res.checkpoint / "config.json").read_text())
+
+
+def test_balanced_pretraining_draws_each_groups_frames_equally_often(monkeypatch):
+    import torch
+
+    from teleskill.skills import encoder_pretrain
+    from teleskill.skills.encoder_pretrain import episode_mode
+
+    forward, downward = np.zeros((3, 16)), np.zeros((3, 16))
+    forward[:, 14], downward[-1, 15] = 1.0, 1.0
+    assert episode_mode(forward) == 0 and episode_mode(downward) == 1  # the mode the episode ends in
+    drawn = []
+    real = torch.multinomial
+
+    def spy(probs, n, **kw):
+        idx = real(probs, n, **kw)
+        drawn.append(idx)
+        return idx
+
+    monkeypatch.setattr(encoder_pretrain.torch, "multinomial", spy)
+    from teleskill.skills.config import HSNConfig
+    from teleskill.skills.hsn import HSN
+
+    model = HSN(HSNConfig(image_size=(16, 16), conv_channels=(8, 8, 8, 8), feature_dim=8))
+    images = [np.zeros((90, 16, 16, 3), np.uint8), np.zeros((10, 16, 16, 3), np.uint8)]  # 9:1 frames
+    targets = [np.zeros((90, 3), np.float32), np.zeros((10, 3), np.float32)]
+    encoder_pretrain.pretrain_encoder(model, images, targets, [False, False], steps=20, batch_size=50,
+                                      groups=[0, 1])
+    idx = torch.cat(drawn)
+    share = float((idx >= 90).float().mean())  # frames of the small episode
+    assert 0.4 < share < 0.6, share

@@ -39,6 +39,9 @@ class HSNConfig(Config):
             :mod:`teleskill.skills.encoder_pretrain`), then freeze it. 0: the frozen encoder stays random.
         encoder_pretrain_target: what the keyframe pretraining regresses: ``position`` (the keyframe's TCP position
             [m, base frame]) or ``offset`` (that position minus the frame's own TCP position: what a wrist camera sees).
+        encoder_pretrain_balance: draw the pretraining frames so that episodes ending in each configuration mode
+            (pouring's forward, pick-and-place's downward) get the same share; otherwise frames are drawn uniformly
+            and a multi-skill encoder sees pick-and-place's frames three times as often as pouring's.
         pretrained_weights: optional local torchvision-format ResNet18 state dict file (safetensors);
             never downloaded.
         feature_dim: conv encoder output size (resnet18 always gives 512).
@@ -96,6 +99,7 @@ class HSNConfig(Config):
     encoder_frozen: bool = False
     encoder_pretrain_steps: int = num(0, ge=0, le=10_000_000)
     encoder_pretrain_target: Literal["position", "offset"] = "position"
+    encoder_pretrain_balance: bool = False
     pretrained_weights: str = ""
     feature_dim: int = num(128, ge=1, le=65536)
     conv_pool: Literal["spatial_softmax", "avg"] = "spatial_softmax"

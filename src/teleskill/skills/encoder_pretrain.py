@@ -55,6 +55,17 @@ def keyframe_targets(state: np.ndarray, action: np.ndarray, offset: bool = False
     return target.astype(np.float32)
 
 
+def episode_mode(state: np.ndarray) -> int:
+    """The configuration mode an episode ends in (0 forward, 1 downward: the mode its task is done in), from its
+    (T, 16) states."""
+    from teleskill.spaces import STATE_SLICES
+
+    s = np.asarray(state)
+    if s.ndim != 2 or not len(s):
+        raise ValueError(f"states must be (T, 16) with T >= 1, got shape {s.shape}")
+    return int(np.argmax(s[-1, STATE_SLICES["mode"]]))
+
+
 @dataclass
 class PretrainReport:
     """What the keyframe pretraining reached.
@@ -91,7 +102,7 @@ def _shift(x: torch.Tensor, pad: int, gen: torch.Generator) -> torch.Tensor:
 
 def pretrain_encoder(model: nn.Module, images: Sequence[np.ndarray], targets: Sequence[np.ndarray],
                      is_val: Sequence[bool], steps: int, batch_size: int = 64, lr: float = 1e-3, shift_px: int = 3,
-                     seed: int = 0, progress: bool = False) -> PretrainReport:
+                     seed: int = 0, progress: bool = False, groups: Sequence[int] | None = None) -> PretrainReport:
     """Train ``model.image_encoder`` (and a throw-away Linear head) to regress keyframe positions.
 
     Args:
@@ -106,6 +117,9 @@ def pretrain_encoder(model: nn.Module, images: Sequence[np.ndarray], targets: Se
         shift_px: random image translation during training [px] (0: none).
         seed: sampling and augmentation seed.
         progress: a progress bar.
+        groups: per episode, a group label (e.g. :func:`episode_mode`); frames are then drawn so that every group
+            gets the same share of each batch in expectation (a minority task is not drowned by the majority's
+            frames). None: frames uniformly.
     """
     import time
 
@@ -130,6 +144,13 @@ def pretrain_encoder(model: nn.Module, images: Sequence[np.ndarray], targets: Se
     gen = torch.Generator().manual_seed(seed)
     y_t = torch.from_numpy((y_tr - mean) / std).to(device)
     x_t = torch.from_numpy(x_tr)
+    probs = None
+    if groups is not None:
+        if len(groups) != len(images):
+            raise ValueError("groups needs one entry per episode")
+        g_tr = np.concatenate([np.full(len(images[i]), groups[i]) for i in tr])
+        _, inv, counts = np.unique(g_tr, return_inverse=True, return_counts=True)
+        probs = torch.from_numpy(1.0 / counts[inv])
 
     bar = None
     if progress:
@@ -139,7 +160,8 @@ def pretrain_encoder(model: nn.Module, images: Sequence[np.ndarray], targets: Se
     enc.train()
     head.train()
     for _ in range(steps):
-        idx = torch.randint(0, len(x_t), (batch_size,), generator=gen)
+        idx = (torch.randint(0, len(x_t), (batch_size,), generator=gen) if probs is None
+               else torch.multinomial(probs, batch_size, replacement=True, generator=gen))
         frames = x_t[idx]
         x = model.preprocess(frames.permute(0, 3, 1, 2).contiguous())
         x = _shift(x, shift_px, gen)

@@ -234,7 +234,7 @@ def _set_privileged_stats(model: HSN, dataset: Dataset, item_episodes: np.ndarra
 def _pretrain_encoder(model: HSN, dataset: Dataset, cfg: TrainConfig, progress: bool) -> Any:
     """Keyframe pretraining of a fresh image encoder before it is frozen (:mod:`teleskill.skills.encoder_pretrain`);
     held-out episodes are the training run's own validation episodes."""
-    from teleskill.skills.encoder_pretrain import keyframe_targets, pretrain_encoder
+    from teleskill.skills.encoder_pretrain import episode_mode, keyframe_targets, pretrain_encoder
 
     if not hasattr(dataset, "episode_arrays"):
         raise ConfigError("model.encoder_pretrain_steps needs a dataset of whole episodes (a repository)")
@@ -245,7 +245,8 @@ def _pretrain_encoder(model: HSN, dataset: Dataset, cfg: TrainConfig, progress: 
     offset = model.cfg.encoder_pretrain_target == "offset"
     rep = pretrain_encoder(model, [e[1] for e in eps], [keyframe_targets(e[2], e[3], offset=offset) for e in eps],
                            [int(i) in val_ids for i in ids], steps=model.cfg.encoder_pretrain_steps,
-                           batch_size=cfg.batch_size, lr=cfg.lr, seed=cfg.seed, progress=progress)
+                           batch_size=cfg.batch_size, lr=cfg.lr, seed=cfg.seed, progress=progress,
+                           groups=[episode_mode(e[2]) for e in eps] if model.cfg.encoder_pretrain_balance else None)
     if rep.val_error_m is not None:
         _log.info("encoder keyframe pretraining: held-out error %.1f mm (first frames %.1f mm; mean target %.1f mm), "
                   "%.0f s", 1e3 * rep.val_error_m, 1e3 * rep.val_error_first_m, 1e3 * rep.baseline_error_m, rep.wall_s)
