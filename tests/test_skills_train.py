@@ -250,3 +250,22 @@ def test_auto_precision_is_bf16_only_where_the_cpu_computes_it(monkeypatch):
     assert resolve_precision("auto", cpu) == "fp32"
     with pytest.raises(ConfigError):
         TrainConfig(precision="fp16")
+
+
+def test_a_task_filter_of_several_tasks_trains_on_exactly_their_episodes(tmp_path):
+    from teleskill.data.repository import Repository
+    from teleskill.data.synthetic import synthetic_steps
+    from teleskill.skills.hsn import HSN
+    from teleskill.skills.train import _open_dataset
+
+    repo = Repository(tmp_path / "repo")
+    for seed, task in enumerate(("pouring", "pick_place", "multi_skill", "pouring")):
+        w = repo.begin_episode(task, "teleop", seed=seed)
+        for st in synthetic_steps(12, height=16, width=16, cameras=("front",), seed=seed, t0=1000.0 + 100 * seed):
+            w.append(st)
+        w.save(success=True)
+    repo.close()
+    model = HSN(HSNConfig(horizon=5, image_size=(16, 16)))
+    for task, n in (("pouring+pick_place", 3), ("pouring", 2), ("all", 4), ("multi_skill+pick_place", 2)):
+        ds = _open_dataset(tmp_path / "repo", _cfg(task=task, camera="front"), model)
+        assert len(ds.rows) == n and (task == "all" or {r.task for r in ds.rows} == set(task.split("+"))), task

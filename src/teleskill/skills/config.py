@@ -183,7 +183,8 @@ class TrainConfig(Config):
         val_every: validate every this many steps (and at the end).
         seed: seed of initialisation, data order, augmentation and the episode split.
         num_workers: DataLoader worker processes (0 = load in the training process).
-        task: repository task filter (``"pouring"``, ``"pick_place"`` or ``"all"``).
+        task: repository task filter (``"pouring"``, ``"pick_place"``, ``"multi_skill"``, several joined by ``+``
+            such as ``"pouring+pick_place"``, or ``"all"``).
         sources: repository episode sources to use (empty = all), e.g. ``["teleop", "correction"]``.
         rounds: shared-autonomy rounds to use (empty = all).
         correction_weight: per-sample weight of correction frames (applied by the dataset).

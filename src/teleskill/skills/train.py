@@ -136,7 +136,8 @@ def _open_dataset(data: Dataset | str | Path, cfg: TrainConfig, model: HSN) -> D
     from teleskill.data.repository import Repository
 
     with Repository(root, create=False) as repo:
-        rows = [r for r in repo.episodes(task=None if cfg.task == "all" else cfg.task)
+        tasks = [None] if cfg.task == "all" else cfg.task.split("+")
+        rows = [r for t in tasks for r in repo.episodes(task=t)
                 if (not cfg.sources or r.source in cfg.sources) and (not cfg.rounds or r.round in cfg.rounds)]
         if cfg.skip_failed:
             rows = drop_failed(rows)
@@ -155,7 +156,7 @@ def _open_dataset(data: Dataset | str | Path, cfg: TrainConfig, model: HSN) -> D
         horizon=model.cfg.horizon,
         image_size=tuple(model.cfg.image_size),
         camera=cfg.camera,
-        task=None if cfg.task == "all" else cfg.task,
+        task=None if cfg.task == "all" or "+" in cfg.task else cfg.task,  # several: the episode ids select them
         sources=list(cfg.sources) or None,
         rounds=list(cfg.rounds) or None,
         correction_weight=cfg.correction_weight,
