@@ -102,14 +102,16 @@ def test_the_shipped_paper_config_trains_each_task_with_its_own_recipe(tmp_path,
     assert pour.model.encoder_pretrain_steps > 0 and not pick.model.encoder_pretrain_steps
     assert pick.model.prior_history == "none" and not pick.model.encoder_frozen
     assert multi.model.prior_history == "prev_action" and multi.model.encoder_frozen  # pouring's recipe
-    assert multi.model.encoder_pretrain_steps == pour.model.encoder_pretrain_steps
     assert multi.model.mode_head and not pour.model.mode_head and not pick.model.mode_head
-    assert pour.model.prior_heads == multi.model.prior_heads == 4 and pick.model.prior_heads == 1
+    assert pour.model.prior_heads == 4 and pick.model.prior_heads == 1
     # pouring's frozen encoder is the demo's narrower one, multi-skill takes it with pouring's recipe
     assert pour.model.conv_channels == multi.model.conv_channels == DemoConfig().model_for("pouring").conv_channels
     assert pick.model.conv_channels == cfg.train.model.conv_channels
     # only multi-skill's decoder sees the image (it lifted the pick-and-place sub-task, docs/results.md)
     assert multi.model.decoder_closed_loop and not pour.model.decoder_closed_loop and not pick.model.decoder_closed_loop
+    # multi-skill's prior: 4 members per configuration mode; its encoder pretrained 3x longer (docs/results.md)
+    assert multi.model.prior_by_mode and multi.model.prior_heads == 8 and not pour.model.prior_by_mode
+    assert multi.model.encoder_pretrain_steps == 3 * pour.model.encoder_pretrain_steps == 9000
     assert cfg.calibrate.task_level["pouring"] < cfg.calibrate.level and "pick_place" not in cfg.calibrate.task_level
     assert pour.steps == multi.steps == 6000 and pick.steps == cfg.train.steps
     assert not multi.task_balance  # measured worse on held-out seeds (docs/results.md)
