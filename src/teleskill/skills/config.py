@@ -41,7 +41,8 @@ class HSNConfig(Config):
             [m, base frame]) or ``offset`` (that position minus the frame's own TCP position: what a wrist camera sees).
         encoder_pretrain_balance: draw the pretraining frames so that episodes ending in each configuration mode
             (pouring's forward, pick-and-place's downward) get the same share; otherwise frames are drawn uniformly
-            and a multi-skill encoder sees pick-and-place's frames three times as often as pouring's.
+            and a multi-skill encoder sees pick-and-place's frames far more often than pouring's. Measured on
+            multi-skill: no help (docs/results.md, seventeenth session; more pretraining steps did help).
         pretrained_weights: optional local torchvision-format ResNet18 state dict file (safetensors);
             never downloaded.
         feature_dim: conv encoder output size (resnet18 always gives 512).
@@ -77,8 +78,9 @@ class HSNConfig(Config):
             mode its state is in, so one task's skills cannot pull the other's prior (multi-skill; needs an even
             ``prior_heads`` >= 2).
         skills_by_mode: one skill space per configuration mode: the skill encoder and the skill decoder each get a
-            copy per mode, and a chunk is encoded and decoded by the copy of the mode its state is in (multi-skill:
-            pick-and-place's skills no longer pull pouring's).
+            copy per mode, and a chunk is encoded and decoded by the copy of the mode its state is in, so the two
+            tasks share no skill space. Measured on multi-skill: no help over ``prior_by_mode`` alone
+            (docs/results.md, seventeenth session).
         mode_head: add a classifier of the configuration mode the demonstration wants at this tick (forward /
             downward), on the prior's input; at run time it alone decides configuration changes (the decoded
             ``mode_change`` is replaced). A demonstration's mode change is a one-tick impulse in a chunk of H, which

@@ -1,9 +1,9 @@
 """One copy of a module per configuration mode: each row of a batch runs through its own mode's copy.
 
-A multi-skill policy learns pouring (forward configuration) and pick-and-place (downward) side by side. Where the
-tasks share a skill space, the larger task's skills pull the smaller's (docs/results.md, seventeenth session):
-:class:`ModeRouted` gives each mode its own skill encoder and decoder, while the image encoder, the mode head and
-everything around them stay shared.
+A multi-skill policy learns pouring (forward configuration) and pick-and-place (downward) side by side.
+:class:`ModeRouted` gives each mode its own skill encoder and decoder (``model.skills_by_mode``), while the image
+encoder, the mode head and everything around them stay shared, so the two tasks share no skill space. On the
+multi-skill tuning seeds it did not help over a prior split per mode alone (docs/results.md, seventeenth session).
 """
 
 from __future__ import annotations
