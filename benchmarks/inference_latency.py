@@ -90,8 +90,9 @@ def bench(name: str, cfg: HSNConfig, k: int, repeats: int) -> dict[str, float | 
         mu, ls = (x[:, 0] for x in model.prior_mc(feat, st, k, generator=gen))
         mu_np, ls_np = mu.double().numpy(), ls.double().numpy()
         closed = bool(cfg.decoder_closed_loop)
-        dpos = model.normalizer.denormalize_actions(model.decode(mu, feat.expand(k, -1) if closed else None))
-        dpos = dpos[..., :3].double().numpy()
+        raw = model.normalizer.denormalize_actions(model.decode(mu, feat.expand(k, -1) if closed else None))
+        raw = raw.double().numpy()
+        dpos, dquat, grip = raw[..., :3], raw[..., 3:7], raw[..., 7]
 
     def decode_k() -> None:
         with torch.no_grad():
@@ -105,7 +106,8 @@ def bench(name: str, cfg: HSNConfig, k: int, repeats: int) -> dict[str, float | 
         "det_std": lambda: ms.skill_uncertainty(ls_np), "logdet_std": lambda: ms.logdet_spread(ls_np),
         "mean_spread": lambda: ms.mean_spread(mu_np, ls_np), "mixture_mi": lambda: ms.mixture_mi(mu_np, ls_np),
         "decode_k_skills": decode_k, "tcp_spread": lambda: ms.tcp_spread(dpos, 1 / 30),
-        "chunk_shift": lambda: ms.chunk_shift(dpos, dpos, 0), "rnd": rnd_score,
+        "chunk_shift": lambda: ms.chunk_shift(dpos, dpos, 0), "rot_spread": lambda: ms.rot_spread(dquat),
+        "grip_spread": lambda: ms.grip_spread(grip), "rnd": rnd_score,
     }
     out: dict[str, float | str] = {"config": name}
     out["measures_ms"] = {m: median_ms(fn, repeats) for m, fn in per_measure.items()}

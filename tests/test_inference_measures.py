@@ -10,10 +10,12 @@ from teleskill.inference.calibrate import conformal_threshold, quantile_table
 from teleskill.inference.measures import (
     chunk_shift,
     energy_distance,
+    grip_spread,
     mean_spread,
     mixture_mi,
     prior_measures,
     quantile_normalise,
+    rot_spread,
     running_score,
     tcp_spread,
 )
@@ -62,6 +64,33 @@ def test_tcp_spread_in_metres_and_chunk_shift():
     assert energy_distance(np.zeros((4, 2)), np.ones((4, 2))) == pytest.approx(2 * math.sqrt(2))
 
 
+def test_rot_spread_in_radians_and_grip_spread():
+    from scipy.spatial.transform import Rotation
+
+    k, h = 16, 4
+    ident = np.tile([0.0, 0.0, 0.0, 1.0], (k, h, 1))
+    assert rot_spread(ident) == pytest.approx(0.0, abs=1e-12)
+    split = ident.copy()
+    split[: k // 2] = Rotation.from_rotvec([0.0, 0.3, 0.0]).as_quat()
+    split[k // 2 :] = Rotation.from_rotvec([0.0, -0.3, 0.0]).as_quat()  # half tip +0.3 rad about y, half -0.3
+    assert rot_spread(split) == pytest.approx(0.3)
+    assert rot_spread(2.0 * split) == pytest.approx(0.3)  # a non-unit quaternion is normalised
+    bad = split.copy()
+    bad[0, 0] = 0.0
+    assert math.isnan(rot_spread(bad))
+    with pytest.raises(ValueError, match="K, H, 4"):
+        rot_spread(ident[..., :3])
+    agree = np.ones((k, h))
+    assert grip_spread(agree) == 0.0
+    half = agree.copy()
+    half[: k // 2] = -1.0  # half the samples open, half close: the largest disagreement
+    assert grip_spread(half) == pytest.approx(1.0)
+    assert grip_spread(3.0 * half[..., None]) == pytest.approx(1.0)  # clipped to [-1, 1]; (K, H, 1) accepted
+    one_step = agree.copy()
+    one_step[: k // 2, 0] = -1.0
+    assert grip_spread(one_step) == pytest.approx(1.0 / h)
+
+
 def test_running_score_and_quantile_normalise():
     t = np.array([0.0, 0.5, 1.0, 1.5, 2.0])
     s = np.array([1.0, 3.0, np.nan, 5.0, 7.0])
@@ -100,3 +129,13 @@ def test_rnd_scores_novel_inputs_higher():
         seen = rnd.score(feat[:64], st[:64]).mean()
         novel = rnd.score(feat[:64] + 3.0, st[:64] - 3.0).mean()
     assert novel > 5 * seen
+
+
+def test_inference_config_offers_every_measure():
+    import typing
+
+    from teleskill.inference.config import InferenceConfig
+    from teleskill.inference.measures import MEASURES
+
+    offered = typing.get_args(typing.get_type_hints(InferenceConfig)["measure"])
+    assert set(offered) == {"auto", *MEASURES}

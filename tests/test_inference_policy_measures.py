@@ -37,14 +37,15 @@ def obs(seed=0):
 
 def test_every_measure_logged_and_the_chosen_one_drives_xi():
     image, state = obs()
-    for measure in ("det_std", "tcp_spread", "mixture_mi"):
+    for measure in ("det_std", "tcp_spread", "mixture_mi", "grip_spread"):
         policy = ConservativeSkillPolicy(make_model(), InferenceConfig(k=16, measure=measure))
         steps = [policy.act(image, state) for _ in range(2 * H)]
         first, second = steps[0], steps[H]
         assert set(first.measures) == set(MEASURES) and math.isnan(first.measures["rnd"])
         assert first.xi == first.measures[measure] and second.xi == second.measures[measure]
         assert first.measures["chunk_shift"] == 0.0 < second.measures["chunk_shift"]  # no previous chunk at first
-        assert all(first.measures[m] > 0 for m in ("det_std", "mean_spread", "mixture_mi", "tcp_spread"))
+        assert all(first.measures[m] > 0 for m in ("det_std", "mean_spread", "mixture_mi", "tcp_spread",
+                                                   "rot_spread", "grip_spread"))
         assert steps[1].measures == first.measures  # the skill's decision, carried over its ticks
         assert second.score == pytest.approx(np.mean([first.xi, second.xi]))  # both inside the 1 s window
         assert "measures" in first.timing_ms
@@ -176,3 +177,17 @@ def test_calibrate_alpha_from_rollouts_selects_and_auto_uses_it(tmp_path):
     out = CliRunner().invoke(app, ["calibrate", "--policy", str(ckpt), "--alpha", "0.05", "--rollouts",
                                    str(rollouts), "--thresholds-only", "--measures", "logdet_std"])
     assert out.exit_code == 1 and "without --thresholds-only first" in out.output
+
+
+def test_the_running_score_window_follows_the_calibration(tmp_path):
+    ckpt = save_checkpoint(tmp_path / "ckpt", make_model())
+    xi = ConservativeSkillPolicy(make_model(), InferenceConfig(k=16, measure="tcp_spread")).act(*obs()).xi
+    entry = {"measure": "tcp_spread", "alpha": 0.05, "threshold": 10 * xi, "n_calibration_episodes": 20,
+             "score_window_s": 0.0, "floor_quantile": 0.5, "values": [0.0, xi / 2, xi * 2], "probs": [0.0, 0.5, 1.0]}
+    write_conformal(ckpt, {"tcp_spread": entry})
+    policy = ConservativeSkillPolicy.from_checkpoint(ckpt, cfg=InferenceConfig(k=16, measure="tcp_spread"))
+    assert policy.cfg.score_window_s == 0.0  # calibrated with window 0: the 1 s default is replaced
+    steps = [policy.act(*obs(j)) for j in range(3 * H)]
+    decisions = [s for i, s in enumerate(steps) if i % H == 0]
+    assert len({d.xi for d in decisions}) == 3  # different observations, different scores
+    assert all(d.score == pytest.approx(d.xi) for d in decisions)  # window 0: the score is this decision's own

@@ -161,8 +161,10 @@ def register(app: typer.Typer) -> None:
         task: str = typer.Option("", help="Only episodes of this task (default: all)."),
         seed: int = typer.Option(0, help="Seed of the target network, the draw and the batches."),
     ) -> None:
-        """Train the RND novelty model on the frozen policy's image features + states; writes rnd.safetensors
-        and rnd.json beside the checkpoint (the policy's weights are not modified). Enables measure=rnd."""
+        """Train the RND novelty model on the frozen policy's image features + states, and store the
+        demonstrations' normalised states for the state kNN; writes rnd.safetensors / rnd.json and
+        state_knn.safetensors / state_knn.json beside the checkpoint (the policy's weights are not modified).
+        Enables measure=rnd and measure=state_knn."""
         from teleskill.errors import TeleskillError
         from teleskill.inference.novelty import RNDConfig, train_novelty
 
@@ -174,4 +176,6 @@ def register(app: typer.Typer) -> None:
             raise typer.Exit(1) from e
         typer.echo(f"rnd: loss {facts['loss_first']:.4g} -> {facts['loss_last']:.4g} on {facts['n_samples']} samples "
                    f"in {facts['wall_s']:.1f} s")
-        typer.echo(f"wrote {path}")
+        sk = facts.get("state_knn", {})
+        typer.echo(f"state_knn: {sk.get('n_states', 0)} demonstration states, k = {sk.get('k', 0)}")
+        typer.echo(f"wrote {path} and {path.with_name('state_knn.json')}")

@@ -79,7 +79,7 @@ class InferenceConfig(Config):
     k: int = num(64, ge=2, le=4096)
     eps: float | None = num(None, ge=0.0, le=1e300)
     measure: Literal["auto", "det_std", "logdet_std", "mean_spread", "mixture_mi", "tcp_spread", "chunk_shift",
-                     "rnd"] = "auto"
+                     "rot_spread", "grip_spread", "rnd", "state_knn"] = "auto"
     csi: bool = True
     blend: bool = True
     slow_down: bool = True

@@ -17,8 +17,16 @@ robot's own space, the K sampled skills decoded to action chunks, of which only 
                   predicted TCP velocities and the previous decision's, over the steps both predicted
                   (the previous chunk's last step against this one's first when they do not overlap),
                   averaged [m/s]; 0 at the first decision of an episode;
+``rot_spread``    the K decoded chunks' rotation actions ``dquat`` (xyzw, the goal offset of the TCP
+                  orientation) as rotation vectors; their RMS distance from the mean, averaged over the H steps
+                  [rad] (where a pour tips the bottle);
+``grip_spread``   the K decoded chunks' gripper commands (``grip``, +1 close / -1 open, clipped to [-1, 1]):
+                  their standard deviation over K, averaged over the H steps (0 = every sample agrees, 1 =
+                  half of them open while half close; where a held bottle is let go);
 ``rnd``           novelty of [image feature, state] from random network distillation
-                  (:mod:`teleskill.inference.novelty`), not computed here.
+                  (:mod:`teleskill.inference.novelty`), not computed here;
+``state_knn``     novelty of the normalised state alone: mean distance to its k nearest demonstration
+                  states (:mod:`teleskill.inference.state_novelty`), not computed here.
 """
 
 from __future__ import annotations
@@ -34,9 +42,10 @@ from teleskill.inference.uncertainty import logdet_spread, skill_uncertainty
 #: the paper's measure (``InferenceConfig.measure = "auto"`` without a calibration that selected another).
 PAPER_MEASURE = "det_std"
 #: every measure name, the paper's first.
-MEASURES: tuple[str, ...] = ("det_std", "logdet_std", "mean_spread", "mixture_mi", "tcp_spread", "chunk_shift", "rnd")
+MEASURES: tuple[str, ...] = ("det_std", "logdet_std", "mean_spread", "mixture_mi", "tcp_spread", "chunk_shift",
+                             "rot_spread", "grip_spread", "rnd", "state_knn")
 #: the measures that need the K decoded chunks.
-DECODED_MEASURES: tuple[str, ...] = ("tcp_spread", "chunk_shift")
+DECODED_MEASURES: tuple[str, ...] = ("tcp_spread", "chunk_shift", "rot_spread", "grip_spread")
 
 
 def check_measure(name: str) -> str:
@@ -93,6 +102,34 @@ def tcp_spread(dpos: npt.ArrayLike, dt: float) -> float:
     p = tcp_paths(dpos, dt)
     dev = p - p.mean(axis=0, keepdims=True)
     return float(np.sqrt((dev**2).sum(axis=2).mean(axis=0)).mean())
+
+
+def rot_spread(dquat: npt.ArrayLike) -> float:
+    """RMS distance [rad] of the K decoded rotation actions (K, H, 4) xyzw, as rotation vectors, from their
+    mean, averaged over the H steps. A non-unit quaternion is normalised; NaN when one is zero or non-finite
+    (the executor holds on such an action; a NaN measure that drives CSI holds the robot still)."""
+    from scipy.spatial.transform import Rotation
+
+    q = np.asarray(dquat, dtype=np.float64)
+    if q.ndim != 3 or q.shape[2] != 4:
+        raise ValueError(f"dquat must be (K, H, 4) xyzw, got {q.shape}")
+    norm = np.linalg.norm(q, axis=2, keepdims=True)
+    if not (np.isfinite(q).all() and (norm > 1e-9).all()):
+        return math.nan
+    rv = Rotation.from_quat((q / norm).reshape(-1, 4)).as_rotvec().reshape(q.shape[0], q.shape[1], 3)
+    dev = rv - rv.mean(axis=0, keepdims=True)
+    return float(np.sqrt((dev**2).sum(axis=2).mean(axis=0)).mean())
+
+
+def grip_spread(grip: npt.ArrayLike) -> float:
+    """Standard deviation over the K samples of the decoded gripper command (K, H) (+1 close / -1 open,
+    clipped to [-1, 1]), averaged over the H steps; in [0, 1]."""
+    g = np.asarray(grip, dtype=np.float64)
+    if g.ndim == 3 and g.shape[2] == 1:
+        g = g[..., 0]
+    if g.ndim != 2:
+        raise ValueError(f"grip must be (K, H), got {g.shape}")
+    return float(np.clip(g, -1.0, 1.0).std(axis=0).mean())
 
 
 def energy_distance(x: npt.ArrayLike, y: npt.ArrayLike) -> float:

@@ -182,8 +182,11 @@ def load_rnd(ckpt_dir: str | Path, policy_sha256: str = "") -> RND | None:
 
 def train_novelty(ckpt_dir: str | Path, repo_root: str | Path, cfg: RNDConfig | None = None, camera: str = "",
                   task: str | None = None, progress: bool = True) -> tuple[Path, dict]:
-    """Draw demonstration frames, train RND on the frozen policy's features and save it beside the checkpoint."""
+    """Draw demonstration frames, train RND on the frozen policy's features and save it beside the checkpoint;
+    the state kNN (:mod:`teleskill.inference.state_novelty`, measure ``state_knn``) is written beside it from the
+    same repository (its facts under ``facts["state_knn"]``)."""
     from teleskill.inference.calibrate import sample_frames
+    from teleskill.inference.state_novelty import fit_state_knn
     from teleskill.skills.checkpoint import load_checkpoint
 
     cfg = cfg or RNDConfig()
@@ -191,4 +194,5 @@ def train_novelty(ckpt_dir: str | Path, repo_root: str | Path, cfg: RNDConfig | 
     images, states, prev = sample_frames(repo_root, cfg.n_samples, cfg.seed, camera, task)
     feat, st = policy_inputs(model, images, states, prev_actions=prev)
     rnd, facts = fit_rnd(feat, st, cfg, progress)
+    _, facts["state_knn"] = fit_state_knn(ckpt_dir, repo_root, task=task)
     return save_rnd(ckpt_dir, rnd, cfg, facts, str(meta.get("sha256", ""))), facts

@@ -7,8 +7,8 @@ executed one and decodes H actions; each tick then executes one of them, slowed 
 ``s = 1 / (1 + xi_hat)`` (:mod:`teleskill.inference.conservative`).
 
 Every decision also computes every measure of :mod:`teleskill.inference.measures` from the same K passes
-(the K sampled skills decoded in one batched decoder pass; RND when ``rnd.safetensors`` is beside the
-checkpoint) and reports them in :attr:`PolicyStep.measures`; ``InferenceConfig.measure`` picks the one
+(the K sampled skills decoded in one batched decoder pass; RND when ``rnd.safetensors`` and the state kNN
+when ``state_knn.safetensors`` are beside the checkpoint) and reports them in :attr:`PolicyStep.measures`; ``InferenceConfig.measure`` picks the one
 that drives CSI. With a conformal calibration of that measure in ``calibration.json``
 (``teleskill calibrate --alpha``), ``xi_hat`` is its held-out quantile map and help is requested when the
 running score (mean over ``score_window_s``) crosses the conformal band at the time since the episode start
@@ -46,8 +46,10 @@ from teleskill.inference.measures import (
     MEASURES,
     PAPER_MEASURE,
     chunk_shift,
+    grip_spread,
     prior_measures,
     quantile_normalise,
+    rot_spread,
     tcp_spread,
 )
 from teleskill.inference.uncertainty import normalise_uncertainty
@@ -83,7 +85,7 @@ class PolicyStep:
         fault: empty, or why the policy holds the robot still on this tick.
         timing_ms: ``encode``, ``prior``, ``measures``, ``decode`` (0 unless ``new_skill``) and ``total`` [ms].
         measures: every uncertainty measure of the current skill's decision (name -> value; NaN on a fault,
-            ``rnd`` NaN without a novelty model).
+            ``rnd`` / ``state_knn`` NaN without their novelty models).
         score: the running score of the driving measure (mean over ``score_window_s``).
     """
 
@@ -144,6 +146,7 @@ class ConservativeSkillPolicy:
         self._generator = torch.Generator().manual_seed(self.cfg.seed)
         #: the novelty model (``teleskill.inference.novelty.RND``) or None; ``from_checkpoint`` loads it.
         self.rnd = None
+        self.state_knn = None  # teleskill.inference.state_novelty.StateKNN (measure state_knn)
         #: the conformal calibration of ``cfg.measure`` (``threshold``, ``values``, ``probs``, ``floor_quantile``)
         #: or None (then ``xi_hat = 1 - exp(-eps xi)`` and the xi_hat help monitor).
         self.conformal: dict | None = None
@@ -151,7 +154,11 @@ class ConservativeSkillPolicy:
         self.reset()
 
     def set_conformal(self, entry: dict | None) -> None:
-        """Use a conformal calibration entry of ``cfg.measure`` (see :mod:`teleskill.inference.calibrate`)."""
+        """Use a conformal calibration entry of ``cfg.measure`` (see :mod:`teleskill.inference.calibrate`). Its
+        thresholds hold for the running-score window they were calibrated with, so the entry's ``score_window_s``
+        replaces ``cfg.score_window_s``."""
+        if entry is not None and entry.get("score_window_s") is not None:
+            self.cfg = replace(self.cfg, score_window_s=float(entry["score_window_s"]))
         if entry is not None and entry.get("band"):  # the band is read every tick: convert its thresholds once
             band = entry["band"]
             entry = {**entry, "band": {**band, "threshold": np.asarray(band["threshold"], dtype=np.float64)}}
@@ -185,6 +192,7 @@ class ConservativeSkillPolicy:
                 other weights or another uncertainty measure.
         """
         from teleskill.inference.novelty import load_rnd
+        from teleskill.inference.state_novelty import load_state_knn
         from teleskill.skills.checkpoint import load_checkpoint
 
         model, meta = load_checkpoint(path)
@@ -214,9 +222,11 @@ class ConservativeSkillPolicy:
                 base = replace(base, eps=float(calib["eps"]))
         policy = cls(model, base, control_hz)
         policy.rnd = load_rnd(path, str(sha or ""))
-        if base.measure == "rnd" and policy.rnd is None:
-            raise CheckpointError(f"measure = rnd needs a novelty model beside {path}: run "
-                                  f"`teleskill novelty --policy {path} --repo DIR` first")
+        policy.state_knn = load_state_knn(path, str(sha or ""))
+        for name, got in (("rnd", policy.rnd), ("state_knn", policy.state_knn)):
+            if base.measure == name and got is None:
+                raise CheckpointError(f"measure = {name} needs a novelty model beside {path}: run "
+                                      f"`teleskill novelty --policy {path} --repo DIR` first")
         policy.set_conformal(conformal)
         return policy
 
@@ -397,7 +407,8 @@ class ConservativeSkillPolicy:
             measures, dpos = self._measure(model, feat, st, mu, log_std, z_k)
             xi = measures[cfg.measure]
             if not np.isfinite(xi):
-                need = " (measure rnd needs `teleskill novelty`)" if self.rnd is None and cfg.measure == "rnd" else ""
+                need = (" (measure rnd and state_knn need `teleskill novelty`)"
+                        if cfg.measure in ("rnd", "state_knn") and getattr(self, cfg.measure) is None else "")
                 return f"uncertainty measure {cfg.measure} is not finite{need}: holding still; check the checkpoint"
             if self.conformal is not None:
                 c = self.conformal
@@ -443,14 +454,15 @@ class ConservativeSkillPolicy:
         self._restart_action()
         now = self._ticks / self.control_hz
         self._decisions.append((now, xi))
-        while self._decisions and self._decisions[0][0] <= now - cfg.score_window_s:
+        while len(self._decisions) > 1 and self._decisions[0][0] <= now - cfg.score_window_s:  # window 0: this one
             self._decisions.popleft()
         self._score = float(np.mean([v for _, v in self._decisions]))
         return ""
 
     def _measure(self, model, feat: torch.Tensor, st: torch.Tensor, mu: torch.Tensor, log_std: torch.Tensor,
                  z_k: torch.Tensor) -> tuple[dict[str, float], np.ndarray]:
-        """Every measure of one decision, and the K predicted TCP velocity chunks (K, H, 3) [m/s]."""
+        """Every measure of one decision, and the K predicted TCP velocity chunks (K, H, 3) [m/s] (the decoded
+        rotation and gripper parts feed ``rot_spread`` and ``grip_spread``)."""
         mu_np, ls_np = mu.double().numpy(), log_std.double().numpy()
         out = prior_measures(mu_np, ls_np)
         closed = bool(getattr(model.cfg, "decoder_closed_loop", False))
@@ -459,11 +471,16 @@ class ConservativeSkillPolicy:
             chunks = model.decode(z_k, f, model.skill_group(st).expand(z_k.shape[0]))
         else:
             chunks = model.decode(z_k, f)
-        dpos = model.normalizer.denormalize_actions(chunks)[..., ACTION_SLICES["dpos"]].double().numpy()
+        raw = model.normalizer.denormalize_actions(chunks).double().numpy()
+        dpos = raw[..., ACTION_SLICES["dpos"]]
         dt = 1.0 / self.control_hz
         out["tcp_spread"] = tcp_spread(dpos, dt)
         out["chunk_shift"] = chunk_shift(dpos, self._prev_dpos, self._executed)
+        out["rot_spread"] = rot_spread(raw[..., ACTION_SLICES["dquat"]])
+        out["grip_spread"] = grip_spread(raw[..., ACTION_SLICES["grip"]])
         out["rnd"] = float(self.rnd.score(feat, st)[0]) if self.rnd is not None else float("nan")
+        out["state_knn"] = (float(self.state_knn.score(st[0, :STATE_DIM].double().numpy())[0])
+                            if self.state_knn is not None else float("nan"))
         return out, dpos
 
     def _update_help(self) -> bool:

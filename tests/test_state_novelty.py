@@ -1,0 +1,110 @@
+"""The state kNN novelty (measure state_knn): its distance, its files beside a checkpoint, and the policy's use."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from teleskill.data import Repository
+from teleskill.data.synthetic import synthetic_steps
+from teleskill.errors import CheckpointError, DataError
+from teleskill.inference import ConservativeSkillPolicy, InferenceConfig
+from teleskill.inference.state_novelty import (
+    STATE_KNN_WEIGHTS,
+    StateKNN,
+    StateKNNConfig,
+    demonstration_states,
+    fit_state_knn,
+    load_state_knn,
+    save_state_knn,
+)
+from teleskill.skills.checkpoint import save_checkpoint
+from teleskill.skills.config import HSNConfig
+from teleskill.skills.hsn import HSN
+
+TINY = HSNConfig(horizon=4, nz=6, image_size=(16, 16), feature_dim=8, prior_hidden=32, prior_layers=2,
+                 decoder_hidden=32, decoder_layers=2, encoder_rnn_hidden=16)
+
+
+def make_model(state_std=1.0):
+    torch.manual_seed(0)
+    model = HSN(TINY)
+    model.normalizer.set_stats(np.zeros(16), np.full(16, state_std), np.zeros(9), np.ones(9))
+    return model.eval()
+
+
+def test_knn_distance_is_the_mean_of_the_k_nearest():
+    demo = np.zeros((3, 16))
+    demo[1, 0], demo[2, 0] = 1.0, 3.0
+    knn = StateKNN(demo, k=2)
+    q = np.zeros(16)
+    q[0] = 0.5
+    assert knn.score(q)[0] == pytest.approx(0.5)  # neighbours at 0 and 1: 0.5 each
+    far = np.zeros(16)
+    far[13] = 2.0  # a gripper opening no demonstration had
+    assert knn.score(far)[0] == pytest.approx((2.0 + np.hypot(1.0, 2.0)) / 2)
+    rows = knn.score(np.stack([q, np.full(16, np.nan)]))
+    assert rows[0] == pytest.approx(0.5) and np.isnan(rows[1])
+    assert StateKNN(demo, k=10).k == 3  # at most N neighbours
+    with pytest.raises(ValueError, match="finite"):
+        StateKNN(np.zeros((2, 15)))
+    with pytest.raises(ValueError, match="16 entries"):
+        knn.score(np.zeros(9))
+
+
+def test_files_beside_a_checkpoint_refuse_other_weights_and_corruption(tmp_path):
+    ckpt = save_checkpoint(tmp_path / "ckpt", make_model())
+    sha = json.loads((ckpt / "config.json").read_text())["sha256"]
+    assert load_state_knn(ckpt, sha) is None
+    knn = StateKNN(np.random.default_rng(0).normal(size=(50, 16)), k=3)
+    save_state_knn(ckpt, knn, StateKNNConfig(k=3), {"n_states": 50}, sha)
+    back = load_state_knn(ckpt, sha)
+    x = np.random.default_rng(1).normal(size=(4, 16))
+    np.testing.assert_allclose(back.score(x), knn.score(x), rtol=1e-5)  # stored as float32
+    with pytest.raises(CheckpointError, match="other policy weights"):
+        load_state_knn(ckpt, "0" * 64)
+    (ckpt / STATE_KNN_WEIGHTS).write_bytes(b"not a tensor file")
+    with pytest.raises(CheckpointError, match="does not match"):
+        load_state_knn(ckpt, sha)
+
+
+def test_policy_logs_state_knn_and_it_can_drive_csi(tmp_path):
+    ckpt = save_checkpoint(tmp_path / "ckpt", make_model(state_std=2.0))
+    with pytest.raises(CheckpointError, match="teleskill novelty"):
+        ConservativeSkillPolicy.from_checkpoint(ckpt, cfg=InferenceConfig(k=8, measure="state_knn"))
+    sha = json.loads((ckpt / "config.json").read_text())["sha256"]
+    save_state_knn(ckpt, StateKNN(np.zeros((5, 16)), k=1), StateKNNConfig(k=1), {}, sha)
+    policy = ConservativeSkillPolicy.from_checkpoint(ckpt, cfg=InferenceConfig(k=8, measure="state_knn"))
+    image = np.zeros((24, 32, 3), dtype=np.uint8)
+    state = np.zeros(16)
+    state[13] = 1.0  # 1.0 raw = 0.5 normalised (std 2) from the only demonstration state, the origin
+    step = policy.act(image, state)
+    assert step.xi == step.measures["state_knn"] == pytest.approx(0.5)
+    other = ConservativeSkillPolicy.from_checkpoint(ckpt, cfg=InferenceConfig(k=8, measure="det_std", eps=1.0))
+    assert other.act(image, state).measures["state_knn"] == pytest.approx(0.5)  # logged whichever measure drives
+
+
+def test_demonstration_states_leave_failed_episodes_out_and_fit_writes_the_model(tmp_path):
+    repo = Repository(tmp_path / "repo")
+    for seed, success in ((0, True), (1, False), (2, True)):
+        with repo.begin_episode("pouring", "teleop") as w:
+            for s in synthetic_steps(10, cameras=("front",), seed=seed):
+                w.append(s)
+            w.save(success)
+    with repo.begin_episode("pick_place", "teleop") as w:
+        for s in synthetic_steps(6, cameras=("front",), seed=3):
+            w.append(s)
+        w.save(True)
+    repo.close()
+    assert demonstration_states(tmp_path / "repo", "pouring").shape == (20, 16)  # the failed episode left out
+    assert demonstration_states(tmp_path / "repo").shape == (26, 16)
+    assert demonstration_states(tmp_path / "repo", "pouring", max_states=7).shape == (7, 16)
+    with pytest.raises(DataError, match="no usable episodes"):
+        demonstration_states(tmp_path / "repo", "multi_skill")
+    ckpt = save_checkpoint(tmp_path / "ckpt", make_model())
+    path, facts = fit_state_knn(ckpt, tmp_path / "repo", StateKNNConfig(k=1), task="pouring")
+    assert path.exists() and facts == {"n_states": 20, "k": 1, "task": "pouring"}
+    demo = demonstration_states(tmp_path / "repo", "pouring")
+    knn = load_state_knn(ckpt)
+    assert knn.score(demo[3])[0] == pytest.approx(0.0, abs=1e-6)  # a demonstrated state is not novel
