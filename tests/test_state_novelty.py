@@ -108,3 +108,24 @@ def test_demonstration_states_leave_failed_episodes_out_and_fit_writes_the_model
     demo = demonstration_states(tmp_path / "repo", "pouring")
     knn = load_state_knn(ckpt)
     assert knn.score(demo[3])[0] == pytest.approx(0.0, abs=1e-6)  # a demonstrated state is not novel
+
+
+def test_the_paper_experiment_writes_the_state_knn_beside_each_policy_it_calibrates(tmp_path, monkeypatch):
+    from types import SimpleNamespace
+
+    import teleskill.evaluation.experiments as ex
+    import teleskill.inference.calibrate as cal
+    from teleskill.config import load_config
+
+    repo = Repository(tmp_path / "repo")
+    with repo.begin_episode("pouring", "teleop") as w:
+        for s in synthetic_steps(9, cameras=("front",)):
+            w.append(s)
+        w.save(True)
+    repo.close()
+    monkeypatch.setattr(cal, "calibrate_checkpoint", lambda *a, **k: (SimpleNamespace(eps=2.0), None))
+    ckpt = save_checkpoint(tmp_path / "ckpt", make_model())
+    run = ex.PaperExperiment(load_config(ex.PaperExperimentConfig, "configs/experiment_tiny.toml", []),
+                             tmp_path / "exp", progress=False)
+    assert run._calibrate(ckpt, "pouring", tmp_path / "repo") == 2.0
+    assert load_state_knn(ckpt).states.shape == (9, 16)

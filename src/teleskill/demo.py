@@ -257,11 +257,14 @@ def precision_note(device: str = "cpu") -> str:
 
 
 def _calibrate_task(cfg: DemoConfig, task: str, ckpt: Path, repo_dir: Path) -> dict:
-    """eps of ``task``'s checkpoint from its demonstration frames (written to its calibration.json), as a dict."""
+    """eps of ``task``'s checkpoint from its demonstration frames (written to its calibration.json), as a dict; the
+    state kNN of measure ``state_knn`` is written beside it (logged in every rollout)."""
     from teleskill.inference.calibrate import calibrate_checkpoint
+    from teleskill.inference.state_novelty import fit_state_knn
 
     cal, _ = calibrate_checkpoint(ckpt, repo_dir, quantile=cfg.calibrate_quantile, level=cfg.level_for(task),
                                   task=task, seed=cfg.seed, camera=cfg.camera_for(task))
+    fit_state_knn(ckpt, repo_dir, task=task)
     return cal.to_dict() if hasattr(cal, "to_dict") else dataclasses.asdict(cal)
 
 
@@ -474,6 +477,9 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
         # default eps while the CSI-on arm runs on a calibrated one)
         cal, _ = calibrate_checkpoint(tuned, repo_dir, quantile=cfg.calibrate_quantile, level=cfg.level_for(task),
                                       task=task, seed=cfg.seed, camera=cfg.camera_for(task))
+        from teleskill.inference.state_novelty import fit_state_knn
+
+        fit_state_knn(tuned, repo_dir, task=task)
         results["tasks"][task]["after_sap_calibration"] = (cal.to_dict() if hasattr(cal, "to_dict")
                                                            else dataclasses.asdict(cal))
         console.print(f"{task} after SAP: eps = {cal.eps:.4g}")
