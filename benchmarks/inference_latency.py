@@ -2,7 +2,7 @@
 
 A skill decision = encode the image once + K MC-dropout passes of the prior + uncertainty + blend +
 decode, with every uncertainty measure on (the K sampled skills decoded in one batched pass, RND
-novelty included; ``ConservativeSkillPolicy.act`` on a skill boundary). ``measures_ms`` times each
+novelty and the state kNN over 50 000 states included; ``ConservativeSkillPolicy.act`` on a skill boundary). ``measures_ms`` times each
 measure alone on the same K passes. "Sequential" runs the K prior passes one
 at a time with ``prior_mc(k=1)``, as a naive implementation would. Figures are medians [ms] over
 ``--repeats`` runs (min and p90 of the decision too: other processes on a shared CPU inflate the
@@ -26,6 +26,7 @@ import torch
 from teleskill.inference import ConservativeSkillPolicy, InferenceConfig
 from teleskill.inference import measures as ms
 from teleskill.inference.novelty import RND
+from teleskill.inference.state_novelty import StateKNN
 from teleskill.skills.config import HSNConfig
 from teleskill.skills.hsn import HSN
 
@@ -52,6 +53,7 @@ def bench(name: str, cfg: HSNConfig, k: int, repeats: int) -> dict[str, float | 
     policy.rnd = RND(model.feature_dim + 16).eval()  # every measure on, novelty included
     h, w = cfg.image_size
     rng = np.random.default_rng(0)
+    policy.state_knn = StateKNN(rng.normal(size=(50_000, 16)), k=5)  # the size StateKNNConfig keeps at most
     image = rng.integers(0, 256, size=(h, w, 3), dtype=np.uint8)
     state = rng.normal(0, 0.3, size=16)
 
@@ -108,6 +110,7 @@ def bench(name: str, cfg: HSNConfig, k: int, repeats: int) -> dict[str, float | 
         "decode_k_skills": decode_k, "tcp_spread": lambda: ms.tcp_spread(dpos, 1 / 30),
         "chunk_shift": lambda: ms.chunk_shift(dpos, dpos, 0), "rot_spread": lambda: ms.rot_spread(dquat),
         "grip_spread": lambda: ms.grip_spread(grip), "rnd": rnd_score,
+        "state_knn": lambda: policy.state_knn.score(st[0, :16].double().numpy()),
     }
     out: dict[str, float | str] = {"config": name}
     out["measures_ms"] = {m: median_ms(fn, repeats) for m, fn in per_measure.items()}
