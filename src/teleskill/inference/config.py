@@ -69,7 +69,8 @@ class InferenceConfig(Config):
             the demo's pouring policy (tuning seeds, 60 trials) re-planning after 5 gave 45/60 as decoded, 36/60 and
             39/60 at weights 0.5 and 0.3; after 3, 34/60 as decoded (12 stalls) and 46/60 at 0.5 (docs/results.md).
         score_window_s: the running score a conformal help request thresholds is the mean of the decision
-            scores of the last ``score_window_s`` seconds [s] (``teleskill calibrate --alpha``).
+            scores of the last ``score_window_s`` seconds [s] (``teleskill calibrate --alpha``); 0 = each
+            decision's own score. A conformal calibration's own window replaces it (its thresholds hold for that one).
         help_band: with a conformal calibration that holds a time-varying band (``teleskill calibrate --alpha``
             fits one), a help request fires when the running score crosses the band at the time since the
             episode start (:mod:`teleskill.inference.conformal_band`); False = the single conformal threshold

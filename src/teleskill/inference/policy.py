@@ -8,10 +8,10 @@ executed one and decodes H actions; each tick then executes one of them, slowed 
 
 Every decision also computes every measure of :mod:`teleskill.inference.measures` from the same K passes
 (the K sampled skills decoded in one batched decoder pass; RND when ``rnd.safetensors`` and the state kNN
-when ``state_knn.safetensors`` are beside the checkpoint) and reports them in :attr:`PolicyStep.measures`; ``InferenceConfig.measure`` picks the one
-that drives CSI. With a conformal calibration of that measure in ``calibration.json``
-(``teleskill calibrate --alpha``), ``xi_hat`` is its held-out quantile map and help is requested when the
-running score (mean over ``score_window_s``) crosses the conformal band at the time since the episode start
+when ``state_knn.safetensors`` are beside the checkpoint) and reports them in :attr:`PolicyStep.measures`;
+``InferenceConfig.measure`` picks the one that drives CSI. With a conformal calibration of that measure in
+``calibration.json`` (``teleskill calibrate --alpha``), ``xi_hat`` is its held-out quantile map and help is
+requested when the running score (mean over ``score_window_s``) crosses the conformal band at the time since the episode start
 (``InferenceConfig.help_band``; the single conformal threshold when the calibration has no band or it is off).
 
 The policy never talks to the robot: the caller executes :attr:`PolicyStep.action` through
