@@ -23,7 +23,7 @@ import numpy.typing as npt
 from scipy.spatial import cKDTree
 
 from teleskill.config import Config, num
-from teleskill.errors import CheckpointError, DataError
+from teleskill.errors import DataError
 from teleskill.spaces import STATE_DIM
 
 STATE_KNN_WEIGHTS = "state_knn.safetensors"
@@ -124,26 +124,12 @@ def load_state_knn(ckpt_dir: str | Path, policy_sha256: str = "") -> StateKNN | 
     Raises:
         CheckpointError: the files are corrupt, or were made for other policy weights.
     """
-    from safetensors.torch import load_file
+    from teleskill.inference.novelty import load_beside
 
-    from teleskill.skills.checkpoint import sha256_file
+    def build(meta: dict, tensors: dict) -> StateKNN:
+        return StateKNN(tensors["states_norm"].double().numpy(), int(meta["config"]["k"]))
 
-    d = Path(ckpt_dir)
-    if not (d / STATE_KNN_META).exists():
-        return None
-    try:
-        meta = json.loads((d / STATE_KNN_META).read_text())
-        if sha256_file(d / STATE_KNN_WEIGHTS) != meta["sha256"]:
-            raise CheckpointError(f"{d / STATE_KNN_WEIGHTS} does not match {d / STATE_KNN_META}; re-run "
-                                  "`teleskill novelty`")
-        knn = StateKNN(load_file(str(d / STATE_KNN_WEIGHTS))["states_norm"].double().numpy(),
-                       int(meta["config"]["k"]))
-    except (OSError, KeyError, TypeError, ValueError, RuntimeError) as e:
-        raise CheckpointError(f"{d / STATE_KNN_META}: unreadable state novelty model ({e}); re-run "
-                              "`teleskill novelty`") from e
-    if policy_sha256 and meta.get("policy_sha256") and meta["policy_sha256"] != policy_sha256:
-        raise CheckpointError(f"{d / STATE_KNN_META} was made for other policy weights; re-run `teleskill novelty`")
-    return knn
+    return load_beside(ckpt_dir, STATE_KNN_META, STATE_KNN_WEIGHTS, build, policy_sha256, "state novelty model")
 
 
 def fit_state_knn(ckpt_dir: str | Path, repo_root: str | Path, cfg: StateKNNConfig | None = None,
