@@ -129,3 +129,20 @@ def test_the_paper_experiment_writes_the_state_knn_beside_each_policy_it_calibra
                              tmp_path / "exp", progress=False)
     assert run._calibrate(ckpt, "pouring", tmp_path / "repo") == 2.0
     assert load_state_knn(ckpt).states.shape == (9, 16)
+
+
+def test_pipelines_go_on_without_a_state_knn_when_no_episode_is_usable(tmp_path, caplog):
+    from teleskill.inference.state_novelty import STATE_KNN_META, fit_state_knn_or_warn
+
+    repo = Repository(tmp_path / "repo")
+    with repo.begin_episode("pouring", "teleop") as w:
+        for s in synthetic_steps(6, cameras=("front",)):
+            w.append(s)
+        w.save(False)  # failed, no correction: left out
+    repo.close()
+    ckpt = save_checkpoint(tmp_path / "ckpt", make_model())
+    with caplog.at_level("WARNING"):
+        assert fit_state_knn_or_warn(ckpt, tmp_path / "repo", "pouring") is None
+    assert "state_knn is not logged" in caplog.text and not (ckpt / STATE_KNN_META).exists()
+    with pytest.raises(DataError):
+        fit_state_knn(ckpt, tmp_path / "repo", task="pouring")  # the CLI's path still says why

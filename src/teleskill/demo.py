@@ -260,11 +260,11 @@ def _calibrate_task(cfg: DemoConfig, task: str, ckpt: Path, repo_dir: Path) -> d
     """eps of ``task``'s checkpoint from its demonstration frames (written to its calibration.json), as a dict; the
     state kNN of measure ``state_knn`` is written beside it (logged in every rollout)."""
     from teleskill.inference.calibrate import calibrate_checkpoint
-    from teleskill.inference.state_novelty import fit_state_knn
+    from teleskill.inference.state_novelty import fit_state_knn_or_warn
 
     cal, _ = calibrate_checkpoint(ckpt, repo_dir, quantile=cfg.calibrate_quantile, level=cfg.level_for(task),
                                   task=task, seed=cfg.seed, camera=cfg.camera_for(task))
-    fit_state_knn(ckpt, repo_dir, task=task)
+    fit_state_knn_or_warn(ckpt, repo_dir, task=task)
     return cal.to_dict() if hasattr(cal, "to_dict") else dataclasses.asdict(cal)
 
 
@@ -477,9 +477,9 @@ def run_demo(cfg: DemoConfig, out: str | Path, fresh: bool = False) -> dict:
         # default eps while the CSI-on arm runs on a calibrated one)
         cal, _ = calibrate_checkpoint(tuned, repo_dir, quantile=cfg.calibrate_quantile, level=cfg.level_for(task),
                                       task=task, seed=cfg.seed, camera=cfg.camera_for(task))
-        from teleskill.inference.state_novelty import fit_state_knn
+        from teleskill.inference.state_novelty import fit_state_knn_or_warn
 
-        fit_state_knn(tuned, repo_dir, task=task)
+        fit_state_knn_or_warn(tuned, repo_dir, task=task)
         results["tasks"][task]["after_sap_calibration"] = (cal.to_dict() if hasattr(cal, "to_dict")
                                                            else dataclasses.asdict(cal))
         console.print(f"{task} after SAP: eps = {cal.eps:.4g}")

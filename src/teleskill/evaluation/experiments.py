@@ -451,13 +451,13 @@ class PaperExperiment:
         """eps of ``ckpt`` from ``repo_dir``'s demonstrations (``calibrate`` section; written beside the checkpoint),
         and the state kNN of measure ``state_knn`` beside it (logged in every rollout; seconds)."""
         from teleskill.inference.calibrate import calibrate_checkpoint
-        from teleskill.inference.state_novelty import fit_state_knn
+        from teleskill.inference.state_novelty import fit_state_knn_or_warn
 
         c = self.cfg.calibrate
         only = None if task == "multi_skill" else task
         cal, _ = calibrate_checkpoint(ckpt, repo_dir, c.quantile, c.task_level.get(task, c.level), c.median_max, c.n_samples,
                                       k=self.cfg.eval.inference.k, task=only, camera=self.cfg.scene.camera_for(task))
-        fit_state_knn(ckpt, repo_dir, task=only)
+        fit_state_knn_or_warn(ckpt, repo_dir, task=only)
         return float(cal.eps)
 
     # -- arms -----------------------------------------------------------------------------------------

@@ -15,6 +15,7 @@ counts, the task filter, the sha256 of the policy weights it was made for; loadi
 from __future__ import annotations
 
 import json
+import logging
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -25,6 +26,8 @@ from scipy.spatial import cKDTree
 from teleskill.config import Config, num
 from teleskill.errors import DataError
 from teleskill.spaces import STATE_DIM
+
+_log = logging.getLogger(__name__)
 
 STATE_KNN_WEIGHTS = "state_knn.safetensors"
 STATE_KNN_META = "state_knn.json"
@@ -144,3 +147,14 @@ def fit_state_knn(ckpt_dir: str | Path, repo_root: str | Path, cfg: StateKNNConf
     knn = StateKNN(np.asarray(model.normalizer.normalize_state(raw), dtype=np.float64), cfg.k)
     facts = {"n_states": int(raw.shape[0]), "k": knn.k, "task": task or ""}
     return save_state_knn(ckpt_dir, knn, cfg, facts, str(meta.get("sha256", ""))), facts
+
+
+def fit_state_knn_or_warn(ckpt_dir: str | Path, repo_root: str | Path, task: str | None = None) -> dict | None:
+    """:func:`fit_state_knn` for pipelines that train and calibrate a policy: a repository without usable
+    episodes is logged as a warning (measure ``state_knn`` is then not logged) instead of stopping the pipeline.
+    Returns the facts, or None."""
+    try:
+        return fit_state_knn(ckpt_dir, repo_root, task=task)[1]
+    except DataError as e:
+        _log.warning("no state kNN beside %s (measure state_knn is not logged): %s", ckpt_dir, e)
+        return None
