@@ -198,16 +198,13 @@ def _recalibrate(ckpt: Path, repository: Any, initial: dict, cfg: SapConfig) -> 
     """Calibrate ``ckpt`` as the initial checkpoint was (``initial``: its calibration.json) on ``repository``;
     writes ``ckpt/calibration.json`` (and the state kNN beside it) and returns the new eps."""
     from teleskill.inference.calibrate import calibrate_checkpoint
+    from teleskill.inference.state_novelty import fit_state_knn_or_warn
 
     result, _ = calibrate_checkpoint(
         ckpt, repository.root, quantile=float(initial["quantile"]), level=float(initial["level"]),
         median_max=initial.get("median_max"), n_samples=int(initial.get("n_samples", 256)),
         k=int(initial.get("k", 64)), measure=str(initial.get("measure", "det_std")), camera=cfg.run.rollout.camera,
         task=None if cfg.run.task == "multi_skill" else cfg.run.task)
-    from teleskill.inference.state_novelty import (
-        fit_state_knn_or_warn,  # measure state_knn, for the new weights
-    )
-
     fit_state_knn_or_warn(ckpt, repository.root, task=None if cfg.run.task == "multi_skill" else cfg.run.task)
     return float(result.eps)
 
