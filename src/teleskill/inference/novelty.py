@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -25,7 +24,6 @@ import torch
 from torch import Tensor, nn
 
 from teleskill.config import Config, num
-from teleskill.errors import CheckpointError
 
 RND_WEIGHTS = "rnd.safetensors"
 RND_META = "rnd.json"
@@ -155,33 +153,6 @@ def save_rnd(ckpt_dir: str | Path, rnd: RND, cfg: RNDConfig, facts: dict, weight
     return d / RND_META
 
 
-def load_beside(ckpt_dir: str | Path, meta_name: str, weights_name: str, build: Callable[[dict, dict], Any],
-                policy_sha256: str = "", what: str = "novelty model") -> Any | None:
-    """A model stored beside a checkpoint as ``weights_name`` (safetensors) + ``meta_name`` (JSON with the weights'
-    ``sha256`` and the ``policy_sha256`` it was made for), built by ``build(meta, tensors)``; None when absent.
-
-    Raises:
-        CheckpointError: the files are corrupt, or were made for other policy weights.
-    """
-    from safetensors.torch import load_file
-
-    from teleskill.skills.checkpoint import sha256_file
-
-    d = Path(ckpt_dir)
-    if not (d / meta_name).exists():
-        return None
-    try:
-        meta = json.loads((d / meta_name).read_text())
-        if sha256_file(d / weights_name) != meta["sha256"]:
-            raise CheckpointError(f"{d / weights_name} does not match {d / meta_name}; re-run `teleskill novelty`")
-        model = build(meta, load_file(str(d / weights_name)))
-    except (OSError, KeyError, TypeError, ValueError, RuntimeError) as e:
-        raise CheckpointError(f"{d / meta_name}: unreadable {what} ({e}); re-run `teleskill novelty`") from e
-    if policy_sha256 and meta.get("policy_sha256") and meta["policy_sha256"] != policy_sha256:
-        raise CheckpointError(f"{d / meta_name} was made for other policy weights; re-run `teleskill novelty`")
-    return model
-
-
 def load_rnd(ckpt_dir: str | Path, policy_sha256: str = "") -> RND | None:
     """The novelty model beside a checkpoint, or None when there is none.
 
@@ -192,6 +163,8 @@ def load_rnd(ckpt_dir: str | Path, policy_sha256: str = "") -> RND | None:
         rnd = RND(int(meta["in_dim"]), RNDConfig(**meta["config"]))
         rnd.load_state_dict(tensors)
         return rnd.eval()
+
+    from teleskill.inference.beside import load_beside
 
     return load_beside(ckpt_dir, RND_META, RND_WEIGHTS, build, policy_sha256, "novelty model")
 

@@ -127,7 +127,7 @@ def load_state_knn(ckpt_dir: str | Path, policy_sha256: str = "") -> StateKNN | 
     Raises:
         CheckpointError: the files are corrupt, or were made for other policy weights.
     """
-    from teleskill.inference.novelty import load_beside
+    from teleskill.inference.beside import load_beside
 
     def build(meta: dict, tensors: dict) -> StateKNN:
         return StateKNN(tensors["states_norm"].double().numpy(), int(meta["config"]["k"]))
