@@ -14,6 +14,19 @@ from typing import Any
 from teleskill.errors import CheckpointError
 
 
+def save_beside(ckpt_dir: str | Path, meta_name: str, weights_name: str, tensors: dict, meta: dict) -> Path:
+    """Write ``tensors`` as ``weights_name`` and ``meta`` plus the file's ``sha256`` as ``meta_name`` beside the
+    checkpoint (``meta`` carries ``policy_sha256``); returns the JSON path."""
+    from safetensors.torch import save_file
+
+    from teleskill.skills.checkpoint import sha256_file
+
+    d = Path(ckpt_dir)
+    save_file({k: v.contiguous() for k, v in tensors.items()}, str(d / weights_name))
+    (d / meta_name).write_text(json.dumps({**meta, "sha256": sha256_file(d / weights_name)}, indent=2))
+    return d / meta_name
+
+
 def load_beside(ckpt_dir: str | Path, meta_name: str, weights_name: str, build: Callable[[dict, dict], Any],
                 policy_sha256: str = "", what: str = "novelty model") -> Any | None:
     """A model stored beside a checkpoint as ``weights_name`` (safetensors) + ``meta_name`` (JSON with the weights'

@@ -13,7 +13,6 @@ weights). ``teleskill novelty --policy CKPT --repo DIR`` trains and writes them.
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -141,16 +140,10 @@ def fit_rnd(feat: Tensor, state_norm: Tensor, cfg: RNDConfig | None = None, prog
 
 def save_rnd(ckpt_dir: str | Path, rnd: RND, cfg: RNDConfig, facts: dict, weights_sha256: str) -> Path:
     """Write ``rnd.safetensors`` and ``rnd.json`` beside the checkpoint; returns the JSON path."""
-    from safetensors.torch import save_file
+    from teleskill.inference.beside import save_beside
 
-    from teleskill.skills.checkpoint import sha256_file
-
-    d = Path(ckpt_dir)
-    save_file({k: v.contiguous() for k, v in rnd.state_dict().items()}, str(d / RND_WEIGHTS))
-    meta = {"in_dim": rnd.in_dim, "config": asdict(cfg), "facts": facts, "policy_sha256": weights_sha256,
-            "sha256": sha256_file(d / RND_WEIGHTS)}
-    (d / RND_META).write_text(json.dumps(meta, indent=2))
-    return d / RND_META
+    return save_beside(ckpt_dir, RND_META, RND_WEIGHTS, rnd.state_dict(),
+                       {"in_dim": rnd.in_dim, "config": asdict(cfg), "facts": facts, "policy_sha256": weights_sha256})
 
 
 def load_rnd(ckpt_dir: str | Path, policy_sha256: str = "") -> RND | None:

@@ -14,7 +14,6 @@ counts, the task filter, the sha256 of the policy weights it was made for; loadi
 
 from __future__ import annotations
 
-import json
 import logging
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -109,16 +108,12 @@ def demonstration_states(repo_root: str | Path, task: str | None = None, max_sta
 def save_state_knn(ckpt_dir: str | Path, knn: StateKNN, cfg: StateKNNConfig, facts: dict, weights_sha256: str) -> Path:
     """Write ``state_knn.safetensors`` and ``state_knn.json`` beside the checkpoint; returns the JSON path."""
     import torch
-    from safetensors.torch import save_file
 
-    from teleskill.skills.checkpoint import sha256_file
+    from teleskill.inference.beside import save_beside
 
-    d = Path(ckpt_dir)
-    save_file({"states_norm": torch.as_tensor(knn.states, dtype=torch.float32).contiguous()}, str(d / STATE_KNN_WEIGHTS))
-    meta = {"config": asdict(cfg), "facts": facts, "policy_sha256": weights_sha256,
-            "sha256": sha256_file(d / STATE_KNN_WEIGHTS)}
-    (d / STATE_KNN_META).write_text(json.dumps(meta, indent=2))
-    return d / STATE_KNN_META
+    return save_beside(ckpt_dir, STATE_KNN_META, STATE_KNN_WEIGHTS,
+                       {"states_norm": torch.as_tensor(knn.states, dtype=torch.float32)},
+                       {"config": asdict(cfg), "facts": facts, "policy_sha256": weights_sha256})
 
 
 def load_state_knn(ckpt_dir: str | Path, policy_sha256: str = "") -> StateKNN | None:
