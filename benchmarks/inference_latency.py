@@ -53,7 +53,8 @@ def bench(name: str, cfg: HSNConfig, k: int, repeats: int) -> dict[str, float | 
     policy.rnd = RND(model.feature_dim + 16).eval()  # every measure on, novelty included
     h, w = cfg.image_size
     rng = np.random.default_rng(0)
-    policy.state_knn = StateKNN(rng.normal(size=(50_000, 16)), k=5)  # the size StateKNNConfig keeps at most
+    # the size StateKNNConfig keeps at most, with units: all three state kNN measures on
+    policy.state_knn = StateKNN(rng.normal(size=(50_000, 16)), k=5, scales=(1.0, 0.1))
     image = rng.integers(0, 256, size=(h, w, 3), dtype=np.uint8)
     state = rng.normal(0, 0.3, size=16)
 
@@ -111,6 +112,7 @@ def bench(name: str, cfg: HSNConfig, k: int, repeats: int) -> dict[str, float | 
         "chunk_shift": lambda: ms.chunk_shift(dpos, dpos, 0), "rot_spread": lambda: ms.rot_spread(dquat),
         "grip_spread": lambda: ms.grip_spread(grip), "rnd": rnd_score,
         "state_knn": lambda: policy.state_knn.score(st[0, :16].double().numpy()),
+        "state_knn+grip_knn+state_grip_knn": lambda: policy.state_knn.scores(st[0, :16].double().numpy()),
     }
     out: dict[str, float | str] = {"config": name}
     out["measures_ms"] = {m: median_ms(fn, repeats) for m, fn in per_measure.items()}

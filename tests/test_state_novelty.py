@@ -16,6 +16,7 @@ from teleskill.inference.state_novelty import (
     StateKNNConfig,
     demonstration_states,
     fit_state_knn,
+    leave_one_episode_out_scales,
     load_state_knn,
     save_state_knn,
 )
@@ -83,6 +84,12 @@ def test_policy_logs_state_knn_and_it_can_drive_csi(tmp_path):
     assert step.xi == step.measures["state_knn"] == pytest.approx(0.5)
     other = ConservativeSkillPolicy.from_checkpoint(ckpt, cfg=InferenceConfig(k=8, measure="det_std", eps=1.0))
     assert other.act(image, state).measures["state_knn"] == pytest.approx(0.5)  # logged whichever measure drives
+    assert np.isnan(step.measures["state_grip_knn"]) and step.measures["grip_knn"] == pytest.approx(0.5)
+    with pytest.raises(CheckpointError, match="units"):  # a file without the held-out units cannot drive it
+        ConservativeSkillPolicy.from_checkpoint(ckpt, cfg=InferenceConfig(k=8, measure="state_grip_knn"))
+    save_state_knn(ckpt, StateKNN(np.zeros((5, 16)), k=1, scales=(1.0, 0.25)), StateKNNConfig(k=1), {}, sha)
+    both = ConservativeSkillPolicy.from_checkpoint(ckpt, cfg=InferenceConfig(k=8, measure="state_grip_knn"))
+    assert both.act(image, state).xi == pytest.approx(2.0)  # max(0.5 / 1, 0.5 / 0.25)
 
 
 def test_demonstration_states_leave_failed_episodes_out_and_fit_writes_the_model(tmp_path):
@@ -104,10 +111,44 @@ def test_demonstration_states_leave_failed_episodes_out_and_fit_writes_the_model
         demonstration_states(tmp_path / "repo", "multi_skill")
     ckpt = save_checkpoint(tmp_path / "ckpt", make_model())
     path, facts = fit_state_knn(ckpt, tmp_path / "repo", StateKNNConfig(k=1), task="pouring")
-    assert path.exists() and facts == {"n_states": 20, "k": 1, "task": "pouring"}
+    assert path.exists() and facts["n_states"] == 20 and facts["n_episodes"] == 2 and facts["k"] == 1
+    assert facts["task"] == "pouring" and len(facts["scales"]) == 2 and min(facts["scales"]) > 0
     demo = demonstration_states(tmp_path / "repo", "pouring")
     knn = load_state_knn(ckpt)
     assert knn.score(demo[3])[0] == pytest.approx(0.0, abs=1e-6)  # a demonstrated state is not novel
+    assert knn.scales == pytest.approx(tuple(facts["scales"]))  # the units travel with the files
+    assert knn.scores(demo[3])["state_grip_knn"][0] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_grip_knn_reads_the_gripper_column_alone_and_the_combined_score_is_the_larger_in_its_units():
+    demo = np.zeros((4, 16))
+    demo[:, 0] = [0.0, 1.0, 2.0, 3.0]  # the arm moves, the fingers hold one opening
+    knn = StateKNN(demo, k=1, scales=(2.0, 0.1))
+    q = np.zeros(16)
+    q[0], q[13] = 1.0, -0.05  # a demonstrated arm pose, the fingers closed 0.05 past the hold
+    got = knn.scores(q)
+    assert got["state_knn"][0] == pytest.approx(0.05) and got["grip_knn"][0] == pytest.approx(0.05)
+    assert got["state_grip_knn"][0] == pytest.approx(0.5)  # max(0.05 / 2, 0.05 / 0.1): the gripper's unit is small
+    far = np.zeros(16)
+    far[0] = 9.0
+    assert knn.scores(far)["state_grip_knn"][0] == pytest.approx(3.0)  # 6 / 2: now the state's novelty is larger
+    assert np.isnan(StateKNN(demo, k=1).scores(q)["state_grip_knn"][0])  # no units, no combined score
+    with pytest.raises(ValueError, match="positive"):
+        StateKNN(demo, scales=(1.0, 0.0))
+
+
+def test_leave_one_episode_out_scales_score_each_episode_against_the_others():
+    a = np.zeros((3, 16))
+    b = np.zeros((3, 16))
+    b[:, 0] = 1.0  # episode b is 1 away from episode a in q0
+    b[:, 13] = [0.0, 0.2, 0.4]  # and its gripper opening ranges 0 .. 0.4 where a holds 0
+    s, g = leave_one_episode_out_scales(np.concatenate([a, b]), np.array([0, 0, 0, 1, 1, 1]), k=1)
+    assert s == pytest.approx(np.hypot(1.0, 0.4)) and g == pytest.approx(0.4)
+    assert leave_one_episode_out_scales(a, np.zeros(3), k=1) is None  # one episode: nothing held out
+    s50, _ = leave_one_episode_out_scales(np.concatenate([a, b]), np.array([0, 0, 0, 1, 1, 1]), k=1, quantile=0.5)
+    assert s50 < s
+    with pytest.raises(ValueError, match="one label per state"):
+        leave_one_episode_out_scales(a, np.zeros(2))
 
 
 def test_the_paper_experiment_writes_the_state_knn_beside_each_policy_it_calibrates(tmp_path, monkeypatch):

@@ -164,7 +164,7 @@ def register(app: typer.Typer) -> None:
         """Train the RND novelty model on the frozen policy's image features + states, and store the
         demonstrations' normalised states for the state kNN; writes rnd.safetensors / rnd.json and
         state_knn.safetensors / state_knn.json beside the checkpoint (the policy's weights are not modified).
-        Enables measure=rnd and measure=state_knn."""
+        Enables measure=rnd and measure=state_knn, grip_knn, state_grip_knn."""
         from teleskill.errors import TeleskillError
         from teleskill.inference.novelty import RNDConfig, train_novelty
 
@@ -177,5 +177,9 @@ def register(app: typer.Typer) -> None:
         typer.echo(f"rnd: loss {facts['loss_first']:.4g} -> {facts['loss_last']:.4g} on {facts['n_samples']} samples "
                    f"in {facts['wall_s']:.1f} s")
         sk = facts.get("state_knn", {})
-        typer.echo(f"state_knn: {sk.get('n_states', 0)} demonstration states, k = {sk.get('k', 0)}")
+        sc = sk.get("scales")
+        units = (f"; state_grip_knn units (largest held-out demonstration novelty): state {sc[0]:.3g}, gripper "
+                 f"{sc[1]:.3g}" if sc else "; no state_grip_knn (one demonstration)")
+        typer.echo(f"state_knn: {sk.get('n_states', 0)} demonstration states of {sk.get('n_episodes', 0)} episodes, "
+                   f"k = {sk.get('k', 0)}{units}")
         typer.echo(f"wrote {path} and {path.with_name('state_knn.json')}")

@@ -24,8 +24,9 @@ class InferenceConfig(Config):
         measure: the uncertainty that drives blending, slow-down and help requests: ``"auto"`` (the default) =
             the measure ``calibration.json`` selected on held-out rollouts (``teleskill calibrate --alpha``,
             ``teleskill experiment uncertainty``), else the paper's ``"det_std"`` (std of the K covariance
-            determinants); or one of :data:`teleskill.inference.measures.MEASURES` (``"rnd"`` needs
-            ``teleskill novelty``). Every measure is logged per decision anyway.
+            determinants); or one of :data:`teleskill.inference.measures.MEASURES` (``"rnd"``, ``"state_knn"``,
+            ``"grip_knn"`` and ``"state_grip_knn"`` need ``teleskill novelty``). Every measure is logged per
+            decision anyway.
         csi: conservative skill inference on (blend towards the previous skill, slow down). Off: the
             executed actions equal the decoder's; ``xi`` is still computed and reported.
         blend: with ``csi`` on, blend the planned skill toward the previous one (the paper's conservative skill).
@@ -80,7 +81,8 @@ class InferenceConfig(Config):
     k: int = num(64, ge=2, le=4096)
     eps: float | None = num(None, ge=0.0, le=1e300)
     measure: Literal["auto", "det_std", "logdet_std", "mean_spread", "mixture_mi", "tcp_spread", "chunk_shift",
-                     "rot_spread", "grip_spread", "rnd", "state_knn"] = "auto"
+                     "rot_spread", "grip_spread", "rnd", "state_knn", "grip_knn",
+                     "state_grip_knn"] = "auto"
     csi: bool = True
     blend: bool = True
     slow_down: bool = True

@@ -26,7 +26,10 @@ robot's own space, the K sampled skills decoded to action chunks, of which only 
 ``rnd``           novelty of [image feature, state] from random network distillation
                   (:mod:`teleskill.inference.novelty`), not computed here;
 ``state_knn``     novelty of the normalised state alone: mean distance to its k nearest demonstration
-                  states (:mod:`teleskill.inference.state_novelty`), not computed here.
+                  states (:mod:`teleskill.inference.state_novelty`), not computed here;
+``grip_knn``      the same for the gripper opening alone (same module);
+``state_grip_knn`` the larger of ``state_knn`` and ``grip_knn``, each over the largest novelty a held-out
+                  demonstration shows (leave-one-episode-out; same module).
 """
 
 from __future__ import annotations
@@ -43,7 +46,9 @@ from teleskill.inference.uncertainty import logdet_spread, skill_uncertainty
 PAPER_MEASURE = "det_std"
 #: every measure name, the paper's first.
 MEASURES: tuple[str, ...] = ("det_std", "logdet_std", "mean_spread", "mixture_mi", "tcp_spread", "chunk_shift",
-                             "rot_spread", "grip_spread", "rnd", "state_knn")
+                             "rot_spread", "grip_spread", "rnd", "state_knn", "grip_knn", "state_grip_knn")
+#: the measures of the state kNN beside a checkpoint (``teleskill novelty``).
+STATE_KNN_MEASURES: tuple[str, ...] = ("state_knn", "grip_knn", "state_grip_knn")
 #: the measures that need the K decoded chunks.
 DECODED_MEASURES: tuple[str, ...] = ("tcp_spread", "chunk_shift", "rot_spread", "grip_spread")
 

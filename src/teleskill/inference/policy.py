@@ -45,6 +45,7 @@ from teleskill.inference.help_request import HelpMonitor
 from teleskill.inference.measures import (
     MEASURES,
     PAPER_MEASURE,
+    STATE_KNN_MEASURES,
     chunk_shift,
     grip_spread,
     prior_measures,
@@ -85,7 +86,7 @@ class PolicyStep:
         fault: empty, or why the policy holds the robot still on this tick.
         timing_ms: ``encode``, ``prior``, ``measures``, ``decode`` (0 unless ``new_skill``) and ``total`` [ms].
         measures: every uncertainty measure of the current skill's decision (name -> value; NaN on a fault,
-            ``rnd`` / ``state_knn`` NaN without their novelty models).
+            ``rnd`` / ``state_knn``, ``grip_knn``, ``state_grip_knn`` NaN without their novelty models).
         score: the running score of the driving measure (mean over ``score_window_s``).
     """
 
@@ -146,7 +147,7 @@ class ConservativeSkillPolicy:
         self._generator = torch.Generator().manual_seed(self.cfg.seed)
         #: the novelty model (``teleskill.inference.novelty.RND``) or None; ``from_checkpoint`` loads it.
         self.rnd = None
-        self.state_knn = None  # teleskill.inference.state_novelty.StateKNN (measure state_knn)
+        self.state_knn = None  # teleskill.inference.state_novelty.StateKNN (measures state_knn, grip_knn, state_grip_knn)
         #: the conformal calibration of ``cfg.measure`` (``threshold``, ``values``, ``probs``, ``floor_quantile``)
         #: or None (then ``xi_hat = 1 - exp(-eps xi)`` and the xi_hat help monitor).
         self.conformal: dict | None = None
@@ -223,10 +224,13 @@ class ConservativeSkillPolicy:
         policy = cls(model, base, control_hz)
         policy.rnd = load_rnd(path, str(sha or ""))
         policy.state_knn = load_state_knn(path, str(sha or ""))
-        for name, got in (("rnd", policy.rnd), ("state_knn", policy.state_knn)):
-            if base.measure == name and got is None:
-                raise CheckpointError(f"measure = {name} needs a novelty model beside {path}: run "
+        for names, got in ((("rnd",), policy.rnd), (STATE_KNN_MEASURES, policy.state_knn)):
+            if base.measure in names and got is None:
+                raise CheckpointError(f"measure = {base.measure} needs a novelty model beside {path}: run "
                                       f"`teleskill novelty --policy {path} --repo DIR` first")
+        if base.measure == "state_grip_knn" and policy.state_knn.scales is None:
+            raise CheckpointError(f"measure = state_grip_knn needs the state kNN's units, which {path} lacks (written "
+                                  "before they existed, or from one demonstration): re-run `teleskill novelty`")
         policy.set_conformal(conformal)
         return policy
 
@@ -407,8 +411,9 @@ class ConservativeSkillPolicy:
             measures, dpos = self._measure(model, feat, st, mu, log_std, z_k)
             xi = measures[cfg.measure]
             if not np.isfinite(xi):
-                need = (" (measure rnd and state_knn need `teleskill novelty`)"
-                        if cfg.measure in ("rnd", "state_knn") and getattr(self, cfg.measure) is None else "")
+                need = (" (measures rnd, state_knn, grip_knn and state_grip_knn need `teleskill novelty`; "
+                        "state_grip_knn needs two or more demonstrations)" if cfg.measure in ("rnd", *STATE_KNN_MEASURES)
+                        else "")
                 return f"uncertainty measure {cfg.measure} is not finite{need}: holding still; check the checkpoint"
             if self.conformal is not None:
                 c = self.conformal
@@ -479,8 +484,10 @@ class ConservativeSkillPolicy:
         out["rot_spread"] = rot_spread(raw[..., ACTION_SLICES["dquat"]])
         out["grip_spread"] = grip_spread(raw[..., ACTION_SLICES["grip"]])
         out["rnd"] = float(self.rnd.score(feat, st)[0]) if self.rnd is not None else float("nan")
-        out["state_knn"] = (float(self.state_knn.score(st[0, :STATE_DIM].double().numpy())[0])
-                            if self.state_knn is not None else float("nan"))
+        if self.state_knn is not None:
+            out.update({m: float(v[0]) for m, v in self.state_knn.scores(st[0, :STATE_DIM].double().numpy()).items()})
+        else:
+            out.update({m: float("nan") for m in STATE_KNN_MEASURES})
         return out, dpos
 
     def _update_help(self) -> bool:
