@@ -33,14 +33,18 @@ def roc_figure(pool: list[TrialResult], measures: list[str], horizon_s: float, p
     from teleskill.evaluation.uncertainty_quality import decision_labels
 
     fig, ax = plt.subplots(figsize=(5, 5))
-    for m in measures:
+    # one colour per measure (tab20: 20 distinct colours; matplotlib's default cycle repeats after 10, and there are
+    # more measures than that), every other one dashed
+    colours = plt.get_cmap("tab20").colors
+    for i, m in enumerate(measures):
         groups = [g for g in (decision_labels(t, m, "failure", horizon_s) for t in pool) if g is not None]
         if not groups:
             continue
         s = np.concatenate([g[0] for g in groups])
         y = np.concatenate([g[1] for g in groups])
         fpr, tpr = roc_curve(s, y)
-        ax.plot(fpr, tpr, lw=2.5 if m == "det_std" else 1.5, label=f"{m} ({_f(auroc(s, y))})")
+        ax.plot(fpr, tpr, lw=2.5 if m == "det_std" else 1.5, color=colours[(2 * i + i // 10) % len(colours)],
+                ls="-" if i % 2 == 0 else "--", label=f"{m} ({_f(auroc(s, y))})")
     ax.plot([0, 1], [0, 1], "k:", lw=1, label="chance")
     ax.set_xlabel("false-positive rate (decisions)")
     ax.set_ylabel("true-positive rate")
