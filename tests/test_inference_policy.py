@@ -153,27 +153,6 @@ def test_stretch_requests_a_mode_change_once():
     assert [s.action[8] for s in steps] == [0.0, 1.0, 0.0]
 
 
-def test_slow_down_only_while_the_gripper_is_open():
-    policy = ConservativeSkillPolicy(make_model(), InferenceConfig(k=16, eps=1e6, slow_down_while="gripper_open"))
-    always = ConservativeSkillPolicy(make_model(), InferenceConfig(k=16, eps=1e6))
-    image, state = obs()
-    first, first_always = policy.act(image, state), always.act(image, state)
-    assert first.xi_hat > 0.9 and first_always.speed_factor < 0.53
-    assert first.speed_factor == (1.0 if first.raw_action[7] >= 0.0 else first_always.speed_factor)
-    for p in (policy, always):
-        p._queue[0][7], p._queue[1][7] = 1.0, -1.0  # the next action closes (holds), the one after opens
-    held, reach = policy.act(image, state), policy.act(image, state)
-    held_always, reach_always = always.act(image, state), always.act(image, state)
-    assert held.speed_factor == 1.0 and held_always.speed_factor < 0.53
-    np.testing.assert_array_equal(held.action[:7], held.raw_action[:7])  # carried at the decoded speed
-    assert held.action[7] > 0.0
-    assert reach.speed_factor == pytest.approx(reach_always.speed_factor) and reach.speed_factor < 0.53
-    np.testing.assert_allclose(reach.action, reach_always.action)
-    np.testing.assert_allclose(np.linalg.norm(reach.action[:3]), reach.speed_factor * np.linalg.norm(reach.raw_action[:3]))
-    off = ConservativeSkillPolicy(make_model(), InferenceConfig(k=16, eps=1e6, csi=False, slow_down_while="gripper_open"))
-    assert all(s.speed_factor == 1.0 for s in run(off, H))
-
-
 def test_blend_and_slow_down_switch_off_separately():
     off = run(ConservativeSkillPolicy(make_model(), InferenceConfig(k=16, eps=0.5, csi=False)), 2 * H + 1)
     slow_only = run(ConservativeSkillPolicy(make_model(), InferenceConfig(k=16, eps=0.5, blend=False)), 2 * H + 1)

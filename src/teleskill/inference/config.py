@@ -38,11 +38,6 @@ class InferenceConfig(Config):
             closes along it, stay those of the decoded skill and only the time grows. An ablation switch: on the
             demo's pouring policies (tuning seeds, 60 trials, CSI on) stretch gave 44/60 against 45/60 and 46/60
             against 51/60 (docs/results.md, fourteenth session).
-        slow_down_while: when the slow-down acts: ``"always"`` (the paper) or ``"gripper_open"``: only on ticks whose
-            action commands the gripper open (``grip < 0``: reaching, before a grasp or after a release), so a held
-            object (a bottle being carried and poured) moves at the decoded speed. Pouring, the demo's policy under
-            a conformal map (docs/uncertainty.md, nineteenth session): the slow-down cost 7 of 50 trials on fresh
-            seeds where the blend alone cost none; slowed pours spilled.
         history: the previous action a prior with ``prior_history="prev_action"`` sees: ``"planned"`` (default: the
             decoded action before the slow-down, so CSI's slow-down never looks to the prior like the deceleration
             before a grasp) or ``"executed"`` (what the rollout records: slowed by CSI). Pouring, tuning seeds, 60
@@ -92,7 +87,6 @@ class InferenceConfig(Config):
     blend: bool = True
     slow_down: bool = True
     slow_down_mode: Literal["scale", "stretch"] = "scale"
-    slow_down_while: Literal["always", "gripper_open"] = "always"
     history: Literal["planned", "executed"] = "planned"
     z_source: Literal["sample_mean", "mu_mean", "deterministic"] = "mu_mean"
     blend_with: Literal["predicted", "executed"] = "predicted"

@@ -325,14 +325,12 @@ class ConservativeSkillPolicy:
                 fault = f"the skill network failed ({e}): holding still; check the checkpoint and inputs"
             if fault:
                 return self._hold(fault, t0, timing)
-        raw = self._queue[0].copy()
         slowed = self.cfg.csi and self.cfg.slow_down
-        if slowed and self.cfg.slow_down_while == "gripper_open":
-            slowed = bool(raw[ACTION_SLICES["grip"]][0] < 0.0)  # this tick's action opens: nothing held
         sf = speed_factor(self._xi_hat) if slowed else 1.0
         # "scale" (the paper): every tick executes the next action, scaled by sf, so a slowed skill also covers
         # sf of its path. "stretch": the skill is played back sf times as fast, so it keeps its path and the
         # grasp closes where the skill put it; an action then lasts 1 or 2 ticks (the phase carries over).
+        raw = self._queue[0].copy()
         first_tick = self._action_ticks == 0
         self._action_ticks += 1
         self._phase += sf if self.cfg.slow_down_mode == "stretch" else 1.0
