@@ -101,3 +101,13 @@ def test_conformal_entry_from_successes_only():
     assert e["n_calibration_episodes"] == 20 and 60 not in e["seeds"]
     assert e["threshold"] == pytest.approx(1 + 0.1 * 19)  # ceil(21 * 0.95) = 20th of 20 maxima
     assert e["values"][-1] == pytest.approx(2.9) and e["probs"][-1] == 1.0
+
+
+def test_the_xi_hat_floor_defaults_agree():
+    from teleskill.evaluation.uncertainty_experiment import UncertaintyExperimentConfig
+    from teleskill.inference.calibrate import DEFAULT_FLOOR_QUANTILE
+
+    succ = [trial(40 + i, True, list(np.linspace(0, 1 + 0.1 * i, 6))) for i in range(20)]
+    assert DEFAULT_FLOOR_QUANTILE == 0.9
+    assert UncertaintyExperimentConfig().floor_quantile == DEFAULT_FLOOR_QUANTILE
+    assert conformal_entry(succ, "m", alpha=0.05, window_s=0.0)["floor_quantile"] == DEFAULT_FLOOR_QUANTILE

@@ -79,7 +79,8 @@ class UncertaintyExperimentConfig(Config):
         delay: the supervised delay sweep.
         alpha: the conformal help requests' target false-alarm rate on successful episodes.
         window_s: running-score window [s].
-        floor_quantile: held-out decision quantile below which ``xi_hat`` is 0.
+        floor_quantile: held-out decision quantile below which ``xi_hat`` is 0 (the default 0.9: CSI acts on the top
+            tenth of decisions; see :data:`teleskill.inference.calibrate.DEFAULT_FLOOR_QUANTILE`).
         band_bin_s: time bin [s] of the conformal band of help requests (0 = the single threshold only).
         horizons_s: "failure within h" horizons [s].
         select_horizon_s: the horizon whose calibration AUROC picks the winner.
@@ -100,7 +101,7 @@ class UncertaintyExperimentConfig(Config):
     delay: DelaySweep = field(default_factory=DelaySweep)
     alpha: float = num(0.05, gt=0.0, lt=1.0)
     window_s: float = num(1.0, ge=0.0, le=60.0)
-    floor_quantile: float = num(0.5, ge=0.0, lt=1.0)
+    floor_quantile: float = num(0.9, ge=0.0, lt=1.0)  # teleskill.inference.calibrate.DEFAULT_FLOOR_QUANTILE
     band_bin_s: float = num(1.0, ge=0.0, le=60.0)
     horizons_s: list[float] = num([1.0, 3.0], gt=0.0, le=600.0)
     select_horizon_s: float = num(1.0, gt=0.0, le=60.0)

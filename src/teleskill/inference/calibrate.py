@@ -329,7 +329,17 @@ def conformal_thresholds(trials: list, measure: str, alpha: float, window_s: flo
             "n_calibration_episodes": len(maxima), "seeds": seeds}
 
 
-def conformal_entry(trials: list, measure: str, alpha: float, window_s: float, floor_quantile: float = 0.5,
+#: held-out decision quantile below which the conformal map's ``xi_hat`` is 0 (so CSI acts on the decisions above it).
+#: 0.9 since 2026-12-25: under a state measure that stays high through a whole pour, 0.5 ran pouring at a median 0.67-0.83
+#: of its speed and cost it 6-9 of 50 trials; on pouring's calibration seeds (810000..) state_grip_knn's CSI went from
+#: 26/50 and 19/50 (static, dynamic) at 0.5 to 34/50 and 25/50 at 0.9. Fresh report seeds: pouring 42/50 and 26/50
+#: against CSI off's 45/50 and 26/50 with fewer collision trials (1, 0 against 3, 3); pick-and-place 47/50 and 48/50 at
+#: 0.9 against 47/50 and 46/50 at 0.5 (CSI off 50/50, 47/50). docs/uncertainty.md, nineteenth session.
+DEFAULT_FLOOR_QUANTILE = 0.9
+
+
+def conformal_entry(trials: list, measure: str, alpha: float, window_s: float,
+                    floor_quantile: float = DEFAULT_FLOOR_QUANTILE,
                     band_bin_s: float = 1.0) -> dict:
     """Calibrate ``measure`` on the successful trials among ``trials`` (``TrialResult`` with decisions).
 

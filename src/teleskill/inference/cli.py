@@ -99,7 +99,8 @@ def register(app: typer.Typer) -> None:
         episodes: int = typer.Option(60, help="--alpha: rollouts to run (seeds SEED..SEED+N-1) without --rollouts."),
         measures: str = typer.Option("", help="--alpha: comma-separated measures to calibrate (default: all)."),
         window: float = typer.Option(1.0, help="--alpha: running-score window [s] (InferenceConfig.score_window_s)."),
-        floor_quantile: float = typer.Option(0.5, help="--alpha: held-out quantile below which xi_hat = 0."),
+        floor_quantile: float = typer.Option(0.9, help="--alpha: held-out decision quantile below which xi_hat = 0 "
+                                             "(CSI acts on the decisions above it; 0.9 = the top tenth)."),
         set_: list[str] = typer.Option([], "--set", help="--alpha rollouts: EvalConfig overrides."),
         band_bin: float = typer.Option(1.0, help="--alpha: time bin [s] of the conformal band that help requests "
                                        "follow (0: the single threshold only)."),
