@@ -38,6 +38,7 @@ from teleskill.config import Config, apply_overrides, num, to_dict
 from teleskill.errors import ConfigError
 from teleskill.evaluation.harness import EvalConfig, evaluate
 from teleskill.evaluation.results import EvalResult, TrialResult, read_json, software_info, write_json
+from teleskill.inference.calibrate import DEFAULT_FLOOR_QUANTILE
 from teleskill.inference.config import DEFAULT_EPS
 
 log = logging.getLogger(__name__)
@@ -101,7 +102,7 @@ class UncertaintyExperimentConfig(Config):
     delay: DelaySweep = field(default_factory=DelaySweep)
     alpha: float = num(0.05, gt=0.0, lt=1.0)
     window_s: float = num(1.0, ge=0.0, le=60.0)
-    floor_quantile: float = num(0.9, ge=0.0, lt=1.0)  # teleskill.inference.calibrate.DEFAULT_FLOOR_QUANTILE
+    floor_quantile: float = num(DEFAULT_FLOOR_QUANTILE, ge=0.0, lt=1.0)
     band_bin_s: float = num(1.0, ge=0.0, le=60.0)
     horizons_s: list[float] = num([1.0, 3.0], gt=0.0, le=600.0)
     select_horizon_s: float = num(1.0, gt=0.0, le=60.0)

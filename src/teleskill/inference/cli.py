@@ -7,6 +7,8 @@ from pathlib import Path
 
 import typer
 
+from teleskill.inference.calibrate import DEFAULT_FLOOR_QUANTILE
+
 
 def _conformal(policy: Path, alpha: float, rollouts: list[Path], task: str, episodes: int, seed: int,
                measures: str, window: float, floor_quantile: float, sets: list[str], band_bin: float = 1.0,
@@ -99,8 +101,8 @@ def register(app: typer.Typer) -> None:
         episodes: int = typer.Option(60, help="--alpha: rollouts to run (seeds SEED..SEED+N-1) without --rollouts."),
         measures: str = typer.Option("", help="--alpha: comma-separated measures to calibrate (default: all)."),
         window: float = typer.Option(1.0, help="--alpha: running-score window [s] (InferenceConfig.score_window_s)."),
-        floor_quantile: float = typer.Option(0.9, help="--alpha: held-out decision quantile below which xi_hat = 0 "
-                                             "(CSI acts on the decisions above it; 0.9 = the top tenth)."),
+        floor_quantile: float = typer.Option(DEFAULT_FLOOR_QUANTILE, help="--alpha: held-out decision quantile below "
+                                             "which xi_hat = 0 (CSI acts on the decisions above it; 0.9 = the top tenth)."),
         set_: list[str] = typer.Option([], "--set", help="--alpha rollouts: EvalConfig overrides."),
         band_bin: float = typer.Option(1.0, help="--alpha: time bin [s] of the conformal band that help requests "
                                        "follow (0: the single threshold only)."),
