@@ -179,6 +179,15 @@ def test_cli_trains_from_a_repository(tmp_path):
     assert meta["extra"]["episodes"] == {"train": 2, "val": 1}
     assert model.cfg.image_size == (16, 16)
     assert (tmp_path / "repo" / "cache").is_dir()
+    with Repository(tmp_path / "repo", create=False) as repo:
+        rows = sorted(repo.episodes(task="pouring"), key=lambda row: row.id)
+    # the checkpoint names the episodes it saw, so the novelty models fitted beside it later see the same ones
+    assert meta["extra"]["trained_on"] == sorted(row.sha256[:16] for row in rows)
+    r = CliRunner().invoke(app, [*args[:4], str(tmp_path / "out2"), *args[5:],
+                                 *[x for s in [*sets, "max_episodes=2"] for x in ("--set", s)]])
+    assert r.exit_code == 0, r.output
+    _, meta2 = load_checkpoint(json.loads(r.output.strip().splitlines()[-1])["checkpoint"])
+    assert meta2["extra"]["trained_on"] == sorted(row.sha256[:16] for row in rows[:2])
 
 
 def test_demo_toml_matches_the_demo_preset():

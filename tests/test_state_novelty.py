@@ -120,6 +120,36 @@ def test_demonstration_states_leave_failed_episodes_out_and_fit_writes_the_model
     assert knn.scores(demo[3])["state_grip_knn"][0] == pytest.approx(0.0, abs=1e-6)
 
 
+def test_the_fits_beside_a_checkpoint_draw_on_the_episodes_it_was_trained_on(tmp_path, caplog):
+    from teleskill.inference.calibrate import sample_frames
+
+    repo = Repository(tmp_path / "repo")
+    for seed, n in ((0, 10), (1, 8), (2, 6)):
+        with repo.begin_episode("pouring", "teleop") as w:
+            for s in synthetic_steps(n, cameras=("front",), seed=seed):
+                w.append(s)
+            w.save(True)
+    rows = sorted(repo.episodes(task="pouring"), key=lambda r: r.id)
+    repo.close()
+    seen = [rows[0].sha256[:16], rows[2].sha256[:16]]  # trained on the first and the last: 16 states
+    ckpt = save_checkpoint(tmp_path / "ckpt", make_model(), {"trained_on": seen})
+    _, facts = fit_state_knn(ckpt, tmp_path / "repo", StateKNNConfig(k=1), task="pouring")
+    assert facts["n_states"] == 16 and facts["n_episodes"] == 2
+    _, states, _ = sample_frames(tmp_path / "repo", 40, seed=0, task="pouring", trained_on=seen)
+    skipped = demonstration_states(tmp_path / "repo", "pouring")[10:18]  # the episode it never saw
+    def from_skipped(states):
+        return sum(bool(np.any(np.all(np.isclose(skipped, s), axis=1))) for s in states)
+
+    assert len(states) == 40 and from_skipped(states) == 0
+    assert from_skipped(sample_frames(tmp_path / "repo", 40, seed=0, task="pouring")[1]) > 0  # unfiltered: it is there
+    other = save_checkpoint(tmp_path / "other", make_model(), {"trained_on": ["0" * 16]})  # another repository's
+    with caplog.at_level("WARNING"):
+        _, facts = fit_state_knn(other, tmp_path / "repo", StateKNNConfig(k=1), task="pouring")
+    assert facts["n_states"] == 24 and "holds none of the 1 episodes" in caplog.text
+    old = save_checkpoint(tmp_path / "old", make_model())  # written before checkpoints named their episodes
+    assert fit_state_knn(old, tmp_path / "repo", StateKNNConfig(k=1), task="pouring")[1]["n_states"] == 24
+
+
 def test_grip_knn_reads_the_gripper_column_alone_and_the_combined_score_is_the_larger_in_its_units():
     demo = np.zeros((4, 16))
     demo[:, 0] = [0.0, 1.0, 2.0, 3.0]  # the arm moves, the fingers hold one opening

@@ -81,6 +81,39 @@ def drop_failed(rows: list[EpisodeRow]) -> list[EpisodeRow]:
     return [r for r in rows if not failed_without_correction(r)]
 
 
+#: hex digits of an episode's sha256 that a checkpoint keeps to name the episodes it was trained on
+FINGERPRINT_HEX = 16
+
+
+def episode_fingerprints(rows: list[EpisodeRow]) -> list[str]:
+    """The sorted fingerprints (the first :data:`FINGERPRINT_HEX` hex digits of each file's sha256) of ``rows``:
+    what a checkpoint records as ``extra["trained_on"]``, so that the models fitted beside it later (the state
+    kNN, RND, the eps calibration) draw on the episodes the policy saw, in any repository that holds them."""
+    return sorted(r.sha256[:FINGERPRINT_HEX] for r in rows)
+
+
+def rows_trained_on(rows: list[EpisodeRow], fingerprints: list[str] | None, where: str = "") -> list[EpisodeRow]:
+    """``rows`` narrowed to the episodes named by ``fingerprints`` (:func:`episode_fingerprints`).
+
+    ``None`` (a checkpoint that does not record them) keeps every row. When the repository holds none of the named
+    episodes (another repository), every row is kept and a warning says so; when it holds only some, the warning
+    says how many are missing.
+    """
+    if fingerprints is None:
+        return rows
+    named = set(fingerprints)
+    mine = [r for r in rows if r.sha256[:FINGERPRINT_HEX] in named]
+    if not mine:
+        _log.warning("%s holds none of the %d episodes the policy was trained on: using all %d of its episodes",
+                     where or "the repository", len(named), len(rows))
+        return rows
+    found = {r.sha256[:FINGERPRINT_HEX] for r in mine}
+    if len(found) < len(named):
+        _log.warning("%s holds %d of the %d episodes the policy was trained on: using those %d",
+                     where or "the repository", len(found), len(named), len(mine))
+    return mine
+
+
 def episode_task(row: EpisodeRow) -> str:
     """The task an episode shows: a multi-skill episode's drawn ``sub_task`` (its metadata), else its task."""
     sub = (row.metadata or {}).get("sub_task")

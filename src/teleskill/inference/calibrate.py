@@ -150,7 +150,8 @@ def write_calibration(ckpt_dir: str | Path, result: CalibrationResult) -> Path:
 
 
 def sample_frames(
-    repo_root: str | Path, n: int, seed: int = 0, camera: str = "", task: str | None = None
+    repo_root: str | Path, n: int, seed: int = 0, camera: str = "", task: str | None = None,
+    trained_on: list[str] | None = None,
 ) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
     """Draw ``n`` (image, state, previous action) triples uniformly from the human-controlled steps of a repository.
 
@@ -163,6 +164,8 @@ def sample_frames(
         seed: seed of the draw.
         camera: camera name; empty = each episode's first camera.
         task: task filter (None = all tasks).
+        trained_on: the episodes a policy was trained on (:func:`teleskill.skills.checkpoint.trained_on`): draw
+            from those only (None = every episode of ``task``).
 
     Returns:
         ``images``: list of uint8 (H, W, 3) RGB arrays; ``states``: (n, 16) float64; ``prev_actions``:
@@ -171,11 +174,12 @@ def sample_frames(
     Raises:
         DataError: no such repository, or no eligible steps in it.
     """
+    from teleskill.data.dataset import rows_trained_on
     from teleskill.data.repository import Repository
     from teleskill.errors import DataError
 
     with Repository(repo_root, create=False) as repo:
-        rows = repo.episodes(task=task)
+        rows = rows_trained_on(repo.episodes(task=task), trained_on, str(repo_root))
         if not rows:
             raise DataError(f"{repo_root} holds no episodes{f' of task {task!r}' if task else ''}; record some first")
         rng = np.random.default_rng(seed)
@@ -266,10 +270,10 @@ def calibrate_checkpoint(
         CheckpointError: unreadable checkpoint; DataError: unusable repository; ValueError: the model shows
             no uncertainty spread (see :func:`calibrate_eps`).
     """
-    from teleskill.skills.checkpoint import load_checkpoint
+    from teleskill.skills.checkpoint import load_checkpoint, trained_on
 
     model, meta = load_checkpoint(ckpt_dir)
-    images, states, prev = sample_frames(repo_root, n_samples, seed, camera, task)
+    images, states, prev = sample_frames(repo_root, n_samples, seed, camera, task, trained_on(ckpt_dir))
     xis = measure_xis(model, images, states, k, measure, seed, prev_actions=prev)
     result = summarise(xis, measure, k, quantile, level, median_max, str(meta.get("sha256", "")))
     return result, write_calibration(ckpt_dir, result)

@@ -164,16 +164,17 @@ def load_rnd(ckpt_dir: str | Path, policy_sha256: str = "") -> RND | None:
 
 def train_novelty(ckpt_dir: str | Path, repo_root: str | Path, cfg: RNDConfig | None = None, camera: str = "",
                   task: str | None = None, progress: bool = True) -> tuple[Path, dict]:
-    """Draw demonstration frames, train RND on the frozen policy's features and save it beside the checkpoint;
+    """Draw demonstration frames (of the episodes the policy was trained on, where its checkpoint names them), train
+    RND on the frozen policy's features and save it beside the checkpoint;
     the state kNN (:mod:`teleskill.inference.state_novelty`, measure ``state_knn``) is written beside it from the
     same repository (its facts under ``facts["state_knn"]``)."""
     from teleskill.inference.calibrate import sample_frames
     from teleskill.inference.state_novelty import fit_state_knn
-    from teleskill.skills.checkpoint import load_checkpoint
+    from teleskill.skills.checkpoint import load_checkpoint, trained_on
 
     cfg = cfg or RNDConfig()
     model, meta = load_checkpoint(ckpt_dir)
-    images, states, prev = sample_frames(repo_root, cfg.n_samples, cfg.seed, camera, task)
+    images, states, prev = sample_frames(repo_root, cfg.n_samples, cfg.seed, camera, task, trained_on(ckpt_dir))
     feat, st = policy_inputs(model, images, states, prev_actions=prev)
     rnd, facts = fit_rnd(feat, st, cfg, progress)
     _, facts["state_knn"] = fit_state_knn(ckpt_dir, repo_root, task=task)

@@ -158,18 +158,20 @@ def demonstration_states(repo_root: str | Path, task: str | None = None, max_sta
     return demonstration_episode_states(repo_root, task, max_states)[0]
 
 
-def demonstration_episode_states(repo_root: str | Path, task: str | None = None,
-                                 max_states: int = 50_000) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`demonstration_states` and the (N,) index of the episode each state came from (0, 1, ...).
+def demonstration_episode_states(repo_root: str | Path, task: str | None = None, max_states: int = 50_000,
+                                 trained_on: list[str] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`demonstration_states` and the (N,) index of the episode each state came from (0, 1, ...);
+    ``trained_on`` (:func:`teleskill.skills.checkpoint.trained_on`) keeps the episodes a policy was trained on.
 
     Raises:
         DataError: no such repository, no episodes, or no human-controlled ticks.
     """
-    from teleskill.data.dataset import failed_without_correction
+    from teleskill.data.dataset import failed_without_correction, rows_trained_on
     from teleskill.data.repository import Repository
 
     with Repository(repo_root, create=False) as repo:
-        rows = [r for r in repo.episodes(task=task) if not failed_without_correction(r)]
+        rows = [r for r in rows_trained_on(repo.episodes(task=task), trained_on, str(repo_root))
+                if not failed_without_correction(r)]
         if not rows:
             raise DataError(f"{repo_root} holds no usable episodes{f' of task {task!r}' if task else ''} (failed ones without "
                             "corrections are left out); record some first")
@@ -219,14 +221,15 @@ def load_state_knn(ckpt_dir: str | Path, policy_sha256: str = "") -> StateKNN | 
 
 def fit_state_knn(ckpt_dir: str | Path, repo_root: str | Path, cfg: StateKNNConfig | None = None,
                   task: str | None = None) -> tuple[Path, dict]:
-    """Take the demonstrations' states, normalise them with the policy's statistics, score each episode against
+    """Take the demonstrations' states (of the episodes the policy was trained on, where its checkpoint names
+    them), normalise them with the policy's statistics, score each episode against
     the others for the units of ``state_grip_knn`` and save the model beside the checkpoint; returns the JSON path
     and facts (``n_states``, ``n_episodes``, ``k``, ``task``, ``scales``)."""
-    from teleskill.skills.checkpoint import load_checkpoint
+    from teleskill.skills.checkpoint import load_checkpoint, trained_on
 
     cfg = cfg or StateKNNConfig()
     model, meta = load_checkpoint(ckpt_dir)
-    raw, episode = demonstration_episode_states(repo_root, task, cfg.max_states)
+    raw, episode = demonstration_episode_states(repo_root, task, cfg.max_states, trained_on(ckpt_dir))
     norm = np.asarray(model.normalizer.normalize_state(raw), dtype=np.float64)
     scales = leave_one_episode_out_scales(norm, episode, cfg.k, cfg.scale_quantile)
     if scales is None:

@@ -132,6 +132,13 @@ def read_meta(path_dir: str | Path) -> dict[str, Any]:
     return meta
 
 
+def trained_on(path_dir: str | Path) -> list[str] | None:
+    """The fingerprints of the episodes a checkpoint was trained on (:func:`teleskill.data.dataset.episode_fingerprints`),
+    or None for a checkpoint that does not record them (written before teleskill did, or not trained on a repository)."""
+    fp = read_meta(path_dir).get("extra", {}).get("trained_on")
+    return [str(f) for f in fp] if isinstance(fp, list) and fp else None
+
+
 def load_checkpoint(path_dir: str | Path, map_location: str | torch.device = "cpu") -> tuple[HSN, dict[str, Any]]:
     """Load an HSN written by :func:`save_checkpoint`; returns ``(model in eval mode, meta dict)``.
 

@@ -420,6 +420,16 @@ def train(
         D.shutdown(ctx)
 
 
+def _trained_on(dataset: Any) -> dict:
+    """``{"trained_on": fingerprints}`` of a repository-backed dataset's episodes (train and validation), so
+    that the state kNN, RND and eps calibration fitted beside the checkpoint later draw on the same episodes;
+    empty for other datasets."""
+    from teleskill.data.dataset import episode_fingerprints
+
+    rows = getattr(dataset, "rows", None)
+    return {"trained_on": episode_fingerprints(rows)} if rows else {}
+
+
 def _train(
     cfg: TrainConfig,
     data: Dataset | str | Path,
@@ -498,6 +508,7 @@ def _train(
         # training windows per epoch (with ``correction_share``, the correction windows repeated) and validation ones
         "items": {"train": int(len(train_idx)), "unique_train": int(len(np.unique(train_idx))), "val": int(len(val_idx))},
         **({"encoder_pretrain": asdict(pretrain)} if pretrain is not None else {}),
+        **_trained_on(dataset),
     }
     observation = observation_record(getattr(dataset, "camera", cfg.camera), cfg.task, model.cfg)
     metrics: dict[str, float] = {}
