@@ -48,7 +48,19 @@ def test_tiny_uncertainty_experiment_and_resume(tmp_path):
     assert rows["csi_on_det_std_eps_static"]["slowdown_net_of_off"] is None
     assert rows["csi_off_static"]["slowdown_net_of_off"] is None
     assert "net of CSI off" in (out / "report.md").read_text()
+    off = EvalResult.from_dict(read_json(out / "arms" / "rep_off_static" / "results.json")).trials
+    assert rows["csi_off_static"]["trials_with_safety_event"] == sum(1 for t in off if t.safety_events)
+    assert "trials with a safety event" in (out / "report.md").read_text()
     assert (out / "policy" / "model.safetensors").exists() and not (tmp_path / "ckpt" / "calibration.json").exists()
     stamp = (out / "arms" / "cal_static" / "results.json").stat().st_mtime
     assert CliRunner().invoke(app, args).exit_code == 0
     assert (out / "arms" / "cal_static" / "results.json").stat().st_mtime == stamp  # reused, not re-run
+
+
+def test_the_csi_table_counts_trials_with_a_safety_event_beside_the_events():
+    from teleskill.evaluation.uncertainty_report import _events
+
+    assert _events({"trials_with_safety_event": 2, "safety_event_kinds": {"object_collision": 141, "over_speed": 1}}) \
+        == "2 (object_collision x 141, over_speed x 1)"
+    assert _events({"trials_with_safety_event": 0, "safety_event_kinds": {}}) == "0"
+    assert _events({}) == "–"  # a results.json written before the column

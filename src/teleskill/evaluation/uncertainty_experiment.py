@@ -256,6 +256,9 @@ class UncertaintyExperiment:
                         "slowdown_net_of_off": net_slowdown(s.speed_ratio_high_low, ref.speed_ratio_high_low)
                         if ref is not None else None,
                         "high_ticks_above_0.5": fixed.high_uncertainty["high_ticks"],
+                        # one long contact that chatters logs an event per re-touch: count trials too
+                        "trials_with_safety_event": sum(1 for t in trials if t.safety_events),
+                        "safety_event_kinds": dict(s.safety_event_kinds),
                         **{k: v for k, v in asdict(s).items() if k in (
                 "trials", "successes", "success_rate", "success_ci95", "safety_events_per_trial", "divergences",
                 "slowdown", "median_speed_factor", "median_xi_hat", "failure_taxonomy", "high_uncertainty")},

@@ -15,6 +15,15 @@ def _f(x: Any, nd: int = 2) -> str:
     return "–" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{nd}f}"
 
 
+def _events(row: dict) -> str:
+    """``n`` trials with a safety event and their kinds (``object_collision`` x 3), or – for an older row."""
+    n = row.get("trials_with_safety_event")
+    if n is None:
+        return "–"
+    kinds = row.get("safety_event_kinds") or {}
+    return f"{n}" + (" (" + ", ".join(f"{k} x {v}" for k, v in sorted(kinds.items())) + ")" if kinds else "")
+
+
 def _auc(cell: dict | None) -> str:
     if not cell:
         return "–"
@@ -134,14 +143,15 @@ def write_uncertainty_report(res: dict, arms: dict[str, list[TrialResult]], pool
                      f"[{_f(lo)}, {_f(hi)}] | {_f(op['median_lead_s'])} | {op['timeouts_no_event_alarmed']}/"
                      f"{op['timeouts_no_event']} |")
     lines += ["", "## CSI ablation (report seeds, same seeds in every arm)", "",
-              "| arm | success [Wilson 95 %] | safety events/trial | divergences | slow-down, top 20 % xi_hat ticks | "
-              "net of CSI off | slow-down, xi_hat > 0.5 | median speed factor | xi_hat q10/q50/q90 (decisions) |",
-              "|---|---|---|---|---|---|---|---|---|"]
+              "| arm | success [Wilson 95 %] | safety events/trial | trials with a safety event (kinds) | divergences | "
+              "slow-down, top 20 % xi_hat ticks | net of CSI off | slow-down, xi_hat > 0.5 | median speed factor | "
+              "xi_hat q10/q50/q90 (decisions) |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
     for r in res["csi"] + res["delay"]["rows"]:
         q = r["xi_hat_quantiles"]
         lo, hi = r["success_ci95"]
         lines.append(f"| {r['arm']} | {r['successes']}/{r['trials']} [{_f(lo)}, {_f(hi)}] | "
-                     f"{_f(r['safety_events_per_trial'])} | {r['divergences']} | {_f(r['slowdown'])} | "
+                     f"{_f(r['safety_events_per_trial'])} | {_events(r)} | {r['divergences']} | {_f(r['slowdown'])} | "
                      f"{_f(r.get('slowdown_net_of_off'))} | {_f(r.get('slowdown_xi_hat_above_0.5'))} | "
                      f"{_f(r['median_speed_factor'], 3)} | "
                      + ("/".join(_f(q[k], 3) for k in ("q10", "q50", "q90")) if q else "–") + " |")
