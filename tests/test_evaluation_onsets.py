@@ -94,6 +94,23 @@ def test_failure_labels_skip_after_onset_and_operating_point():
     assert y.tolist() == [False, True, True, False]
 
 
+def test_a_lead_scores_only_what_a_measure_sees_that_far_ahead():
+    # "late" rises 0.5 s before the onset at 3.0 s (as the failure happens), "early" 1.5 s before it
+    def fail(i):
+        return trial(10 + i, False, [0, 0, 0, 2, 2, 5, 5, 5], "grasp_missed", {"grasp_missed": 3.0})
+    trials = [fail(i) for i in range(4)] + [trial(20 + i, True, [0, 0, 0, 0, 1, 0, 0, 0]) for i in range(4)]
+    for tr in trials:
+        for d in tr.decisions:
+            d["late"], d["early"] = (d["m"], 0.0) if d["time"] >= 2.5 else (0.0, d["m"])
+    s, y = decision_labels(trials[0], "m", "failure", 1.0, lead_s=0.5)
+    assert s.size == 5 and y.tolist() == [False, False, False, True, True]  # onset in (t + 0.5, t + 1.5]; t >= 2.5 out
+    assert measure_auroc(trials, "late", "failure", 1.0, n_boot=0)["auroc"] == 0.75  # it sees the failure happen
+    assert measure_auroc(trials, "late", "failure", 1.0, n_boot=0, lead_s=0.5)["auroc"] == 0.5  # but not ahead
+    assert measure_auroc(trials, "early", "failure", 1.0, n_boot=0, lead_s=0.5)["auroc"] == 1.0
+    with pytest.raises(ValueError, match="failure labels only"):
+        decision_labels(trials[0], "m", "takeover", 1.0, lead_s=0.5)
+
+
 def test_conformal_entry_from_successes_only():
     succ = [trial(40 + i, True, list(np.linspace(0, 1 + 0.1 * i, 6))) for i in range(20)]
     fail = [trial(60, False, [9.0] * 6, "timeout")]

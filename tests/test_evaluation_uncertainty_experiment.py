@@ -51,6 +51,9 @@ def test_tiny_uncertainty_experiment_and_resume(tmp_path):
     off = EvalResult.from_dict(read_json(out / "arms" / "rep_off_static" / "results.json")).trials
     assert rows["csi_off_static"]["trials_with_safety_event"] == sum(1 for t in off if t.safety_events)
     assert "trials with a safety event" in (out / "report.md").read_text()
+    ms = json.loads((out / "results.json").read_text())["measures"]
+    assert ms and all("failure_1s_after_0.5s" in r for r in ms)  # foresight: the default lead_s = 0.5
+    assert "failure_1s_after_0.5s" in (out / "report.md").read_text()
     assert (out / "policy" / "model.safetensors").exists() and not (tmp_path / "ckpt" / "calibration.json").exists()
     stamp = (out / "arms" / "cal_static" / "results.json").stat().st_mtime
     assert CliRunner().invoke(app, args).exit_code == 0

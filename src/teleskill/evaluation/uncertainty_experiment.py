@@ -85,6 +85,10 @@ class UncertaintyExperimentConfig(Config):
         band_bin_s: time bin [s] of the conformal band of help requests (0 = the single threshold only).
         horizons_s: "failure within h" horizons [s].
         select_horizon_s: the horizon whose calibration AUROC picks the winner.
+        lead_s: the report also scores "failure within the first horizon starting ``lead_s`` ahead", decisions
+            closer to the onset left out (foresight a person can act on; 0 = no such column).
+        select_lead_s: the lead of the selection's AUROC (0: failure within ``select_horizon_s`` from now, which
+            also rewards seeing a failure as it happens; ``lead_s`` to select by foresight).
         early_s: "eventual failure from the first ``early_s`` seconds".
         n_boot: bootstrap resamples (episodes) of every interval.
         rnd_steps: RND predictor training steps.
@@ -106,6 +110,8 @@ class UncertaintyExperimentConfig(Config):
     band_bin_s: float = num(1.0, ge=0.0, le=60.0)
     horizons_s: list[float] = num([1.0, 3.0], gt=0.0, le=600.0)
     select_horizon_s: float = num(1.0, gt=0.0, le=60.0)
+    lead_s: float = num(0.5, ge=0.0, le=60.0)
+    select_lead_s: float = num(0.0, ge=0.0, le=60.0)
     early_s: float = num(3.0, gt=0.0, le=60.0)
     n_boot: int = num(1000, ge=0)
     rnd_steps: int = num(1500, ge=1)
@@ -210,8 +216,8 @@ class UncertaintyExperiment:
     def _select(self, trials: list[TrialResult], measures: list[str]) -> tuple[str, dict]:
         from teleskill.evaluation.uncertainty_quality import measure_auroc
 
-        h = self.cfg.select_horizon_s
-        scores = {m: measure_auroc(trials, m, "failure", h, n_boot=0)["auroc"] for m in measures}
+        h, lead = self.cfg.select_horizon_s, self.cfg.select_lead_s
+        scores = {m: measure_auroc(trials, m, "failure", h, n_boot=0, lead_s=lead)["auroc"] for m in measures}
         ok = {m: a for m, a in scores.items() if not math.isnan(a)}
         if not ok:  # reported as such: the paper's measure stays the default
             log.warning("calibration rollouts: no calibrated measure has an AUROC (no successes or no onsets); "
@@ -228,7 +234,8 @@ class UncertaintyExperiment:
         from teleskill.evaluation.uncertainty_quality import measure_auroc, measure_rows, operating_point
 
         c = self.cfg
-        rows = [r for r in measure_rows(pool, tuple(c.horizons_s), c.early_s, c.n_boot) if r["measure"] in measures]
+        rows = [r for r in measure_rows(pool, tuple(c.horizons_s), c.early_s, c.n_boot, lead_s=c.lead_s)
+                if r["measure"] in measures]
         for row in rows:
             m = row["measure"]
             row["takeover_1s"] = measure_auroc(takeover_pool, m, "takeover", 1.0, c.n_boot) if takeover_pool else None
@@ -286,7 +293,8 @@ class UncertaintyExperiment:
         if winner not in res["calibration"]["thresholds"]:
             log.warning("%s has no conformal calibration (too few successful calibration rollouts): its xi_hat "
                         "stays 1 - exp(-eps xi)", winner)
-        res["selection"] = {"winner": winner, "horizon_s": c.select_horizon_s, "calibration_auroc": sel}
+        res["selection"] = {"winner": winner, "horizon_s": c.select_horizon_s, "lead_s": c.select_lead_s,
+                            "calibration_auroc": sel}
         if winner in res["calibration"]["thresholds"]:  # InferenceConfig.measure = "auto" now picks it
             from teleskill.inference.calibrate import write_conformal
 

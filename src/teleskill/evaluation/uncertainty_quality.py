@@ -92,15 +92,16 @@ def decision_scores(trial: TrialResult, measure: str, window_s: float = 0.0) -> 
 
 
 def decision_labels(trial: TrialResult, measure: str, kind: str, horizon_s: float,
-                    window_s: float = 0.0) -> tuple[np.ndarray, np.ndarray] | None:
+                    window_s: float = 0.0, lead_s: float = 0.0) -> tuple[np.ndarray, np.ndarray] | None:
     """Scores and labels of a trial's decisions for "``kind`` within ``horizon_s``", or None when the trial
     does not take part.
 
     ``failure``: positive when the trial's onset (:func:`teleskill.evaluation.onsets.trial_onset`) falls in
-    ``(t, t + horizon_s]``; decisions after the onset are left out; ``timeout_no_event`` trials (no onset)
-    are left out. ``takeover``: positive when a takeover falls in ``(t, t + horizon_s]``; only trials with
-    a supervisor's takeover or without failure take part (all of them: a trial without a takeover is all
-    negatives).
+    ``(t + lead_s, t + lead_s + horizon_s]``; decisions later than ``lead_s`` before the onset are left out (with
+    ``lead_s`` > 0 a measure scores only by what it sees that far ahead: foresight, not a failure as it happens);
+    ``timeout_no_event`` trials (no onset) are left out. ``takeover``: positive when a takeover falls in
+    ``(t, t + horizon_s]`` (``lead_s`` must be 0); only trials with a supervisor's takeover or without failure take
+    part (all of them: a trial without a takeover is all negatives).
     """
     from teleskill.evaluation.onsets import takeover_times, trial_onset
 
@@ -111,9 +112,11 @@ def decision_labels(trial: TrialResult, measure: str, kind: str, horizon_s: floa
             return None
         if on.time_s is None:
             return s, np.zeros(s.shape, dtype=bool)
-        keep = t < on.time_s
-        return s[keep], (on.time_s <= t[keep] + horizon_s)
+        keep = t < on.time_s - lead_s
+        return s[keep], (on.time_s <= t[keep] + lead_s + horizon_s)
     if kind == "takeover":
+        if lead_s:
+            raise ValueError("lead_s applies to failure labels only")
         lab = np.zeros(t.shape, dtype=bool)
         for te in takeover_times(trial):
             lab |= (te > t) & (te <= t + horizon_s)
@@ -122,12 +125,14 @@ def decision_labels(trial: TrialResult, measure: str, kind: str, horizon_s: floa
 
 
 def measure_auroc(trials: list[TrialResult], measure: str, kind: str, horizon_s: float, n_boot: int = 1000,
-                  seed: int = 0) -> dict:
-    """Pooled per-decision AUROC of ``measure`` for "``kind`` within ``horizon_s``" with a 95 % episode-bootstrap
-    interval: ``{"auroc", "ci95", "positives", "negatives", "episodes"}``."""
+                  seed: int = 0, lead_s: float = 0.0) -> dict:
+    """Pooled per-decision AUROC of ``measure`` for "``kind`` within ``horizon_s``" (failure: starting ``lead_s``
+    ahead, :func:`decision_labels`) with a 95 % episode-bootstrap interval: ``{"auroc", "ci95", "positives",
+    "negatives", "episodes"}``."""
     from teleskill.evaluation.roc import bootstrap_auroc
 
-    groups = [g for g in (decision_labels(tr, measure, kind, horizon_s) for tr in trials) if g is not None and g[0].size]
+    groups = [g for g in (decision_labels(tr, measure, kind, horizon_s, lead_s=lead_s) for tr in trials)
+              if g is not None and g[0].size]
     a, lo, hi = bootstrap_auroc(groups, n_boot, seed)
     pos = int(sum(g[1].sum() for g in groups))
     neg = int(sum((~g[1]).sum() for g in groups))
@@ -200,10 +205,16 @@ def operating_point(trials: list[TrialResult], measure: str, threshold: float | 
     }
 
 
+def lead_key(horizon_s: float, lead_s: float) -> str:
+    """The results key of "failure within ``horizon_s`` starting ``lead_s`` ahead" (``failure_1s_after_0.5s``)."""
+    return f"failure_{horizon_s:g}s_after_{lead_s:g}s"
+
+
 def measure_rows(trials: list[TrialResult], horizons_s: tuple[float, ...] = (1.0, 3.0), early_s: float = 3.0,
-                 n_boot: int = 1000, seed: int = 0) -> list[dict]:
-    """Per logged measure (the paper's first): AUROC for failure within each horizon and for eventual failure
-    from the first ``early_s`` seconds, with bootstrap intervals."""
+                 n_boot: int = 1000, seed: int = 0, lead_s: float = 0.0) -> list[dict]:
+    """Per logged measure (the paper's first): AUROC for failure within each horizon, for failure within the first
+    horizon starting ``lead_s`` ahead (``failure_1s_after_0.5s``; only when ``lead_s`` > 0) and for eventual
+    failure from the first ``early_s`` seconds, with bootstrap intervals."""
     from teleskill.inference.measures import MEASURES
 
     seen = {k for t in trials for d in t.decisions for k, v in d.items() if isinstance(v, float) and math.isfinite(v)}
@@ -212,6 +223,9 @@ def measure_rows(trials: list[TrialResult], horizons_s: tuple[float, ...] = (1.0
         row: dict = {"measure": m}
         for h in horizons_s:
             row[f"failure_{h:g}s"] = measure_auroc(trials, m, "failure", h, n_boot, seed)
+        if lead_s > 0 and horizons_s:
+            row[lead_key(horizons_s[0], lead_s)] = measure_auroc(trials, m, "failure", horizons_s[0], n_boot, seed,
+                                                                lead_s)
         row[f"eventual_first_{early_s:g}s"] = eventual_failure_auroc(trials, m, early_s, n_boot, seed)
         rows.append(row)
     return rows

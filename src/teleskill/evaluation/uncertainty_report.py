@@ -109,12 +109,16 @@ def write_uncertainty_report(res: dict, arms: dict[str, list[TrialResult]], pool
              f"(static + dynamic, {cal['trials']} each); report {rep['seed']}..{rep['seed'] + rep['trials'] - 1} "
              f"(never used for tuning); delay sweep {dl['seed']}..{dl['seed'] + dl['trials'] - 1}. "
              f"Wall time {res['wall_s']:.0f} s.", "",
-             f"Winner on the calibration seeds (AUROC, failure within {res['selection']['horizon_s']:g} s): "
+             f"Winner on the calibration seeds (AUROC, failure within {res['selection']['horizon_s']:g} s"
+             + (f" starting {res['selection']['lead_s']:g} s ahead" if res["selection"].get("lead_s") else "") + "): "
              f"**{res['selection']['winner']}** — " + ", ".join(
                  f"{m} {_f(a)}" for m, a in res['selection']['calibration_auroc'].items()), "",
              f"Pool: {res['pool']['rollouts']} CSI-on report rollouts ({', '.join(res['pool']['arms'])}), "
              f"{res['pool']['successes']} successes; onset labels {res['pool']['onsets']}; causes {res['pool']['causes']}.", "",
-             "## Measures side by side (report seeds; AUROC [95 % episode bootstrap] (positive/negative decisions))", ""]
+             "## Measures side by side (report seeds; AUROC [95 % episode bootstrap] (positive/negative decisions))", "",
+             f"`failure_<h>s_after_<lead>s`: the onset falls in (t + lead, t + lead + h]; decisions closer than lead to "
+             f"the onset are left out, so a measure scores only by what it sees that far ahead (lead_s "
+             f"{c.get('lead_s', 0):g} s).", ""]
     keys = [k for k in res["measures"][0] if k not in ("measure", "operating", "operating_band")] if res["measures"] else []
     lines.append("| measure | " + " | ".join(keys) + " |")
     lines.append("|---|" + "---|" * len(keys))
