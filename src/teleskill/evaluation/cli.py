@@ -141,9 +141,9 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Which uncertainty measure foresees failure: calibrate every measure on held-out successes (conformal),
         pick the winner on the calibration seeds, then on fresh report seeds: AUROC per measure (failure
-        within 1/3 s of onset, takeover within 1 s, eventual failure), detection/false-alarm/lead time at the
-        conformal threshold, the CSI ablation with the winner and the paper's measure, and a supervised
-        reaction-delay sweep. Writes results.json, report.md and figures."""
+        within 1/3 s of onset and within 1 s starting 0.5 s ahead, takeover within 1 s, eventual failure),
+        detection/false-alarm/lead time at the conformal threshold, the CSI ablation with the winner and the
+        paper's measure, and a supervised reaction-delay sweep. Writes results.json, report.md and figures."""
         import logging
 
         from teleskill.config import load_config
