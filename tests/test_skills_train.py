@@ -188,6 +188,20 @@ def test_cli_trains_from_a_repository(tmp_path):
     assert r.exit_code == 0, r.output
     _, meta2 = load_checkpoint(json.loads(r.output.strip().splitlines()[-1])["checkpoint"])
     assert meta2["extra"]["trained_on"] == sorted(row.sha256[:16] for row in rows[:2])
+    # a fine-tune on new corrections alone has still seen the episodes its init was trained on
+    repo = Repository(tmp_path / "repo", create=False)
+    for seed in (7, 8):
+        w = repo.begin_episode("pouring", "correction", seed=seed)
+        for st in synthetic_steps(20, height=24, width=24, seed=seed, t0=2000.0 + 100 * seed):
+            w.append(st)
+        w.save(success=True)
+    new_rows = [row for row in repo.episodes(task="pouring") if row.source == "correction"]
+    repo.close()
+    r = CliRunner().invoke(app, [*args[:4], str(tmp_path / "out3"), *args[5:], "--init", str(tmp_path / "out2" / "final"),
+                                 *[x for s in [*sets, 'sources=["correction"]'] for x in ("--set", s)]])
+    assert r.exit_code == 0, r.output
+    _, meta3 = load_checkpoint(json.loads(r.output.strip().splitlines()[-1])["checkpoint"])
+    assert meta3["extra"]["trained_on"] == sorted([*meta2["extra"]["trained_on"], *(row.sha256[:16] for row in new_rows)])
 
 
 def test_demo_toml_matches_the_demo_preset():

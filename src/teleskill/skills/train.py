@@ -49,6 +49,7 @@ from teleskill.skills.checkpoint import (
     read_meta,
     save_checkpoint,
     save_training_state,
+    trained_on,
 )
 from teleskill.skills.config import TrainConfig
 from teleskill.skills.hsn import HSN
@@ -420,14 +421,17 @@ def train(
         D.shutdown(ctx)
 
 
-def _trained_on(dataset: Any) -> dict:
-    """``{"trained_on": fingerprints}`` of a repository-backed dataset's episodes (train and validation), so
-    that the state kNN, RND and eps calibration fitted beside the checkpoint later draw on the same episodes;
-    empty for other datasets."""
+def _trained_on(dataset: Any, init: Path | None) -> dict:
+    """``{"trained_on": fingerprints}`` of a repository-backed dataset's episodes (train and validation), with
+    those of the ``init`` checkpoint a fine-tune starts from, so that the state kNN, RND and eps calibration fitted
+    beside the checkpoint later draw on every episode the policy saw; empty for other datasets."""
     from teleskill.data.dataset import episode_fingerprints
 
     rows = getattr(dataset, "rows", None)
-    return {"trained_on": episode_fingerprints(rows)} if rows else {}
+    if not rows:
+        return {}
+    before = trained_on(init) if init is not None else None
+    return {"trained_on": sorted(set(episode_fingerprints(rows)) | set(before or []))}
 
 
 def _train(
@@ -508,7 +512,7 @@ def _train(
         # training windows per epoch (with ``correction_share``, the correction windows repeated) and validation ones
         "items": {"train": int(len(train_idx)), "unique_train": int(len(np.unique(train_idx))), "val": int(len(val_idx))},
         **({"encoder_pretrain": asdict(pretrain)} if pretrain is not None else {}),
-        **_trained_on(dataset),
+        **_trained_on(dataset, init),
     }
     observation = observation_record(getattr(dataset, "camera", cfg.camera), cfg.task, model.cfg)
     metrics: dict[str, float] = {}
