@@ -58,6 +58,8 @@ def test_tiny_experiment_end_to_end_and_resume(tmp_path):
     off = json.loads((out / "arms" / "csi_off" / "results.json").read_text())
     assert [t["seed"] for t in on["trials"]] == [t["seed"] for t in off["trials"]] == [0, 1]
     assert any(r["label"].startswith("dynamic") for r in parts["uncertainty"]["rows"])
+    rows = parts["uncertainty"]["measures"]["table2_pick_place"]
+    assert rows and all("failure_1s_after_0.5s" in r for r in rows)  # foresight beside "within 1 s"
     assert parts["rotation"]["modes"]["forward"]["max_violation_deg"] < 1e-6
     assert "unavailable" in parts["sap"]
     md = (out / "report.md").read_text()

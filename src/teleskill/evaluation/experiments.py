@@ -550,7 +550,7 @@ class PaperExperiment:
             st, dy = load(f"table2_{task}_static"), load(f"table2_{task}_dynamic")
             if st is not None and dy is not None:
                 rows.append({"source": f"table2_{task}", **shift_auroc(st, dy)})
-                measures[f"table2_{task}"] = measure_rows(st + dy, horizons_s=(h, 3.0), n_boot=200)
+                measures[f"table2_{task}"] = measure_rows(st + dy, horizons_s=(h, 3.0), n_boot=200, lead_s=0.5)
         return {"rows": rows, "horizon_s": h, "measures": measures}
 
     def part_sap(self) -> dict:
