@@ -54,6 +54,7 @@ def test_tiny_uncertainty_experiment_and_resume(tmp_path):
     ms = json.loads((out / "results.json").read_text())["measures"]
     assert ms and all("failure_1s_after_0.5s" in r for r in ms)  # foresight: the default lead_s = 0.5
     assert "failure_1s_after_0.5s" in (out / "report.md").read_text()
+    assert (out / "roc_failure_lead.png").exists() and "roc_failure_lead.png" in (out / "report.md").read_text()
     assert (out / "policy" / "model.safetensors").exists() and not (tmp_path / "ckpt" / "calibration.json").exists()
     stamp = (out / "arms" / "cal_static" / "results.json").stat().st_mtime
     assert CliRunner().invoke(app, args).exit_code == 0

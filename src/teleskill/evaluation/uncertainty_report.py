@@ -31,8 +31,10 @@ def _auc(cell: dict | None) -> str:
     return f"{_f(cell['auroc'])} [{_f(lo)}, {_f(hi)}] ({cell['positives']}+/{cell['negatives']}-)"
 
 
-def roc_figure(pool: list[TrialResult], measures: list[str], horizon_s: float, path: Path) -> Path:
-    """ROC curves of every measure for "failure within ``horizon_s``" over the pooled decisions."""
+def roc_figure(pool: list[TrialResult], measures: list[str], horizon_s: float, path: Path, lead_s: float = 0.0) -> Path:
+    """ROC curves of every measure for "failure within ``horizon_s``" (starting ``lead_s`` ahead: decisions closer
+    to the onset left out, :func:`teleskill.evaluation.uncertainty_quality.decision_labels`) over the pooled
+    decisions."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -46,7 +48,7 @@ def roc_figure(pool: list[TrialResult], measures: list[str], horizon_s: float, p
     # more measures than that), every other one dashed
     colours = plt.get_cmap("tab20").colors
     for i, m in enumerate(measures):
-        groups = [g for g in (decision_labels(t, m, "failure", horizon_s) for t in pool) if g is not None]
+        groups = [g for g in (decision_labels(t, m, "failure", horizon_s, lead_s=lead_s) for t in pool) if g is not None]
         if not groups:
             continue
         s = np.concatenate([g[0] for g in groups])
@@ -57,7 +59,8 @@ def roc_figure(pool: list[TrialResult], measures: list[str], horizon_s: float, p
     ax.plot([0, 1], [0, 1], "k:", lw=1, label="chance")
     ax.set_xlabel("false-positive rate (decisions)")
     ax.set_ylabel("true-positive rate")
-    ax.set_title(f"failure within {horizon_s:g} s of onset")
+    ax.set_title(f"failure within {horizon_s:g} s of onset" if not lead_s else
+                 f"failure in {lead_s:g}-{lead_s + horizon_s:g} s (foresight)")
     ax.legend(fontsize=8, loc="lower right")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -101,6 +104,9 @@ def write_uncertainty_report(res: dict, arms: dict[str, list[TrialResult]], pool
     measures = [r["measure"] for r in res["measures"]]
     h0 = res["config"]["horizons_s"][0]
     roc_figure(pool, measures, h0, out / "roc_failure.png")
+    lead = float(res["config"].get("lead_s", 0.0))
+    if lead > 0:
+        roc_figure(pool, measures, h0, out / "roc_failure_lead.png", lead)
     speed_figure(arms, out / "speed_vs_xi_hat.png")
     c = res["config"]
     cal, rep, dl = c["calibration"], c["report"], c["delay"]
@@ -159,7 +165,10 @@ def write_uncertainty_report(res: dict, arms: dict[str, list[TrialResult]], pool
                      f"{_f(r.get('slowdown_net_of_off'))} | {_f(r.get('slowdown_xi_hat_above_0.5'))} | "
                      f"{_f(r['median_speed_factor'], 3)} | "
                      + ("/".join(_f(q[k], 3) for k in ("q10", "q50", "q90")) if q else "–") + " |")
-    lines += ["", "![ROC](roc_failure.png)", "", "![speed](speed_vs_xi_hat.png)", ""]
+    lines += ["", "![ROC](roc_failure.png)", ""]
+    if lead > 0:
+        lines += [f"![ROC, {lead:g} s ahead](roc_failure_lead.png)", ""]
+    lines += ["![speed](speed_vs_xi_hat.png)", ""]
     path = out / "report.md"
     path.write_text("\n".join(lines))
     return path
