@@ -38,7 +38,7 @@ def obs(seed=0):
 def test_every_measure_logged_and_the_chosen_one_drives_xi():
     image, state = obs()
     for measure in ("det_std", "tcp_spread", "mixture_mi", "grip_spread"):
-        policy = ConservativeSkillPolicy(make_model(), InferenceConfig(k=16, measure=measure))
+        policy = ConservativeSkillPolicy(make_model(), InferenceConfig(k=16, measure=measure, score_window_s=1.0))
         steps = [policy.act(image, state) for _ in range(2 * H)]
         first, second = steps[0], steps[H]
         assert set(first.measures) == set(MEASURES) and math.isnan(first.measures["rnd"])
@@ -49,6 +49,9 @@ def test_every_measure_logged_and_the_chosen_one_drives_xi():
         assert steps[1].measures == first.measures  # the skill's decision, carried over its ticks
         assert second.score == pytest.approx(np.mean([first.xi, second.xi]))  # both inside the 1 s window
         assert "measures" in first.timing_ms
+    policy = ConservativeSkillPolicy(make_model(), InferenceConfig(k=16))  # the default window, 0 s: its own score
+    steps = [policy.act(image, state) for _ in range(2 * H)]
+    assert steps[H].score == steps[H].xi != steps[0].xi
 
 
 def test_rnd_measure_needs_its_model_and_is_refused_for_other_weights(tmp_path):
@@ -185,8 +188,9 @@ def test_the_running_score_window_follows_the_calibration(tmp_path):
     entry = {"measure": "tcp_spread", "alpha": 0.05, "threshold": 10 * xi, "n_calibration_episodes": 20,
              "score_window_s": 0.0, "floor_quantile": 0.5, "values": [0.0, xi / 2, xi * 2], "probs": [0.0, 0.5, 1.0]}
     write_conformal(ckpt, {"tcp_spread": entry})
-    policy = ConservativeSkillPolicy.from_checkpoint(ckpt, cfg=InferenceConfig(k=16, measure="tcp_spread"))
-    assert policy.cfg.score_window_s == 0.0  # calibrated with window 0: the 1 s default is replaced
+    policy = ConservativeSkillPolicy.from_checkpoint(ckpt, cfg=InferenceConfig(k=16, measure="tcp_spread",
+                                                                               score_window_s=1.0))
+    assert policy.cfg.score_window_s == 0.0  # calibrated with window 0: the configured 1 s is replaced
     steps = [policy.act(*obs(j)) for j in range(3 * H)]
     decisions = [s for i, s in enumerate(steps) if i % H == 0]
     assert len({d.xi for d in decisions}) == 3  # different observations, different scores

@@ -79,7 +79,7 @@ class UncertaintyExperimentConfig(Config):
         report: report seeds (per condition and arm).
         delay: the supervised delay sweep.
         alpha: the conformal help requests' target false-alarm rate on successful episodes.
-        window_s: running-score window [s].
+        window_s: running-score window [s] (0: each decision's own score, :attr:`InferenceConfig.score_window_s`).
         floor_quantile: held-out decision quantile below which ``xi_hat`` is 0 (the default 0.9: CSI acts on the top
             tenth of decisions; see :data:`teleskill.inference.calibrate.DEFAULT_FLOOR_QUANTILE`).
         band_bin_s: time bin [s] of the conformal band of help requests (0 = the single threshold only).
@@ -105,7 +105,7 @@ class UncertaintyExperimentConfig(Config):
     report: SeedRange = field(default_factory=lambda: SeedRange(seed=40000, trials=50))
     delay: DelaySweep = field(default_factory=DelaySweep)
     alpha: float = num(0.05, gt=0.0, lt=1.0)
-    window_s: float = num(1.0, ge=0.0, le=60.0)
+    window_s: float = num(0.0, ge=0.0, le=60.0)
     floor_quantile: float = num(DEFAULT_FLOOR_QUANTILE, ge=0.0, lt=1.0)
     band_bin_s: float = num(1.0, ge=0.0, le=60.0)
     horizons_s: list[float] = num([1.0, 3.0], gt=0.0, le=600.0)

@@ -100,7 +100,7 @@ def register(app: typer.Typer) -> None:
                                             "rollouts (teleskill eval); without them, --episodes are run."),
         episodes: int = typer.Option(60, help="--alpha: rollouts to run (seeds SEED..SEED+N-1) without --rollouts."),
         measures: str = typer.Option("", help="--alpha: comma-separated measures to calibrate (default: all)."),
-        window: float = typer.Option(1.0, help="--alpha: running-score window [s] (InferenceConfig.score_window_s)."),
+        window: float = typer.Option(0.0, help="--alpha: running-score window [s] (InferenceConfig.score_window_s; 0 = each decision's own score)."),
         floor_quantile: float = typer.Option(DEFAULT_FLOOR_QUANTILE, help="--alpha: held-out decision quantile below "
                                              "which xi_hat = 0 (CSI acts on the decisions above it; 0.9 = the top tenth)."),
         set_: list[str] = typer.Option([], "--set", help="--alpha rollouts: EvalConfig overrides."),

@@ -71,7 +71,9 @@ class InferenceConfig(Config):
             39/60 at weights 0.5 and 0.3; after 3, 34/60 as decoded (12 stalls) and 46/60 at 0.5 (docs/results.md).
         score_window_s: the running score a conformal help request thresholds is the mean of the decision
             scores of the last ``score_window_s`` seconds [s] (``teleskill calibrate --alpha``); 0 = each
-            decision's own score. A conformal calibration's own window replaces it (its thresholds hold for that one).
+            decision's own score (the default since 2026-12-25: on calibration seeds a 1 s mean delayed the
+            pick-and-place band's alarms, 0.10 s of lead against 0.43 s, and the pouring studies use 0). A conformal
+            calibration's own window replaces it (its thresholds hold for that one).
         help_band: with a conformal calibration that holds a time-varying band (``teleskill calibrate --alpha``
             fits one), a help request fires when the running score crosses the band at the time since the
             episode start (:mod:`teleskill.inference.conformal_band`); False = the single conformal threshold
@@ -98,7 +100,7 @@ class InferenceConfig(Config):
     torch_threads: int = num(2, ge=1, le=1024)
     execute_steps: int = num(0, ge=0, le=1000)
     ensemble_weight: float = num(0.0, ge=0.0, le=0.95)
-    score_window_s: float = num(1.0, ge=0.0, le=3600.0)
+    score_window_s: float = num(0.0, ge=0.0, le=3600.0)
     help_band: bool = True
 
 
