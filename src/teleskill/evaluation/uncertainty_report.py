@@ -131,7 +131,8 @@ def write_uncertainty_report(res: dict, arms: dict[str, list[TrialResult]], pool
     for r in res["measures"]:
         lines.append(f"| {r['measure']} | " + " | ".join(_auc(r.get(k)) for k in keys) + " |")
     opp = res.get("operating_pool", {})
-    lines += ["", f"## At the conformal operating threshold and band (alpha {c['alpha']:g}, running mean over {c['window_s']:g} s; "
+    window = f"running mean over {c['window_s']:g} s" if c["window_s"] else "each decision's own score"
+    lines += ["", f"## At the conformal operating threshold and band (alpha {c['alpha']:g}, {window}; "
               "report seeds)", "",
               f"Scored on {opp.get('rollouts', res['pool']['rollouts'])} report rollouts ({opp.get('successes', '?')} "
               f"successes) with CSI driven by {opp.get('csi_measure', 'the pool')}, thresholds calibrated under the "
