@@ -71,9 +71,10 @@ class InferenceConfig(Config):
             39/60 at weights 0.5 and 0.3; after 3, 34/60 as decoded (12 stalls) and 46/60 at 0.5 (docs/results.md).
         score_window_s: the running score a conformal help request thresholds is the mean of the decision
             scores of the last ``score_window_s`` seconds [s] (``teleskill calibrate --alpha``); 0 = each
-            decision's own score (the default since 2026-12-25: on calibration seeds a 1 s mean delayed the
-            pick-and-place band's alarms, 0.10 s of lead against 0.43 s, and the pouring studies use 0). A conformal
-            calibration's own window replaces it (its thresholds hold for that one).
+            decision's own score, the default since 2026-12-25. A 1 s mean delays an alarm: on pouring's tuning
+            rollouts window 0 caught all 7 failures 0.5-10.9 s ahead and 1 s caught the drops 0.17 s ahead; on
+            pick-and-place calibration seeds the band's lead was 0.43 s against 0.10 s (docs/uncertainty.md). A
+            conformal calibration's own window replaces it (its thresholds hold for that one).
         help_band: with a conformal calibration that holds a time-varying band (``teleskill calibrate --alpha``
             fits one), a help request fires when the running score crosses the band at the time since the
             episode start (:mod:`teleskill.inference.conformal_band`); False = the single conformal threshold
