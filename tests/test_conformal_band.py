@@ -31,10 +31,25 @@ def test_band_follows_the_phase_and_catches_a_quiet_phase_rise():
 
 def test_false_alarms_on_fresh_successes_stay_near_alpha():
     rng = np.random.default_rng(1)
-    band = fit_band([success(rng) for _ in range(100)], alpha=0.1, bin_s=1.0)
+    cal = [success(rng) for _ in range(100)]
+    band = fit_band(cal, alpha=0.1, bin_s=1.0, shift_bins=0)
     fresh = [success(rng) for _ in range(2000)]
     rate = np.mean([(s > band_threshold(band, t)).any() for t, s in fresh])
     assert 0.03 < rate < 0.14  # alpha 0.1, up to the slack of fitting mean and scale on the same episodes
+    tolerant = fit_band(cal, alpha=0.1, bin_s=1.0)  # the default tolerates a bin of timing: its thresholds only rise
+    assert tolerant["shift_bins"] == 1 and np.all(np.array(tolerant["threshold"]) >= np.array(band["threshold"]))
+    assert np.mean([(s > band_threshold(tolerant, t)).any() for t, s in fresh]) <= rate
+
+
+def test_the_default_band_tolerates_a_phase_one_bin_late():
+    rng = np.random.default_rng(4)
+    cal = [success(rng) for _ in range(60)]
+    plain, tolerant = fit_band(cal, alpha=0.05, shift_bins=0), fit_band(cal, alpha=0.05)
+    t, s = success(rng)
+    s = np.where(t < 2.0, 10.0, 1.0)  # the loud first second lasts one bin longer than in any calibration success
+    assert (s > band_threshold(plain, t)).any() and not (s > band_threshold(tolerant, t)).any()
+    late = np.where(t >= 5.0, 5.0, s)  # and a real rise in the quiet phase still crosses it
+    assert t[np.flatnonzero(late > band_threshold(tolerant, t))[0]] == pytest.approx(5.0)
 
 
 def test_sparse_tail_is_pooled_and_held_after_the_end():

@@ -15,7 +15,12 @@ episode start:
   pooled with every later bin into one last bin;
 * per episode, its normalised excess ``e_i = max_b (v_ib - m_b) / s_b``;
 * ``q``: the split-conformal ``ceil((n + 1)(1 - alpha))``-th smallest ``e_i``;
-* the band: ``threshold_b = m_b + q s_b``; after the last bin, the last bin's threshold.
+* the band: ``threshold_b = m_b + q s_b``; after the last bin, the last bin's threshold;
+* tolerance to timing (``shift_bins``, default :data:`DEFAULT_SHIFT_BINS`): each bin takes the largest threshold of
+  the bins within ``shift_bins`` of it. A phase that comes one bin later than in every calibration success (a grasp
+  a little late) would otherwise meet a quiet bin's low threshold. On the twentieth session's pick-and-place rollouts
+  the plain band raised false alarms on 6.7-24 % of fresh successes, 16 of 21 of them at one bin edge; the tolerant
+  one raised 0-3.4 % (docs/uncertainty.md). The thresholds only rise, so the guarantee below still holds.
 
 A fresh successful episode whose bins are exchangeable with the calibration episodes' crosses the band
 with probability <= alpha, up to the slack of estimating ``m_b`` and ``s_b`` on the same episodes
@@ -29,6 +34,9 @@ import math
 
 import numpy as np
 import numpy.typing as npt
+
+#: bins of timing a band tolerates by default (:func:`fit_band`); 0 = the plain band
+DEFAULT_SHIFT_BINS = 1
 
 
 def conformal_threshold(episode_scores: npt.ArrayLike, alpha: float) -> float:
@@ -62,7 +70,7 @@ def _bin_maxima(times: np.ndarray, scores: np.ndarray, bin_s: float, n_bins: int
 
 
 def fit_band(episodes: list[tuple[npt.ArrayLike, npt.ArrayLike]], alpha: float, bin_s: float = 1.0,
-             min_episodes: int = 10, scale_floor: float = 0.05) -> dict:
+             min_episodes: int = 10, scale_floor: float = 0.05, shift_bins: int = DEFAULT_SHIFT_BINS) -> dict:
     """Fit the band on successful calibration episodes.
 
     Args:
@@ -71,17 +79,18 @@ def fit_band(episodes: list[tuple[npt.ArrayLike, npt.ArrayLike]], alpha: float, 
         bin_s: width of a time bin [s].
         min_episodes: a bin fewer episodes reached is pooled with every later bin.
         scale_floor: ``s_b`` is at least this fraction of the standard deviation of every bin maximum.
+        shift_bins: each bin's threshold is the largest within this many bins of it (0 = the plain band).
 
     Returns:
         ``{"bin_s", "times_s" (bin starts), "mean", "scale", "q", "threshold" (per bin), "episodes_per_bin",
-        "alpha"}``, JSON-ready.
+        "alpha", "shift_bins"}``, JSON-ready.
 
     Raises:
         ValueError: bad arguments, no finite score, or fewer episodes than alpha needs.
     """
-    if not bin_s > 0.0 or min_episodes < 1 or not 0.0 <= scale_floor:
-        raise ValueError(f"bin_s must be > 0, min_episodes >= 1, scale_floor >= 0 (got {bin_s}, {min_episodes}, "
-                         f"{scale_floor})")
+    if not bin_s > 0.0 or min_episodes < 1 or not 0.0 <= scale_floor or shift_bins < 0:
+        raise ValueError(f"bin_s must be > 0, min_episodes >= 1, scale_floor >= 0, shift_bins >= 0 (got {bin_s}, "
+                         f"{min_episodes}, {scale_floor}, {shift_bins})")
     eps = [(np.asarray(t, dtype=np.float64).ravel(), np.asarray(s, dtype=np.float64).ravel()) for t, s in episodes]
     eps = [(t, s) for t, s in eps if t.size == s.size and np.isfinite(s).any()]
     if not eps:
@@ -101,9 +110,12 @@ def fit_band(episodes: list[tuple[npt.ArrayLike, npt.ArrayLike]], alpha: float, 
     scale = np.maximum(np.nan_to_num(sd), max(floor, 1e-300))
     excess = np.nanmax((v - mean) / scale, axis=1)
     q = conformal_threshold(excess, alpha)
+    plain = mean + q * scale
+    k = int(shift_bins)
+    thr = np.array([np.max(plain[max(b - k, 0):b + k + 1]) for b in range(plain.size)])
     return {"bin_s": float(bin_s), "times_s": (np.arange(v.shape[1]) * bin_s).tolist(), "mean": mean.tolist(),
-            "scale": scale.tolist(), "q": float(q), "threshold": (mean + q * scale).tolist(),
-            "episodes_per_bin": reached.astype(int).tolist(), "alpha": float(alpha)}
+            "scale": scale.tolist(), "q": float(q), "threshold": thr.tolist(),
+            "episodes_per_bin": reached.astype(int).tolist(), "alpha": float(alpha), "shift_bins": k}
 
 
 def band_threshold(band: dict, t_s: float | npt.ArrayLike) -> float | np.ndarray:
