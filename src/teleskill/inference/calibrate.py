@@ -273,7 +273,7 @@ def calibrate_checkpoint(
     from teleskill.skills.checkpoint import load_checkpoint, trained_on
 
     model, meta = load_checkpoint(ckpt_dir)
-    images, states, prev = sample_frames(repo_root, n_samples, seed, camera, task, trained_on(ckpt_dir))
+    images, states, prev = sample_frames(repo_root, n_samples, seed, camera, task, trained_on(meta))
     xis = measure_xis(model, images, states, k, measure, seed, prev_actions=prev)
     result = summarise(xis, measure, k, quantile, level, median_max, str(meta.get("sha256", "")))
     return result, write_calibration(ckpt_dir, result)

@@ -34,6 +34,7 @@ import math
 
 import numpy as np
 import numpy.typing as npt
+from scipy.ndimage import maximum_filter1d
 
 #: bins of timing a band tolerates by default (:func:`fit_band`); 0 = the plain band
 DEFAULT_SHIFT_BINS = 1
@@ -110,9 +111,8 @@ def fit_band(episodes: list[tuple[npt.ArrayLike, npt.ArrayLike]], alpha: float, 
     scale = np.maximum(np.nan_to_num(sd), max(floor, 1e-300))
     excess = np.nanmax((v - mean) / scale, axis=1)
     q = conformal_threshold(excess, alpha)
-    plain = mean + q * scale
     k = int(shift_bins)
-    thr = np.array([np.max(plain[max(b - k, 0):b + k + 1]) for b in range(plain.size)])
+    thr = maximum_filter1d(mean + q * scale, size=2 * k + 1, mode="nearest")  # the largest within k bins
     return {"bin_s": float(bin_s), "times_s": (np.arange(v.shape[1]) * bin_s).tolist(), "mean": mean.tolist(),
             "scale": scale.tolist(), "q": float(q), "threshold": thr.tolist(),
             "episodes_per_bin": reached.astype(int).tolist(), "alpha": float(alpha), "shift_bins": k}

@@ -174,7 +174,7 @@ def train_novelty(ckpt_dir: str | Path, repo_root: str | Path, cfg: RNDConfig | 
 
     cfg = cfg or RNDConfig()
     model, meta = load_checkpoint(ckpt_dir)
-    images, states, prev = sample_frames(repo_root, cfg.n_samples, cfg.seed, camera, task, trained_on(ckpt_dir))
+    images, states, prev = sample_frames(repo_root, cfg.n_samples, cfg.seed, camera, task, trained_on(meta))
     feat, st = policy_inputs(model, images, states, prev_actions=prev)
     rnd, facts = fit_rnd(feat, st, cfg, progress)
     _, facts["state_knn"] = fit_state_knn(ckpt_dir, repo_root, task=task)

@@ -229,7 +229,7 @@ def fit_state_knn(ckpt_dir: str | Path, repo_root: str | Path, cfg: StateKNNConf
 
     cfg = cfg or StateKNNConfig()
     model, meta = load_checkpoint(ckpt_dir)
-    raw, episode = demonstration_episode_states(repo_root, task, cfg.max_states, trained_on(ckpt_dir))
+    raw, episode = demonstration_episode_states(repo_root, task, cfg.max_states, trained_on(meta))
     norm = np.asarray(model.normalizer.normalize_state(raw), dtype=np.float64)
     scales = leave_one_episode_out_scales(norm, episode, cfg.k, cfg.scale_quantile)
     if scales is None:

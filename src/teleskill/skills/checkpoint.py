@@ -132,10 +132,11 @@ def read_meta(path_dir: str | Path) -> dict[str, Any]:
     return meta
 
 
-def trained_on(path_dir: str | Path) -> list[str] | None:
-    """The fingerprints of the episodes a checkpoint was trained on (:func:`teleskill.data.dataset.episode_fingerprints`),
-    or None for a checkpoint that does not record them (written before teleskill did, or not trained on a repository)."""
-    fp = read_meta(path_dir).get("extra", {}).get("trained_on")
+def trained_on(meta: dict[str, Any]) -> list[str] | None:
+    """The fingerprints of the episodes a checkpoint was trained on (:func:`teleskill.data.dataset.episode_fingerprints`)
+    from its ``meta`` (:func:`read_meta`, :func:`load_checkpoint`), or None for a checkpoint that does not record them
+    (written before teleskill did, or not trained on a repository)."""
+    fp = meta.get("extra", {}).get("trained_on")
     return [str(f) for f in fp] if isinstance(fp, list) and fp else None
 
 

@@ -430,7 +430,7 @@ def _trained_on(dataset: Any, init: Path | None) -> dict:
     rows = getattr(dataset, "rows", None)
     if not rows:
         return {}
-    before = trained_on(init) if init is not None else None
+    before = trained_on(read_meta(init)) if init is not None else None
     return {"trained_on": sorted(set(episode_fingerprints(rows)) | set(before or []))}
 
 
