@@ -107,6 +107,15 @@ def test_demonstration_states_leave_failed_episodes_out_and_fit_writes_the_model
     assert demonstration_states(tmp_path / "repo", "pouring").shape == (20, 16)  # the failed episode left out
     assert demonstration_states(tmp_path / "repo").shape == (26, 16)
     assert demonstration_states(tmp_path / "repo", "pouring", max_states=7).shape == (7, 16)
+    from teleskill.inference.calibrate import sample_frames
+
+    def drawn_from(seed, states):
+        ep = np.stack([st.state for st in synthetic_steps(10, cameras=("front",), seed=seed)])
+        return sum(bool(np.any(np.all(np.isclose(ep, s), axis=1))) for s in states)
+
+    drawn = sample_frames(tmp_path / "repo", 60, seed=0, task="pouring")[1]
+    assert len(drawn) == 60 and drawn_from(1, drawn) == 0  # the eps calibration leaves the failed episode out too
+    assert drawn_from(0, drawn) + drawn_from(2, drawn) == 60
     with pytest.raises(DataError, match="no usable episodes"):
         demonstration_states(tmp_path / "repo", "multi_skill")
     ckpt = save_checkpoint(tmp_path / "ckpt", make_model())

@@ -156,7 +156,9 @@ def sample_frames(
     """Draw ``n`` (image, state, previous action) triples uniformly from the human-controlled steps of a repository.
 
     Steps whose actor is ``"robot"`` (autonomous execution) are left out: calibration wants
-    in-distribution states, i.e. the ones the demonstrations and corrections visited.
+    in-distribution states, i.e. the ones the demonstrations and corrections visited. Failed episodes without a
+    correction are left out too, as training and the state kNN leave them out
+    (:func:`teleskill.data.dataset.failed_without_correction`).
 
     Args:
         repo_root: repository folder (``teleskill.data.repository.Repository``).
@@ -174,14 +176,16 @@ def sample_frames(
     Raises:
         DataError: no such repository, or no eligible steps in it.
     """
-    from teleskill.data.dataset import rows_trained_on
+    from teleskill.data.dataset import failed_without_correction, rows_trained_on
     from teleskill.data.repository import Repository
     from teleskill.errors import DataError
 
     with Repository(repo_root, create=False) as repo:
-        rows = rows_trained_on(repo.episodes(task=task), trained_on, str(repo_root))
+        rows = [r for r in rows_trained_on(repo.episodes(task=task), trained_on, str(repo_root))
+                if not failed_without_correction(r)]
         if not rows:
-            raise DataError(f"{repo_root} holds no episodes{f' of task {task!r}' if task else ''}; record some first")
+            raise DataError(f"{repo_root} holds no usable episodes{f' of task {task!r}' if task else ''} (failed ones "
+                            "without corrections are left out); record some first")
         rng = np.random.default_rng(seed)
         lengths = np.array([r.length for r in rows], dtype=np.float64)
         picks = rng.choice(len(rows), size=n, p=lengths / lengths.sum())
