@@ -69,3 +69,26 @@ def test_refuses_what_it_cannot_calibrate():
         fit_band([success(rng)], alpha=0.5, bin_s=0.0)
     with pytest.raises(ValueError, match="finite"):
         fit_band([(np.arange(3.0), np.full(3, np.nan))], alpha=0.5)
+
+
+def test_the_training_conditional_rank_keeps_false_alarms_below_alpha_for_most_calibrations():
+    from teleskill.inference.conformal_band import conformal_rank, false_alarm_bound
+
+    n, alpha = 250, 0.05
+    marginal, conditional = conformal_rank(n, alpha), conformal_rank(n, alpha, confidence=0.9)
+    assert marginal == 239 and marginal < conditional <= n
+    rng = np.random.default_rng(0)
+    draws = rng.random((4000, n))  # continuous exchangeable scores; a fresh episode's score is U(0, 1)
+    srt = np.sort(draws, axis=1)
+    far_marginal = 1.0 - srt[:, marginal - 1]  # the delivered false-alarm rate of each calibration draw
+    far_conditional = 1.0 - srt[:, conditional - 1]
+    assert far_marginal.mean() == pytest.approx(alpha, abs=0.005)  # marginal: alpha on average ...
+    assert 0.3 < (far_marginal > alpha).mean() < 0.6  # ... and above it for many a draw
+    assert (far_conditional <= alpha).mean() >= 0.89  # conditional: below alpha for 90 % of draws
+    assert (far_conditional <= alpha).mean() < 0.95  # and the smallest rank that does so
+    assert false_alarm_bound(n, marginal) == pytest.approx(np.quantile(far_marginal, 0.9), abs=0.004)
+    with pytest.raises(ValueError, match="at least 45"):
+        conformal_rank(44, alpha, confidence=0.9)
+    assert conformal_rank(45, alpha, confidence=0.9) == 45
+    with pytest.raises(ValueError, match="confidence"):
+        conformal_rank(100, alpha, confidence=1.0)

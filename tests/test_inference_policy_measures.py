@@ -157,6 +157,8 @@ def test_calibrate_alpha_from_rollouts_selects_and_auto_uses_it(tmp_path):
     assert sorted(data["conformal"]) == ["det_std", "mixture_mi", "tcp_spread"]
     e = data["conformal"]["tcp_spread"]
     assert e["alpha"] == 0.05 and e["n_calibration_episodes"] == 20 and e["measure"] == "tcp_spread"
+    assert e["confidence"] == 0.0 and e["false_alarm_90pct"] == pytest.approx(1 - 0.1 ** (1 / 20))  # rank 20 of 20
+    assert "below 10.9 % with probability 0.9" in out.output
     assert data["selected_measure"] == "tcp_spread" and data["selection"]["auroc"]["tcp_spread"] == 1.0
     auto = ConservativeSkillPolicy.from_checkpoint(ckpt, cfg=InferenceConfig(k=8))
     assert auto.cfg.measure == "tcp_spread" and auto.conformal["threshold"] == e["threshold"]
@@ -180,6 +182,9 @@ def test_calibrate_alpha_from_rollouts_selects_and_auto_uses_it(tmp_path):
     out = CliRunner().invoke(app, ["calibrate", "--policy", str(ckpt), "--alpha", "0.05", "--rollouts",
                                    str(rollouts), "--thresholds-only", "--measures", "logdet_std"])
     assert out.exit_code == 1 and "without --thresholds-only first" in out.output
+    out = CliRunner().invoke(app, ["calibrate", "--policy", str(ckpt), "--alpha", "0.05", "--rollouts",
+                                   str(rollouts), "--measures", "tcp_spread", "--confidence", "0.9"])
+    assert out.exit_code == 1 and "needs at least 45 successful calibration episodes, got 20" in out.output
 
 
 def test_the_running_score_window_follows_the_calibration(tmp_path):

@@ -79,6 +79,8 @@ class UncertaintyExperimentConfig(Config):
         report: report seeds (per condition and arm).
         delay: the supervised delay sweep.
         alpha: the conformal help requests' target false-alarm rate on successful episodes.
+        confidence: 0 = split conformal's marginal rank; delta in (0, 1) = the training-conditional rank, false alarms
+            <= alpha for this calibration with probability delta (:func:`teleskill.inference.conformal_band.conformal_rank`).
         window_s: running-score window [s] (0: each decision's own score, :attr:`InferenceConfig.score_window_s`).
         floor_quantile: held-out decision quantile below which ``xi_hat`` is 0 (the default 0.9: CSI acts on the top
             tenth of decisions; see :data:`teleskill.inference.calibrate.DEFAULT_FLOOR_QUANTILE`).
@@ -105,6 +107,7 @@ class UncertaintyExperimentConfig(Config):
     report: SeedRange = field(default_factory=lambda: SeedRange(seed=40000, trials=50))
     delay: DelaySweep = field(default_factory=DelaySweep)
     alpha: float = num(0.05, gt=0.0, lt=1.0)
+    confidence: float = num(0.0, ge=0.0, lt=1.0)
     window_s: float = num(0.0, ge=0.0, le=60.0)
     floor_quantile: float = num(DEFAULT_FLOOR_QUANTILE, ge=0.0, lt=1.0)
     band_bin_s: float = num(1.0, ge=0.0, le=60.0)
@@ -195,8 +198,10 @@ class UncertaintyExperiment:
         entries, skipped = {}, {}
         for m in _measures_logged(trials):
             try:
-                entries[m] = (conformal_thresholds(trials, m, c.alpha, c.window_s, c.band_bin_s) if thresholds_only
-                              else conformal_entry(trials, m, c.alpha, c.window_s, c.floor_quantile, c.band_bin_s))
+                entries[m] = (conformal_thresholds(trials, m, c.alpha, c.window_s, c.band_bin_s, c.confidence)
+                              if thresholds_only else
+                              conformal_entry(trials, m, c.alpha, c.window_s, c.floor_quantile, c.band_bin_s,
+                                              c.confidence))
             except ValueError as e:
                 skipped[m] = str(e)
         source = f"experiment uncertainty: calibration seeds {cal.seed}..{cal.seed + cal.trials - 1}, static + dynamic"

@@ -25,7 +25,12 @@ import numpy as np
 import numpy.typing as npt
 
 from teleskill.cameras.views import view_frames, view_names
-from teleskill.inference.conformal_band import conformal_threshold, fit_band
+from teleskill.inference.conformal_band import (
+    conformal_rank,
+    conformal_threshold,
+    false_alarm_bound,
+    fit_band,
+)
 from teleskill.inference.uncertainty import normalise_uncertainty
 from teleskill.spaces import start_action
 
@@ -303,7 +308,8 @@ def quantile_table(scores: npt.ArrayLike, knots: int = 101) -> tuple[list[float]
     return uniq.tolist(), p.tolist()
 
 
-def conformal_thresholds(trials: list, measure: str, alpha: float, window_s: float, band_bin_s: float = 1.0) -> dict:
+def conformal_thresholds(trials: list, measure: str, alpha: float, window_s: float, band_bin_s: float = 1.0,
+                         confidence: float = 0.0) -> dict:
     """The help-request thresholds of ``measure`` from the successful trials among ``trials``: the single
     conformal threshold on the running score and the time-varying band.
 
@@ -312,9 +318,13 @@ def conformal_thresholds(trials: list, measure: str, alpha: float, window_s: flo
 
     Args:
         band_bin_s: time bin [s] of the band (:mod:`teleskill.inference.conformal_band`); 0 = no band.
+        confidence: 0 = split conformal's marginal guarantee (false alarms <= alpha on average over calibration
+            draws); delta in (0, 1) = the training-conditional rank, false alarms <= alpha for this calibration with
+            probability delta (:func:`teleskill.inference.conformal_band.conformal_rank`).
 
     Returns:
-        ``{"threshold", "band" (None when ``band_bin_s`` = 0), "alpha",
+        ``{"threshold", "band" (None when ``band_bin_s`` = 0), "alpha", "confidence", "false_alarm_90pct" (the
+        single threshold's false-alarm rate on fresh exchangeable successes stays below it with probability 0.9),
         "score_window_s", "n_calibration_episodes", "seeds"}``.
 
     Raises:
@@ -331,10 +341,12 @@ def conformal_thresholds(trials: list, measure: str, alpha: float, window_s: flo
             seeds.append(int(t.seed))
     if not maxima:
         raise ValueError(f"no successful calibration rollout logged measure {measure!r}")
-    threshold = conformal_threshold(maxima, alpha)
-    band = fit_band(runs, alpha, band_bin_s) if band_bin_s > 0.0 else None
-    return {"threshold": threshold, "band": band, "alpha": alpha, "score_window_s": window_s,
-            "n_calibration_episodes": len(maxima), "seeds": seeds}
+    threshold = conformal_threshold(maxima, alpha, confidence)
+    band = fit_band(runs, alpha, band_bin_s, confidence=confidence) if band_bin_s > 0.0 else None
+    bound = false_alarm_bound(len(maxima), conformal_rank(len(maxima), alpha, confidence))
+    return {"threshold": threshold, "band": band, "alpha": alpha, "confidence": confidence,
+            "false_alarm_90pct": bound, "score_window_s": window_s, "n_calibration_episodes": len(maxima),
+            "seeds": seeds}
 
 
 #: held-out decision quantile below which the conformal map's ``xi_hat`` is 0 (so CSI acts on the decisions above it).
@@ -348,7 +360,7 @@ DEFAULT_FLOOR_QUANTILE = 0.9
 
 def conformal_entry(trials: list, measure: str, alpha: float, window_s: float,
                     floor_quantile: float = DEFAULT_FLOOR_QUANTILE,
-                    band_bin_s: float = 1.0) -> dict:
+                    band_bin_s: float = 1.0, confidence: float = 0.0) -> dict:
     """Calibrate ``measure`` on the successful trials among ``trials`` (``TrialResult`` with decisions).
 
     Returns:
@@ -360,7 +372,7 @@ def conformal_entry(trials: list, measure: str, alpha: float, window_s: float,
     from teleskill.inference.measures import decision_series
 
     entry = {"measure": measure, "floor_quantile": floor_quantile,
-             **conformal_thresholds(trials, measure, alpha, window_s, band_bin_s)}
+             **conformal_thresholds(trials, measure, alpha, window_s, band_bin_s, confidence)}
     ok = set(entry["seeds"])
     scores = [decision_series(t.decisions, measure)[1] for t in trials if t.success and t.decisions and t.seed in ok]
     entry["values"], entry["probs"] = quantile_table(np.concatenate(scores))

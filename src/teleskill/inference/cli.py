@@ -12,7 +12,7 @@ from teleskill.inference.calibrate import DEFAULT_FLOOR_QUANTILE
 
 def _conformal(policy: Path, alpha: float, rollouts: list[Path], task: str, episodes: int, seed: int,
                measures: str, window: float, floor_quantile: float, sets: list[str], band_bin: float = 1.0,
-               thresholds_only: bool = False) -> None:
+               thresholds_only: bool = False, confidence: float = 0.0) -> None:
     from teleskill.config import apply_overrides
     from teleskill.evaluation.harness import EvalConfig, resolve_policy, run_trials
     from teleskill.evaluation.results import EvalResult, read_json
@@ -42,8 +42,8 @@ def _conformal(policy: Path, alpha: float, rollouts: list[Path], task: str, epis
     entries, skipped = {}, {}
     for name in names:
         try:
-            entries[name] = (conformal_thresholds(trials, name, alpha, window, band_bin) if thresholds_only
-                             else conformal_entry(trials, name, alpha, window, floor_quantile, band_bin))
+            entries[name] = (conformal_thresholds(trials, name, alpha, window, band_bin, confidence) if thresholds_only
+                             else conformal_entry(trials, name, alpha, window, floor_quantile, band_bin, confidence))
         except ValueError as e:
             skipped[name] = str(e)
     if not entries:
@@ -53,7 +53,7 @@ def _conformal(policy: Path, alpha: float, rollouts: list[Path], task: str, epis
         for name, e in entries.items():
             band = f", band of {len(e['band']['threshold'])} x {band_bin:g} s bins" if e["band"] else ""
             typer.echo(f"{name:>12}: threshold {e['threshold']:.4g}{band} ({e['n_calibration_episodes']} episodes; "
-                       "xi_hat map kept)")
+                       f"false alarms below {100 * e['false_alarm_90pct']:.1f} % with probability 0.9; xi_hat map kept)")
         typer.echo(f"wrote {path}")
         return
     from teleskill.evaluation.uncertainty_quality import measure_auroc
@@ -69,7 +69,8 @@ def _conformal(policy: Path, alpha: float, rollouts: list[Path], task: str, epis
         band = (f"; band {min(e['band']['threshold']):.4g}..{max(e['band']['threshold']):.4g} over "
                 f"{len(e['band']['threshold'])} x {band_bin:g} s bins") if e.get("band") else ""
         typer.echo(f"{name:>12}: threshold {e['threshold']:.4g} on the {window:g} s running score "
-                   f"(alpha {alpha:g}, {e['n_calibration_episodes']} episodes){band}")
+                   f"(alpha {alpha:g}, {e['n_calibration_episodes']} episodes; false alarms below "
+                   f"{100 * e['false_alarm_90pct']:.1f} % with probability 0.9){band}")
     for name, why in skipped.items():
         typer.echo(f"{name:>12}: not calibrated ({why})")
     typer.echo(f"selected (AUROC, failure within 1 s, on these rollouts): {selected or 'none: no failure onsets'}")
@@ -109,6 +110,10 @@ def register(app: typer.Typer) -> None:
         thresholds_only: bool = typer.Option(False, "--thresholds-only", help="--alpha: replace only the help "
                                              "thresholds and bands, keep the xi_hat maps. Run it on rollouts under "
                                              "the CSI the first --alpha calibration set up: slowing changes the scores."),
+        confidence: float = typer.Option(0.0, help="--alpha: 0 = split conformal's marginal guarantee (false alarms "
+                                         "<= alpha on average over calibration draws); e.g. 0.9 = false alarms <= "
+                                         "alpha for this calibration with probability 0.9 (a higher threshold; needs "
+                                         "more episodes: 45 successes at alpha 0.05)."),
     ) -> None:
         """Store CKPT/calibration.json (the weights and config.json are not modified).
 
@@ -129,7 +134,7 @@ def register(app: typer.Typer) -> None:
                 raise typer.BadParameter("--alpha needs --task (pouring, pick_place or multi_skill) or --rollouts")
             try:
                 _conformal(policy, alpha, rollouts, task, episodes, seed, measures, window, floor_quantile, set_,
-                           band_bin, thresholds_only)
+                           band_bin, thresholds_only, confidence)
             except (TeleskillError, ValueError) as e:
                 typer.echo(f"calibrate: {e}", err=True)
                 raise typer.Exit(1) from e

@@ -14,7 +14,8 @@ episode start:
   does not make a tiny difference an alarm); bins that fewer than ``min_episodes`` episodes reached are
   pooled with every later bin into one last bin;
 * per episode, its normalised excess ``e_i = max_b (v_ib - m_b) / s_b``;
-* ``q``: the split-conformal ``ceil((n + 1)(1 - alpha))``-th smallest ``e_i``;
+* ``q``: the split-conformal ``ceil((n + 1)(1 - alpha))``-th smallest ``e_i`` (:func:`conformal_rank`; with a
+  ``confidence``, the training-conditional rank);
 * the band: ``threshold_b = m_b + q s_b``; after the last bin, the last bin's threshold;
 * tolerance to timing (``shift_bins``, default :data:`DEFAULT_SHIFT_BINS`): each bin takes the largest threshold of
   the bins within ``shift_bins`` of it. A phase that comes one bin later than in every calibration success (a grasp
@@ -40,23 +41,66 @@ from scipy.ndimage import maximum_filter1d
 DEFAULT_SHIFT_BINS = 1
 
 
-def conformal_threshold(episode_scores: npt.ArrayLike, alpha: float) -> float:
-    """Split-conformal threshold: the ``ceil((n + 1)(1 - alpha))``-th smallest of n calibration episodes'
-    maximal running scores, so that a fresh successful episode exceeds it with probability <= alpha.
+def conformal_rank(n: int, alpha: float, confidence: float = 0.0) -> int:
+    """The rank k (1-based) of the calibration score that split conformal takes as its threshold among n.
+
+    ``confidence`` = 0: ``ceil((n + 1)(1 - alpha))``, so that a fresh exchangeable episode exceeds it with probability
+    <= alpha *on average over calibration draws* (marginal). The rate a given calibration delivers varies from draw to
+    draw: for continuous scores it is Beta(n + 1 - k, k) distributed (Vovk 2012, training-conditional conformal),
+    with a standard deviation of about sqrt(alpha / n), 2.6 points at n = 71 and alpha = 0.05.
+
+    ``confidence`` = delta in (0, 1): the smallest k whose delivered rate is <= alpha with probability >= delta over
+    calibration draws (``scipy.stats.beta.cdf(alpha, n + 1 - k, k) >= delta``): a stated false-alarm rate that holds
+    for this calibration, not only on average, at the cost of a higher threshold.
 
     Raises:
-        ValueError: alpha outside (0, 1), non-finite scores, or fewer than ``ceil(1 / alpha) - 1`` episodes.
+        ValueError: alpha or confidence outside their ranges, or n too small for them (the message says how many
+            episodes are needed).
+    """
+    from scipy.stats import beta
+
+    if not 0.0 < alpha < 1.0:
+        raise ValueError(f"alpha must be in (0, 1), got {alpha}")
+    if not 0.0 <= confidence < 1.0:
+        raise ValueError(f"confidence must be in [0, 1) (0 = marginal), got {confidence}")
+    if confidence == 0.0:
+        k = math.ceil((n + 1) * (1.0 - alpha))
+        if k > n:
+            raise ValueError(f"alpha = {alpha} needs at least {math.ceil(1.0 / alpha) - 1} successful calibration "
+                             f"episodes, got {n}; run more calibration rollouts or raise alpha")
+        return k
+    ks = np.arange(1, n + 1)
+    ok = np.flatnonzero(beta.cdf(alpha, n + 1 - ks, ks) >= confidence) if n > 0 else np.zeros(0, dtype=int)
+    if ok.size == 0:
+        need = math.ceil(math.log(1.0 - confidence) / math.log(1.0 - alpha))
+        raise ValueError(f"alpha = {alpha} at confidence {confidence} needs at least {need} successful calibration "
+                         f"episodes, got {n}; run more calibration rollouts, raise alpha or lower the confidence")
+    return int(ks[ok[0]])
+
+
+def false_alarm_bound(n: int, k: int, level: float = 0.9) -> float:
+    """The false-alarm rate on fresh exchangeable episodes that a threshold at rank ``k`` of ``n`` continuous
+    calibration scores stays below with probability ``level`` over calibration draws (the ``level`` quantile of
+    Beta(n + 1 - k, k))."""
+    from scipy.stats import beta
+
+    return float(beta.ppf(level, n + 1 - k, k))
+
+
+def conformal_threshold(episode_scores: npt.ArrayLike, alpha: float, confidence: float = 0.0) -> float:
+    """Split-conformal threshold: the :func:`conformal_rank`-th smallest of n calibration episodes' maximal running
+    scores (``ceil((n + 1)(1 - alpha))``-th by default), so that a fresh successful episode exceeds it with
+    probability <= alpha (with ``confidence``: for this calibration, with that probability over draws).
+
+    Raises:
+        ValueError: alpha outside (0, 1), non-finite scores, or too few episodes for alpha (and confidence).
     """
     s = np.sort(np.asarray(episode_scores, dtype=np.float64).ravel())
     if not 0.0 < alpha < 1.0:
         raise ValueError(f"alpha must be in (0, 1), got {alpha}")
     if s.size == 0 or not np.isfinite(s).all():
         raise ValueError("need finite running scores of at least one successful calibration episode")
-    k = math.ceil((s.size + 1) * (1.0 - alpha))
-    if k > s.size:
-        raise ValueError(f"alpha = {alpha} needs at least {math.ceil(1.0 / alpha) - 1} successful calibration "
-                         f"episodes, got {s.size}; run more calibration rollouts or raise alpha")
-    return float(s[k - 1])
+    return float(s[conformal_rank(s.size, alpha, confidence) - 1])
 
 
 def _bin_maxima(times: np.ndarray, scores: np.ndarray, bin_s: float, n_bins: int) -> np.ndarray:
@@ -71,7 +115,8 @@ def _bin_maxima(times: np.ndarray, scores: np.ndarray, bin_s: float, n_bins: int
 
 
 def fit_band(episodes: list[tuple[npt.ArrayLike, npt.ArrayLike]], alpha: float, bin_s: float = 1.0,
-             min_episodes: int = 10, scale_floor: float = 0.05, shift_bins: int = DEFAULT_SHIFT_BINS) -> dict:
+             min_episodes: int = 10, scale_floor: float = 0.05, shift_bins: int = DEFAULT_SHIFT_BINS,
+             confidence: float = 0.0) -> dict:
     """Fit the band on successful calibration episodes.
 
     Args:
@@ -81,10 +126,11 @@ def fit_band(episodes: list[tuple[npt.ArrayLike, npt.ArrayLike]], alpha: float, 
         min_episodes: a bin fewer episodes reached is pooled with every later bin.
         scale_floor: ``s_b`` is at least this fraction of the standard deviation of every bin maximum.
         shift_bins: each bin's threshold is the largest within this many bins of it (0 = the plain band).
+        confidence: :func:`conformal_rank`'s (0 = marginal).
 
     Returns:
         ``{"bin_s", "times_s" (bin starts), "mean", "scale", "q", "threshold" (per bin), "episodes_per_bin",
-        "alpha", "shift_bins"}``, JSON-ready.
+        "alpha", "shift_bins", "confidence"}``, JSON-ready.
 
     Raises:
         ValueError: bad arguments, no finite score, or fewer episodes than alpha needs.
@@ -110,12 +156,13 @@ def fit_band(episodes: list[tuple[npt.ArrayLike, npt.ArrayLike]], alpha: float, 
     floor = scale_floor * float(np.nanstd(v)) if np.isfinite(v).sum() > 1 else 0.0
     scale = np.maximum(np.nan_to_num(sd), max(floor, 1e-300))
     excess = np.nanmax((v - mean) / scale, axis=1)
-    q = conformal_threshold(excess, alpha)
+    q = conformal_threshold(excess, alpha, confidence)
     k = int(shift_bins)
     thr = maximum_filter1d(mean + q * scale, size=2 * k + 1, mode="nearest")  # the largest within k bins
     return {"bin_s": float(bin_s), "times_s": (np.arange(v.shape[1]) * bin_s).tolist(), "mean": mean.tolist(),
             "scale": scale.tolist(), "q": float(q), "threshold": thr.tolist(),
-            "episodes_per_bin": reached.astype(int).tolist(), "alpha": float(alpha), "shift_bins": k}
+            "episodes_per_bin": reached.astype(int).tolist(), "alpha": float(alpha), "shift_bins": k,
+            "confidence": float(confidence)}
 
 
 def band_threshold(band: dict, t_s: float | npt.ArrayLike) -> float | np.ndarray:
