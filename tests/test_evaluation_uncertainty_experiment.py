@@ -68,3 +68,17 @@ def test_the_csi_table_counts_trials_with_a_safety_event_beside_the_events():
         == "2 (object_collision x 141, over_speed x 1)"
     assert _events({"trials_with_safety_event": 0, "safety_event_kinds": {}}) == "0"
     assert _events({}) == "–"  # a results.json written before the column
+
+
+def test_the_report_says_how_many_successes_set_the_thresholds_and_the_rate_they_hold():
+    from teleskill.evaluation.uncertainty_report import _calibration_size
+
+    res = {"selection": {"winner": "grip_knn"},
+           "calibration": {"episodes": {"grip_knn": 50}, "false_alarm_90pct": {"grip_knn": 0.2}},
+           "calibration_deployed": {"episodes": {"grip_knn": 71}, "false_alarm_90pct": {"grip_knn": 0.0732}}}
+    line = _calibration_size(res, {"confidence": 0.0})[0]
+    assert "from 71 successful calibration rollouts (marginal" in line and "below 7.3 %" in line  # the deployed ones
+    del res["calibration_deployed"]
+    assert "from 50" in _calibration_size(res, {"confidence": 0.9})[0] and "confidence 0.9" in \
+        _calibration_size(res, {"confidence": 0.9})[0]
+    assert _calibration_size({"selection": {"winner": "rnd"}, "calibration": {"episodes": {}}}, {}) == []

@@ -216,7 +216,8 @@ class UncertaintyExperiment:
             write_conformal(self.ckpt, entries, str(read_meta(self.ckpt).get("sha256", "")), source)
         return {"thresholds": {m: e["threshold"] for m, e in entries.items()},
                 "bands": {m: e["band"] for m, e in entries.items() if e.get("band")},
-                "episodes": {m: e["n_calibration_episodes"] for m, e in entries.items()}, "skipped": skipped}
+                "episodes": {m: e["n_calibration_episodes"] for m, e in entries.items()},
+                "false_alarm_90pct": {m: e["false_alarm_90pct"] for m, e in entries.items()}, "skipped": skipped}
 
     def _select(self, trials: list[TrialResult], measures: list[str]) -> tuple[str, dict]:
         from teleskill.evaluation.uncertainty_quality import measure_auroc

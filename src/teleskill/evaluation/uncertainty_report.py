@@ -11,6 +11,19 @@ import numpy as np
 from teleskill.evaluation.results import TrialResult
 
 
+def _calibration_size(res: dict, c: dict) -> list[str]:
+    """A line on how many successes set the thresholds and what false-alarm rate they hold with probability 0.9."""
+    cal = res.get("calibration_deployed") or res.get("calibration") or {}
+    winner = res.get("selection", {}).get("winner", "")
+    n, bound = cal.get("episodes", {}).get(winner), cal.get("false_alarm_90pct", {}).get(winner)
+    if n is None or bound is None:
+        return []
+    rank = f"confidence {c['confidence']:g}" if c.get("confidence") else "marginal"
+    return [f"{winner}'s thresholds come from {n} successful calibration rollouts ({rank} conformal rank): the "
+            f"single threshold's false-alarm rate on fresh successes stays below {100 * bound:.1f} % with probability "
+            "0.9 over calibration draws (Beta(n + 1 - k, k)); more calibration rollouts narrow it.", ""]
+
+
 def _f(x: Any, nd: int = 2) -> str:
     return "–" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{nd}f}"
 
@@ -137,6 +150,7 @@ def write_uncertainty_report(res: dict, arms: dict[str, list[TrialResult]], pool
               f"Scored on {opp.get('rollouts', res['pool']['rollouts'])} report rollouts ({opp.get('successes', '?')} "
               f"successes) with CSI driven by {opp.get('csi_measure', 'the pool')}, thresholds calibrated under the "
               "same CSI. Band: the time-varying one-sided conformal band (`teleskill.inference.conformal_band`).", "",
+              *_calibration_size(res, c),
               "| measure | threshold | detection (failures with onset) | false alarms on fresh successes [Wilson 95 %] | "
               "median lead [s] | timeouts without event alarmed |", "|---|---|---|---|---|---|"]
     bands = res["calibration"].get("bands", {})
