@@ -159,6 +159,7 @@ def test_calibrate_alpha_from_rollouts_selects_and_auto_uses_it(tmp_path):
     assert e["alpha"] == 0.05 and e["n_calibration_episodes"] == 20 and e["measure"] == "tcp_spread"
     assert e["confidence"] == 0.0 and e["false_alarm_90pct"] == pytest.approx(1 - 0.1 ** (1 / 20))  # rank 20 of 20
     assert "below 10.9 % with probability 0.9" in out.output
+    assert "warning: only 20 successful calibration rollouts" in out.output  # too few for a stable rate
     assert data["selected_measure"] == "tcp_spread" and data["selection"]["auroc"]["tcp_spread"] == 1.0
     auto = ConservativeSkillPolicy.from_checkpoint(ckpt, cfg=InferenceConfig(k=8))
     assert auto.cfg.measure == "tcp_spread" and auto.conformal["threshold"] == e["threshold"]

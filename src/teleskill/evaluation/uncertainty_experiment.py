@@ -75,7 +75,9 @@ class UncertaintyExperimentConfig(Config):
         workers: parallel worker processes per arm.
         eval_set: dotted :class:`EvalConfig` overrides of every arm (``max_duration_s=30``, ``camera=wrist``,
             ``inference.k=64``, ``sim.pick_place.fruit_x=[0.3, 0.34]``, ...).
-        calibration: calibration seeds (per condition).
+        calibration: calibration seeds (per condition; 150 each since the twenty-first session, so that the
+            thresholds rest on about 200 successes: with about 70 the band's false alarms on fresh pouring successes
+            reached 6-11 % at alpha 0.05, with 200-270 they were 1-2.5 %).
         report: report seeds (per condition and arm).
         delay: the supervised delay sweep.
         alpha: the conformal help requests' target false-alarm rate on successful episodes.
@@ -103,7 +105,7 @@ class UncertaintyExperimentConfig(Config):
     task: str = "pick_place"
     workers: int = num(2, ge=1)
     eval_set: list[str] = field(default_factory=list)
-    calibration: SeedRange = field(default_factory=lambda: SeedRange(seed=20000, trials=30))
+    calibration: SeedRange = field(default_factory=lambda: SeedRange(seed=20000, trials=150))
     report: SeedRange = field(default_factory=lambda: SeedRange(seed=40000, trials=50))
     delay: DelaySweep = field(default_factory=DelaySweep)
     alpha: float = num(0.05, gt=0.0, lt=1.0)

@@ -9,6 +9,12 @@ import typer
 
 from teleskill.inference.calibrate import DEFAULT_FLOOR_QUANTILE
 
+#: below this many successful calibration rollouts ``teleskill calibrate --alpha`` warns: the band's per-bin mean and
+#: spread, and the threshold's rank, vary enough from draw to draw to break the stated false-alarm rate. Measured on
+#: pouring (twenty-first session, docs/uncertainty.md): 71 successes gave the band 6.4-11.0 % false alarms on four fresh
+#: sets at alpha 0.05; 197-268 successes gave 1.1-2.5 % on three.
+FEW_CALIBRATION_SUCCESSES = 150
+
 
 def _conformal(policy: Path, alpha: float, rollouts: list[Path], task: str, episodes: int, seed: int,
                measures: str, window: float, floor_quantile: float, sets: list[str], band_bin: float = 1.0,
@@ -48,6 +54,12 @@ def _conformal(policy: Path, alpha: float, rollouts: list[Path], task: str, epis
             skipped[name] = str(e)
     if not entries:
         raise ValueError(f"no measure could be calibrated: {skipped}")
+    n_cal = max(e["n_calibration_episodes"] for e in entries.values())
+    if n_cal < FEW_CALIBRATION_SUCCESSES:
+        typer.echo(f"warning: only {n_cal} successful calibration rollouts; with fewer than "
+                   f"{FEW_CALIBRATION_SUCCESSES} the false-alarm rate on fresh successes varies by several points "
+                   "from one calibration draw to the next (see each measure's 'below X % with probability 0.9'); "
+                   "run more rollouts (--episodes, or more --rollouts files)", err=True)
     if thresholds_only:
         path = update_thresholds(policy, entries, source)
         for name, e in entries.items():
@@ -99,7 +111,10 @@ def register(app: typer.Typer) -> None:
                                     "requests help (e.g. 0.05); calibrates on held-out successful rollouts."),
         rollouts: list[Path] = typer.Option([], "--rollouts", help="--alpha: results.json files of held-out "
                                             "rollouts (teleskill eval); without them, --episodes are run."),
-        episodes: int = typer.Option(60, help="--alpha: rollouts to run (seeds SEED..SEED+N-1) without --rollouts."),
+        episodes: int = typer.Option(200, help="--alpha: rollouts to run (seeds SEED..SEED+N-1) without --rollouts. "
+                                     f"Aim for >= {FEW_CALIBRATION_SUCCESSES} successes: with about 70 the band's "
+                                     "false alarms on fresh successes reached 6-11 % (alpha 5 %), with about 200-270 "
+                                     "1-2.5 % (docs/uncertainty.md)."),
         measures: str = typer.Option("", help="--alpha: comma-separated measures to calibrate (default: all)."),
         window: float = typer.Option(0.0, help="--alpha: running-score window [s] (InferenceConfig.score_window_s; 0 = each decision's own score)."),
         floor_quantile: float = typer.Option(DEFAULT_FLOOR_QUANTILE, help="--alpha: held-out decision quantile below "
