@@ -1,5 +1,6 @@
-"""``teleskill diagnose ladder`` and ``teleskill diagnose curves``: where task success is lost, and whether a task
-is limited by data, by compute or by the model."""
+"""``teleskill diagnose ladder`` and ``curves``: where task success is lost, and whether a task is limited by data,
+by compute or by the model; ``help-requests`` and ``calibration-size``: what a conformal calibration delivers on fresh
+rollouts."""
 
 from __future__ import annotations
 
@@ -12,9 +13,9 @@ from teleskill.parallel.backend import BACKEND_HELP, RAY_ADDRESS_HELP
 
 
 def register(app: typer.Typer) -> None:
-    """Add the ``diagnose`` sub-app (``ladder``, ``curves``)."""
-    sub = typer.Typer(help="Measure where learned skills lose success: the learning ladder and learning curves.",
-                      no_args_is_help=True)
+    """Add the ``diagnose`` sub-app (``ladder``, ``curves``, ``help-requests``, ``calibration-size``)."""
+    sub = typer.Typer(help="Measure where learned skills lose success (the learning ladder and learning curves), and "
+                      "check conformal help requests on fresh rollouts.", no_args_is_help=True)
     app.add_typer(sub, name="diagnose")
 
     @sub.command("ladder")
@@ -93,3 +94,91 @@ def register(app: typer.Typer) -> None:
         typer.echo(f"wrote {out / 'curves.json'} and {out / 'curves.png'}")
         typer.echo(json.dumps({"task": task, "points": [{k: p[k] for k in ("demos", "steps", "rate")}
                                                        for p in data["points"]]}))
+
+    @sub.command("help-requests")
+    def help_requests(
+        policy: Path = typer.Option(..., "--policy", help="Checkpoint directory whose calibration.json to check."),
+        rollouts: list[Path] = typer.Option(..., "--rollouts", help="results.json of fresh rollouts (teleskill eval "
+                                            "on seeds the calibration never saw, under the CSI it was calibrated "
+                                            "for; --help-requests off is fine: alarms are scored from the logged "
+                                            "scores). Repeatable."),
+        measures: str = typer.Option("", help="Comma-separated measures (default: every calibrated one logged)."),
+        out: Path = typer.Option(None, "--out", help="Also write help_check.json and help_check.md here."),
+    ) -> None:
+        """Score a conformal calibration's help requests on fresh rollouts: per measure, the single threshold and
+        the band, detection before the onset, false alarms on the fresh successes (Wilson 95 %) and the median
+        lead, against the targets (false alarms within alpha + 3 points, lead >= 0.5 s). The last line is one
+        JSON object."""
+        from teleskill.errors import TeleskillError
+        from teleskill.evaluation.help_check import check_help_requests, format_help_check
+        from teleskill.evaluation.results import EvalResult, read_json, write_json
+        from teleskill.inference.policy import read_calibration
+
+        try:
+            trials = [t for p in rollouts for t in EvalResult.from_dict(read_json(p)).trials]
+            names = [m.strip() for m in measures.split(",") if m.strip()] or None
+            rows = check_help_requests(trials, read_calibration(policy) or {}, names)
+        except (TeleskillError, ValueError, OSError) as e:
+            typer.echo(f"diagnose help-requests: {e}", err=True)
+            raise typer.Exit(1) from e
+        table = format_help_check(rows)
+        typer.echo(f"{len(trials)} fresh rollouts, {sum(bool(t.success) for t in trials)} successes")
+        typer.echo(table)
+        if out is not None:
+            out.mkdir(parents=True, exist_ok=True)
+            write_json(out / "help_check.json", {"policy": str(policy), "rollouts": [str(p) for p in rollouts],
+                                                 "rows": rows})
+            (out / "help_check.md").write_text(table + "\n")
+            typer.echo(f"wrote {out / 'help_check.json'} and {out / 'help_check.md'}")
+        typer.echo(json.dumps({r["measure"] + "/" + r["operating_point"]: {
+            "false_alarm_rate": r["false_alarm_rate"], "median_lead_s": r["median_lead_s"],
+            "detected": r["detected"], "failures_with_onset": r["failures_with_onset"]} for r in rows}))
+
+    @sub.command("calibration-size")
+    def calibration_size(
+        calibration: list[Path] = typer.Option(..., "--calibration", help="results.json of calibration rollouts "
+                                               "(repeatable); subsets of their successes are calibrated."),
+        fresh: list[Path] = typer.Option(..., "--fresh", help="results.json of fresh rollouts to score each "
+                                         "calibration on (repeatable; seeds disjoint from --calibration)."),
+        measure: str = typer.Option(..., "--measure", help="The measure to calibrate (e.g. state_grip_knn)."),
+        alpha: float = typer.Option(0.05, help="Target false-alarm rate."),
+        confidence: float = typer.Option(0.0, help="0: marginal conformal rank; e.g. 0.9: training-conditional."),
+        window: float = typer.Option(0.0, help="Running-score window [s] (0 = each decision's own score)."),
+        band_bin: float = typer.Option(1.0, help="Band time bin [s]."),
+        sizes: str = typer.Option("45,70,100,150,200", help="Calibration sizes (successes), comma separated."),
+        draws: int = typer.Option(60, help="Random subsets per size."),
+        seed: int = typer.Option(0, help="Seed of the subset draws."),
+        title: str = typer.Option("", help="Figure title (default: the measure)."),
+        out: Path = typer.Option(..., "--out", help="Output folder: calibration_size.json and .png."),
+    ) -> None:
+        """How the false-alarm rate and lead a conformal calibration delivers on fresh rollouts depend on how many
+        successes it was calibrated on. The last line is one JSON object."""
+        from teleskill.errors import TeleskillError
+        from teleskill.evaluation.figures import calibration_size_figure
+        from teleskill.evaluation.help_check import calibration_size_curve
+        from teleskill.evaluation.results import EvalResult, read_json, write_json
+
+        try:
+            cal = [t for p in calibration for t in EvalResult.from_dict(read_json(p)).trials]
+            pool = [t for p in fresh for t in EvalResult.from_dict(read_json(p)).trials]
+            cal_seeds, fresh_seeds = {(t.seed, t.task) for t in cal}, {(t.seed, t.task) for t in pool}
+            if cal_seeds & fresh_seeds:
+                raise ValueError(f"{len(cal_seeds & fresh_seeds)} seeds are in both --calibration and --fresh: "
+                                 "score on rollouts the calibration never saw")
+            curve = calibration_size_curve(cal, pool, measure, alpha, window, band_bin,
+                                           tuple(int(x) for x in sizes.split(",") if x.strip()), draws, seed,
+                                           confidence)
+        except (TeleskillError, ValueError, OSError) as e:
+            typer.echo(f"diagnose calibration-size: {e}", err=True)
+            raise typer.Exit(1) from e
+        out.mkdir(parents=True, exist_ok=True)
+        curve["calibration"], curve["fresh"] = [str(p) for p in calibration], [str(p) for p in fresh]
+        write_json(out / "calibration_size.json", curve)
+        calibration_size_figure({title or measure: curve}, out / "calibration_size.png")
+        for key in ("threshold", "band"):
+            o = curve[key]
+            typer.echo(f"{key:>9}: " + ", ".join(
+                f"n={n}: {100 * m:.1f} % ({100 * lo:.1f}-{100 * hi:.1f})" for n, m, lo, hi in
+                zip(curve["sizes"], o["false_alarm_mean"], o["false_alarm_q10"], o["false_alarm_q90"], strict=True)))
+        typer.echo(f"wrote {out / 'calibration_size.json'} and {out / 'calibration_size.png'}")
+        typer.echo(json.dumps({k: curve[k]["false_alarm_q90"] for k in ("threshold", "band")} | {"sizes": curve["sizes"]}))

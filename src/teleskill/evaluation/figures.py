@@ -156,3 +156,37 @@ def rotation_plot(validation: dict, path: Path) -> Path:
                 ax.set_ylabel("angle [deg]")
     axes[0][0].legend(fontsize=7, loc="lower left")
     return _save(fig, path)
+
+
+def calibration_size_figure(curves: dict[str, dict], path: Path) -> Path:
+    """Delivered false-alarm rate and median lead against the number of calibration successes, one column per
+    policy (:func:`teleskill.evaluation.help_check.calibration_size_curve`), mean and 10-90 % range over draws.
+
+    Args:
+        curves: title -> curve.
+    """
+    plt = _plt()
+    fig, axes = plt.subplots(2, len(curves), figsize=(3.4 * len(curves), 5.0), squeeze=False)
+    for j, (title, c) in enumerate(curves.items()):
+        n = c["sizes"]
+        for key, colour in (("threshold", "#c44e52"), ("band", "#4c72b0")):
+            o = c[key]
+            axes[0, j].plot(n, 100 * np.asarray(o["false_alarm_mean"]), "o-", color=colour, label=key)
+            axes[0, j].fill_between(n, 100 * np.asarray(o["false_alarm_q10"]), 100 * np.asarray(o["false_alarm_q90"]),
+                                    color=colour, alpha=0.2)
+            axes[1, j].plot(n, o["lead_mean_s"], "o-", color=colour, label=key)
+            axes[1, j].fill_between(n, o["lead_q10_s"], o["lead_q90_s"], color=colour, alpha=0.2)
+        a = 100 * c["alpha"]
+        axes[0, j].axhline(a, color="k", lw=0.8, ls=":", label="alpha")
+        axes[0, j].axhline(a + 3, color="k", lw=0.8, ls="--", label="alpha + 3 pp")
+        axes[1, j].axhline(0.5, color="k", lw=0.8, ls="--", label="0.5 s")
+        axes[0, j].set_title(f"{title}\n({c['fresh_successes']} fresh successes)", fontsize=8)
+        if j == 0:
+            axes[0, j].set_ylabel("false alarms on\nfresh successes [%]")
+            axes[1, j].set_ylabel("median lead\nbefore onset [s]")
+        axes[1, j].set_xlabel("calibration successes")
+        axes[0, j].set_ylim(bottom=0)
+        axes[1, j].set_ylim(bottom=0)
+        axes[0, j].legend(fontsize=6)
+    fig.suptitle("What a conformal calibration delivers, against its size (mean, 10-90 % over draws)", fontsize=9)
+    return _save(fig, path)
