@@ -4,6 +4,7 @@ logged per decision in the trial traces, the report is written, and a second run
 import json
 
 import numpy as np
+import pytest
 import torch
 from typer.testing import CliRunner
 
@@ -82,3 +83,26 @@ def test_the_report_says_how_many_successes_set_the_thresholds_and_the_rate_they
     assert "from 50" in _calibration_size(res, {"confidence": 0.9})[0] and "confidence 0.9" in \
         _calibration_size(res, {"confidence": 0.9})[0]
     assert _calibration_size({"selection": {"winner": "rnd"}, "calibration": {"episodes": {}}}, {}) == []
+
+
+def test_the_csi_table_nets_the_slow_down_at_xi_hat_above_half_of_csi_off():
+    from teleskill.evaluation.results import TrialResult
+    from teleskill.evaluation.uncertainty_experiment import UncertaintyExperiment
+
+    def trial(seed, xi_hat, speed):
+        n = len(xi_hat)
+        return TrialResult(
+            index=seed, seed=seed, task="pick_place", start_mode="downward", required_mode="downward",
+            transition_needed=False, transition_ok=None, success=True, failure=None, diverged=False, safety_events=[],
+            duration_s=n / 30, steps=n, robot_steps=n, correction_steps=0, takeovers=0, handbacks=0, help_requests=0,
+            mode_sequence=["downward"], events=[], tick_time=[(i + 1) / 30 for i in range(n)], xi=list(xi_hat),
+            xi_hat=list(xi_hat), speed_factor=[1 / (1 + x) for x in xi_hat], tcp_speed=list(speed[: n - 1]),
+            actor=["robot"] * n, decisions=[{"time": 0.0, "xi_hat": float(xi_hat[0])}])
+
+    # most ticks at xi_hat = 0 or 1 (a grasp that missed): the top-20 % rule has no "high" ticks, xi_hat > 0.5 has;
+    # there the arm moves at 0.1 m/s with CSI and at 0.2 m/s without it, 0.2 m/s elsewhere in both: net 50 %
+    xi = [0.0] * 8 + [1.0] * 3
+    arms = {"on": [trial(1, xi, [0.2] * 8 + [0.1] * 2)], "off": [trial(1, xi, [0.2] * 10)]}
+    rows = {r["arm"]: r for r in UncertaintyExperiment.csi_table(None, arms, {"on": "off"})}
+    assert rows["on"]["slowdown_net_of_off_xi_hat_above_0.5"] == pytest.approx(0.5)
+    assert rows["off"]["slowdown_net_of_off_xi_hat_above_0.5"] is None

@@ -255,21 +255,28 @@ class UncertaintyExperiment:
 
     def csi_table(self, arms: dict[str, list[TrialResult]], references: dict[str, str] | None = None) -> list[dict]:
         """One row per arm. ``references`` maps a CSI-on arm to the CSI-off arm on the same seeds whose xi_hat
-        is the same measure: that row gets ``slowdown_net_of_off`` (:func:`teleskill.evaluation.summary.net_slowdown`)."""
+        is the same measure: that row gets ``slowdown_net_of_off`` (:func:`teleskill.evaluation.summary.net_slowdown`;
+        "high" = the top 20 % of xi_hat ticks) and ``slowdown_net_of_off_xi_hat_above_0.5`` (high = xi_hat > 0.5,
+        defined where most ticks sit at xi_hat = 0 and the top 20 % is not)."""
         from dataclasses import asdict
 
         from teleskill.evaluation.summary import net_slowdown, summarise
 
         out = []
         summaries = {name: summarise(trials, 0.0, 0.8) for name, trials in arms.items()}
+        fixed_all = {name: summarise(trials, 0.5) for name, trials in arms.items()}
         for name, trials in arms.items():
             s = summaries[name]
             ref = summaries.get((references or {}).get(name, ""))
-            fixed = summarise(trials, 0.5)  # the 80 % quantile is 1.0 where most ticks sit at xi_hat ~ 1
+            fixed = fixed_all[name]  # the 80 % quantile is 1.0 where most ticks sit at xi_hat ~ 1
+            ref_fixed = fixed_all.get((references or {}).get(name, ""))
             xh = np.array([d["xi_hat"] for t in trials for d in t.decisions if math.isfinite(d.get("xi_hat", math.nan))])
             out.append({"arm": name, "slowdown_xi_hat_above_0.5": fixed.slowdown,
                         "slowdown_net_of_off": net_slowdown(s.speed_ratio_high_low, ref.speed_ratio_high_low)
                         if ref is not None else None,
+                        "slowdown_net_of_off_xi_hat_above_0.5": net_slowdown(fixed.speed_ratio_high_low,
+                                                                             ref_fixed.speed_ratio_high_low)
+                        if ref_fixed is not None else None,
                         "high_ticks_above_0.5": fixed.high_uncertainty["high_ticks"],
                         # one long contact that chatters logs an event per re-touch: count trials too
                         "trials_with_safety_event": sum(1 for t in trials if t.safety_events),

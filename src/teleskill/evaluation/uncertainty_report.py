@@ -169,15 +169,16 @@ def write_uncertainty_report(res: dict, arms: dict[str, list[TrialResult]], pool
                      f"{op['timeouts_no_event']} |")
     lines += ["", "## CSI ablation (report seeds, same seeds in every arm)", "",
               "| arm | success [Wilson 95 %] | safety events/trial | trials with a safety event (kinds) | divergences | "
-              "slow-down, top 20 % xi_hat ticks | net of CSI off | slow-down, xi_hat > 0.5 | median speed factor | "
-              "xi_hat q10/q50/q90 (decisions) |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+              "slow-down, top 20 % xi_hat ticks | net of CSI off | slow-down, xi_hat > 0.5 | net of CSI off | "
+              "median speed factor | xi_hat q10/q50/q90 (decisions) |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in res["csi"] + res["delay"]["rows"]:
         q = r["xi_hat_quantiles"]
         lo, hi = r["success_ci95"]
         lines.append(f"| {r['arm']} | {r['successes']}/{r['trials']} [{_f(lo)}, {_f(hi)}] | "
                      f"{_f(r['safety_events_per_trial'])} | {_events(r)} | {r['divergences']} | {_f(r['slowdown'])} | "
                      f"{_f(r.get('slowdown_net_of_off'))} | {_f(r.get('slowdown_xi_hat_above_0.5'))} | "
+                     f"{_f(r.get('slowdown_net_of_off_xi_hat_above_0.5'))} | "
                      f"{_f(r['median_speed_factor'], 3)} | "
                      + ("/".join(_f(q[k], 3) for k in ("q10", "q50", "q90")) if q else "–") + " |")
     lines += ["", "![ROC](roc_failure.png)", ""]
