@@ -111,11 +111,11 @@ def register(app: typer.Typer) -> None:
         JSON object."""
         from teleskill.errors import TeleskillError
         from teleskill.evaluation.help_check import check_help_requests, format_help_check
-        from teleskill.evaluation.results import EvalResult, read_json, write_json
+        from teleskill.evaluation.results import read_trials, write_json
         from teleskill.inference.policy import read_calibration
 
         try:
-            trials = [t for p in rollouts for t in EvalResult.from_dict(read_json(p)).trials]
+            trials = read_trials(rollouts)
             names = [m.strip() for m in measures.split(",") if m.strip()] or None
             rows = check_help_requests(trials, read_calibration(policy) or {}, names)
         except (TeleskillError, ValueError, OSError) as e:
@@ -156,11 +156,11 @@ def register(app: typer.Typer) -> None:
         from teleskill.errors import TeleskillError
         from teleskill.evaluation.figures import calibration_size_figure
         from teleskill.evaluation.help_check import calibration_size_curve
-        from teleskill.evaluation.results import EvalResult, read_json, write_json
+        from teleskill.evaluation.results import read_trials, write_json
 
         try:
-            cal = [t for p in calibration for t in EvalResult.from_dict(read_json(p)).trials]
-            pool = [t for p in fresh for t in EvalResult.from_dict(read_json(p)).trials]
+            cal = read_trials(calibration)
+            pool = read_trials(fresh)
             cal_seeds, fresh_seeds = {(t.seed, t.task) for t in cal}, {(t.seed, t.task) for t in pool}
             if cal_seeds & fresh_seeds:
                 raise ValueError(f"{len(cal_seeds & fresh_seeds)} seeds are in both --calibration and --fresh: "

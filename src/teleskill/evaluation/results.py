@@ -228,3 +228,12 @@ def read_json(path: str | Path) -> Any:
         raise DataError(f"{p} does not exist; run the evaluation that writes it first") from e
     except json.JSONDecodeError as e:
         raise DataError(f"{p} is not valid JSON ({e}); delete it and re-run the part that wrote it") from e
+
+
+def read_trials(paths: list[str | Path]) -> list[TrialResult]:
+    """The trials of several ``results.json`` files (``teleskill eval``), in order.
+
+    Raises:
+        DataError: a file is missing or not valid JSON.
+    """
+    return [t for p in paths for t in EvalResult.from_dict(read_json(p)).trials]

@@ -21,7 +21,7 @@ def _conformal(policy: Path, alpha: float, rollouts: list[Path], task: str, epis
                thresholds_only: bool = False, confidence: float = 0.0) -> None:
     from teleskill.config import apply_overrides
     from teleskill.evaluation.harness import EvalConfig, resolve_policy, run_trials
-    from teleskill.evaluation.results import EvalResult, read_json
+    from teleskill.evaluation.results import read_trials
     from teleskill.inference.calibrate import (
         conformal_entry,
         conformal_thresholds,
@@ -32,7 +32,7 @@ def _conformal(policy: Path, alpha: float, rollouts: list[Path], task: str, epis
     from teleskill.skills.checkpoint import read_meta
 
     if rollouts:
-        trials = [t for p in rollouts for t in EvalResult.from_dict(read_json(p)).trials]
+        trials = read_trials(rollouts)
         source = "rollouts " + ", ".join(str(p) for p in rollouts)
     else:
         cfg = apply_overrides(EvalConfig(policy=str(policy), task=task, trials=episodes, seed=seed), sets)
